@@ -1,0 +1,301 @@
+"""The pinhole (or orthographic) camera: pixel centres + linear depth <-> eye space.
+
+Every convention used here is defined once in ``docs/conventions.md``:
+
+* images are indexed ``(row, col)``, row 0 at the top; the centre of pixel
+  ``(i, j)`` is at ``x = j + 0.5``, ``y = i + 0.5`` (``x`` right, ``y`` down);
+* eye space is right-handed, OpenGL style: camera at the origin looking down
+  ``-Z``, ``+X`` right, ``+Y`` up;
+* ``depth`` is linear eye depth ``d = -z_eye > 0``.
+
+A camera is described by four numbers in pixels, ``fx, fy, cx, cy``:
+
+* perspective:  ``x = cx + fx * X / d``,  ``y = cy - fy * Y / d``;
+* orthographic: ``x = cx + fx * X``,      ``y = cy - fy * Y``
+  (``fx``, ``fy`` are then pixels per eye-space unit).
+
+Unprojection is the inverse; both forms are written as
+``X = (x - cx) * (ax * d + bx)``, ``Y = -(y - cy) * (ay * d + by)`` with
+``(ax, bx) = (1/fx, 0)`` for perspective and ``(0, 1/fx)`` for orthographic, so
+the estimator needs no branch on the projection.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Camera"]
+
+
+def _positive_finite(name: str, value) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(v) or v <= 0:
+        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+    return v
+
+
+def _finite(name: str, value) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return v
+
+
+def _size(name: str, value) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        else:
+            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    if value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A perspective or orthographic camera for a ``height x width`` image.
+
+    Build one with :meth:`perspective`, :meth:`from_intrinsics`,
+    :meth:`from_projection` or :meth:`orthographic`. Conventions (frames, pixel
+    centres, depth): ``docs/conventions.md``.
+
+    Attributes
+    ----------
+    width, height : int
+        Image size in pixels.
+    fx, fy : float
+        Perspective: focal lengths in pixels. Orthographic: pixels per
+        eye-space unit.
+    cx, cy : float
+        Principal point in pixel coordinates (``x`` right, ``y`` down; the
+        image centre is ``(width/2, height/2)``).
+    ortho : bool
+        True for an orthographic projection.
+    """
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    ortho: bool = False
+
+    def __post_init__(self):
+        object.__setattr__(self, "width", _size("width", self.width))
+        object.__setattr__(self, "height", _size("height", self.height))
+        object.__setattr__(self, "fx", _positive_finite("fx", self.fx))
+        object.__setattr__(self, "fy", _positive_finite("fy", self.fy))
+        object.__setattr__(self, "cx", _finite("cx", self.cx))
+        object.__setattr__(self, "cy", _finite("cy", self.cy))
+        if not isinstance(self.ortho, (bool, np.bool_)):
+            raise ValueError(f"ortho must be a bool, got {self.ortho!r}")
+        object.__setattr__(self, "ortho", bool(self.ortho))
+
+    # ------------------------------------------------------------------ builders
+    @classmethod
+    def perspective(cls, fovy_deg: float, width: int, height: int, *, aspect: float | None = None) -> "Camera":
+        """Symmetric perspective camera (the seed's fovy + aspect ratio).
+
+        ``fy = (height / 2) / tan(fovy / 2)``; ``fx = fy * (width / height) / aspect``,
+        so with the default ``aspect = width / height`` pixels are square.
+        ``fovy_deg`` must lie in (0, 180).
+        """
+        fovy = _finite("fovy_deg", fovy_deg)
+        if not 0.0 < fovy < 180.0:
+            raise ValueError(f"fovy_deg must lie in (0, 180), got {fovy_deg!r}")
+        width = _size("width", width)
+        height = _size("height", height)
+        if aspect is None:
+            aspect = width / height
+        aspect = _positive_finite("aspect", aspect)
+        fy = (height / 2.0) / math.tan(math.radians(fovy) / 2.0)
+        fx = fy * (width / height) / aspect
+        return cls(width, height, fx, fy, width / 2.0, height / 2.0, False)
+
+    @classmethod
+    def from_intrinsics(cls, fx: float, fy: float, cx: float, cy: float, width: int, height: int) -> "Camera":
+        """Perspective camera from pixel intrinsics (OpenCV-style numbers).
+
+        ``cx, cy`` are in this package's pixel coordinates, where the centre of
+        pixel ``(i, j)`` is ``(j + 0.5, i + 0.5)``; an OpenCV principal point
+        (pixel centres at integers) converts as ``cx = cx_cv + 0.5``.
+        """
+        return cls(width, height, fx, fy, cx, cy, False)
+
+    @classmethod
+    def orthographic(cls, view_height: float, width: int, height: int, *, view_width: float | None = None) -> "Camera":
+        """Orthographic camera showing ``view_height`` eye-space units vertically.
+
+        ``view_width`` defaults to ``view_height * width / height`` (square pixels).
+        The view is centred on the optical axis.
+        """
+        vh = _positive_finite("view_height", view_height)
+        width = _size("width", width)
+        height = _size("height", height)
+        vw = vh * width / height if view_width is None else _positive_finite("view_width", view_width)
+        return cls(width, height, width / vw, height / vh, width / 2.0, height / 2.0, True)
+
+    @classmethod
+    def from_projection(cls, matrix, width: int, height: int) -> "Camera":
+        """Camera from a 4x4 OpenGL projection matrix (row-major, acting on column vectors).
+
+        Perspective matrices (last row ``(0, 0, -1, 0)``), off-centre ones
+        included, and orthographic matrices (last row ``(0, 0, 0, 1)``) are
+        accepted; shear terms (``P[0,1]``, ``P[1,0]``) are not.
+        """
+        m = np.asarray(matrix, dtype=np.float64)
+        if m.shape != (4, 4) or not np.all(np.isfinite(m)):
+            raise ValueError(f"projection must be a finite 4x4 matrix, got shape {m.shape}")
+        width = _size("width", width)
+        height = _size("height", height)
+        if abs(m[0, 1]) > 1e-12 or abs(m[1, 0]) > 1e-12:
+            raise ValueError("projection has a shear term (P[0,1] or P[1,0] != 0), which is not supported")
+        last = m[3]
+        if np.allclose(last, [0, 0, -1, 0], atol=1e-12):
+            # x_ndc = P00 X/d - P02, y_ndc = P11 Y/d - P12  (d = -Z)
+            fx = width * m[0, 0] / 2.0
+            fy = height * m[1, 1] / 2.0
+            cx = width * (1.0 - m[0, 2]) / 2.0
+            cy = height * (1.0 + m[1, 2]) / 2.0
+            return cls(width, height, fx, fy, cx, cy, False)
+        if np.allclose(last, [0, 0, 0, 1], atol=1e-12):
+            # x_ndc = P00 X + P03, y_ndc = P11 Y + P13
+            fx = width * m[0, 0] / 2.0
+            fy = height * m[1, 1] / 2.0
+            cx = width * (1.0 + m[0, 3]) / 2.0
+            cy = height * (1.0 - m[1, 3]) / 2.0
+            return cls(width, height, fx, fy, cx, cy, True)
+        raise ValueError(
+            "projection's last row must be (0, 0, -1, 0) (perspective) or (0, 0, 0, 1) (orthographic), "
+            f"got {last.tolist()}"
+        )
+
+    # ------------------------------------------------------------------ derived
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(height, width)``: the shape of the images this camera sees."""
+        return (self.height, self.width)
+
+    def unproject_coefficients(self):
+        """``(ax, bx, ay, by)`` with ``X = (x - cx)(ax d + bx)``, ``Y = -(y - cy)(ay d + by)``."""
+        if self.ortho:
+            return 0.0, 1.0 / self.fx, 0.0, 1.0 / self.fy
+        return 1.0 / self.fx, 0.0, 1.0 / self.fy, 0.0
+
+    def projection_matrix(self, near: float = 0.1, far: float = 1000.0) -> np.ndarray:
+        """The 4x4 OpenGL projection matrix (row-major) of this camera for the given near/far."""
+        n = _positive_finite("near", near)
+        f = _positive_finite("far", far)
+        if not f > n:
+            raise ValueError(f"far must be > near, got near={near}, far={far}")
+        w, h = self.width, self.height
+        m = np.zeros((4, 4))
+        m[0, 0] = 2.0 * self.fx / w
+        m[1, 1] = 2.0 * self.fy / h
+        if self.ortho:
+            m[0, 3] = 2.0 * self.cx / w - 1.0
+            m[1, 3] = 1.0 - 2.0 * self.cy / h
+            m[2, 2] = -2.0 / (f - n)
+            m[2, 3] = -(f + n) / (f - n)
+            m[3, 3] = 1.0
+        else:
+            m[0, 2] = 1.0 - 2.0 * self.cx / w
+            m[1, 2] = 2.0 * self.cy / h - 1.0
+            m[2, 2] = -(f + n) / (f - n)
+            m[2, 3] = -2.0 * f * n / (f - n)
+            m[3, 2] = -1.0
+        return m
+
+    # ------------------------------------------------------------------ mapping
+    def pixel_centers(self, dtype=np.float64):
+        """``(x, y)`` pixel-centre coordinates, each ``(H, W)``: ``x = j + 0.5``, ``y = i + 0.5``."""
+        xs = (np.arange(self.width, dtype=np.float64) + 0.5).astype(dtype)
+        ys = (np.arange(self.height, dtype=np.float64) + 0.5).astype(dtype)
+        return np.broadcast_to(xs[None, :], self.shape), np.broadcast_to(ys[:, None], self.shape)
+
+    def unproject(self, x, y, depth):
+        """Eye-space ``(X, Y, Z)`` of pixel coordinates ``(x, y)`` at linear depth ``depth``.
+
+        Arrays broadcast; ``Z = -depth``. See ``docs/conventions.md``.
+        """
+        ax, bx, ay, by = self.unproject_coefficients()
+        x = np.asarray(x)
+        y = np.asarray(y)
+        d = np.asarray(depth)
+        X = (x - self.cx) * (ax * d + bx)
+        Y = -(y - self.cy) * (ay * d + by)
+        return X, Y, -d
+
+    def eye_positions(self, depth, dtype=np.float64) -> np.ndarray:
+        """``(H, W, 3)`` eye-space positions of every pixel centre of a depth image.
+
+        Non-finite or non-positive depth gives non-finite or meaningless
+        positions; the estimator masks such background pixels itself.
+        """
+        depth = np.asarray(depth)
+        if depth.shape != self.shape:
+            raise ValueError(f"depth has shape {depth.shape}, camera expects {self.shape}")
+        xs, ys = self.pixel_centers(np.float64)
+        with np.errstate(invalid="ignore", over="ignore"):
+            X, Y, Z = self.unproject(xs, ys, depth.astype(np.float64))
+        return np.stack([X, Y, Z], axis=-1).astype(dtype)
+
+    def project(self, X, Y, Z):
+        """Pixel coordinates ``(x, y)`` and linear depth of eye-space points (``Z < 0`` in front)."""
+        X = np.asarray(X, dtype=np.float64)
+        Y = np.asarray(Y, dtype=np.float64)
+        d = -np.asarray(Z, dtype=np.float64)
+        if self.ortho:
+            return self.cx + self.fx * X, self.cy - self.fy * Y, d
+        return self.cx + self.fx * X / d, self.cy - self.fy * Y / d, d
+
+    def radius_to_pixels(self, radius: float, depth):
+        """Projected radius in pixels of an eye-space radius at linear depth ``depth``.
+
+        The seed's circle approximation: perspective ``R_px = R * fy / d``
+        (``fy = (H/2) / tan(fovy/2)``, i.e. ``R * f_y * (H/2) / d`` with
+        ``f_y = 1/tan(fovy/2)``); orthographic ``R_px = R * fy``.
+        """
+        d = np.asarray(depth)
+        if self.ortho:
+            return np.full(d.shape, radius * self.fy) if d.ndim else radius * self.fy
+        return radius * self.fy / d
+
+    # ------------------------------------------------------------------ JSON
+    def to_dict(self) -> dict:
+        return {
+            "width": self.width,
+            "height": self.height,
+            "fx": self.fx,
+            "fy": self.fy,
+            "cx": self.cx,
+            "cy": self.cy,
+            "ortho": self.ortho,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Camera":
+        """Inverse of :meth:`to_dict` (the intrinsics form). Camera *files* are read by ``hbao_ref.io``."""
+        missing = [k for k in ("width", "height", "fx", "fy", "cx", "cy") if k not in d]
+        if missing:
+            raise ValueError(f"camera dict is missing {', '.join(missing)}")
+        return cls(d["width"], d["height"], d["fx"], d["fy"], d["cx"], d["cy"], bool(d.get("ortho", False)))
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2)
+
+    @classmethod
+    def from_json(cls, text: str) -> "Camera":
+        return cls.from_dict(json.loads(text))

@@ -1,0 +1,208 @@
+"""Parameters of the estimator (:class:`HBAOParams`) and of the blur (:class:`BlurParams`).
+
+Both are frozen dataclasses that validate themselves on construction (a bad
+value raises ``ValueError`` naming the field) and round-trip through JSON
+(``to_json`` / ``from_json``; unknown keys are rejected). Units and
+conventions: ``docs/conventions.md``; what each parameter does to the
+algorithm: ``docs/algorithm.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["HBAOParams", "BlurParams"]
+
+FALLOFFS = ("quadratic", "none")
+OFFSCREEN = ("clamp", "skip")
+NOISE = ("texture", "none")
+BORDERS = ("nearest", "skip")
+
+
+def _number(name, value, *, lo=None, hi=None, lo_open=False, hi_open=False, allow_inf=False) -> float:
+    if isinstance(value, bool):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if math.isnan(v) or (math.isinf(v) and not allow_inf):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    if lo is not None and (v < lo or (lo_open and v == lo)):
+        raise ValueError(f"{name} must be {'>' if lo_open else '>='} {lo}, got {value!r}")
+    if hi is not None and (v > hi or (hi_open and v == hi)):
+        raise ValueError(f"{name} must be {'<' if hi_open else '<='} {hi}, got {value!r}")
+    return v
+
+
+def _integer(name, value, *, lo=1) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        else:
+            raise ValueError(f"{name} must be an integer >= {lo}, got {value!r}")
+    if value < lo:
+        raise ValueError(f"{name} must be an integer >= {lo}, got {value!r}")
+    return int(value)
+
+
+def _choice(name, value, choices) -> str:
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {', '.join(map(repr, choices))}, got {value!r}")
+    return value
+
+
+class _JSONMixin:
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        for k, v in d.items():
+            if isinstance(v, float) and math.isinf(v):
+                d[k] = "inf" if v > 0 else "-inf"
+        return d
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, d: dict):
+        if not isinstance(d, dict):
+            raise ValueError(f"{cls.__name__} expects a JSON object, got {type(d).__name__}")
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise ValueError(f"{cls.__name__}: unknown parameter(s) {', '.join(unknown)}")
+        kw = {}
+        for k, v in d.items():
+            if v in ("inf", "-inf", "Infinity", "-Infinity"):
+                v = float(v.replace("Infinity", "inf"))
+            kw[k] = v
+        return cls(**kw)
+
+    @classmethod
+    def from_json(cls, text: str):
+        return cls.from_dict(json.loads(text))
+
+    def replace(self, **changes):
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class HBAOParams(_JSONMixin):
+    """Parameters of the horizon-based estimator (:func:`hbao_ref.hbao`).
+
+    Attributes
+    ----------
+    radius : float
+        Eye-space AO radius ``R`` (> 0, same units as depth).
+    directions : int
+        Number of screen directions ``N`` per pixel (>= 1).
+    steps : int
+        Maximum samples per direction (>= 1); a pixel uses
+        ``min(steps, floor(R_px))``.
+    angle_bias_deg : float
+        Angle bias in degrees, in ``[0, 90)``: the horizon starts at
+        ``t + bias`` (clamped to 90 degrees).
+    falloff : {"quadratic", "none"}
+        Per-sample attenuation ``W(r) = 1 - r^2`` or ``W = 1``.
+    max_radius_px : float or None
+        Optional clamp of the projected radius in pixels (>= 1).
+    offscreen : {"clamp", "skip"}
+        Samples off the image: clamped to the edge texel, or ignored.
+    noise : {"texture", "none"}
+        Per-pixel rotation and jitter from :func:`hbao_ref.noise_texture`, or
+        none (rotation 0, jitter 0).
+    noise_size : int
+        Side of the tiled noise texture (default 4: 16 stratified rotations
+        and jitters, evenly averaged by the blur).
+    seed : int
+        Seed of the noise texture.
+    background_depth : float
+        Depth at or beyond which a pixel is background (default ``inf``).
+
+    Conventions: ``docs/conventions.md``; algorithm: ``docs/algorithm.md``.
+    """
+
+    radius: float = 1.0
+    directions: int = 6
+    steps: int = 6
+    angle_bias_deg: float = 30.0
+    falloff: str = "quadratic"
+    max_radius_px: float | None = None
+    offscreen: str = "clamp"
+    noise: str = "texture"
+    noise_size: int = 4
+    seed: int = 0
+    background_depth: float = math.inf
+
+    def __post_init__(self):
+        s = object.__setattr__
+        s(self, "radius", _number("radius", self.radius, lo=0.0, lo_open=True))
+        s(self, "directions", _integer("directions", self.directions))
+        s(self, "steps", _integer("steps", self.steps))
+        s(self, "angle_bias_deg", _number("angle_bias_deg", self.angle_bias_deg, lo=0.0, hi=90.0, hi_open=True))
+        s(self, "falloff", _choice("falloff", self.falloff, FALLOFFS))
+        if self.max_radius_px is not None:
+            s(self, "max_radius_px", _number("max_radius_px", self.max_radius_px, lo=1.0))
+        s(self, "offscreen", _choice("offscreen", self.offscreen, OFFSCREEN))
+        s(self, "noise", _choice("noise", self.noise, NOISE))
+        s(self, "noise_size", _integer("noise_size", self.noise_size))
+        s(self, "seed", _integer("seed", self.seed, lo=0))
+        s(self, "background_depth", _number("background_depth", self.background_depth, lo=0.0, lo_open=True, allow_inf=True))
+
+
+@dataclass(frozen=True)
+class BlurParams(_JSONMixin):
+    """Parameters of the cross bilateral blur (:func:`hbao_ref.cross_bilateral_blur`).
+
+    Defaults follow the seed's example, a 15x15 kernel (``radius_px = 7``).
+
+    Attributes
+    ----------
+    radius_px : int
+        Kernel radius in pixels (>= 0); the kernel is ``(2 r + 1)`` wide.
+    sigma_spatial : float or None
+        Spatial Gaussian sigma in pixels; ``None`` means ``(radius_px + 1) / 2``
+        (the HBAO+/scanberg choice).
+    sigma_range : float
+        Range Gaussian sigma on the eye-depth difference to the centre pixel
+        (> 0). With ``range_mode="relative"`` (default) it is a fraction of the
+        centre pixel's depth; with ``"absolute"`` it is in eye-space depth units.
+    range_mode : {"relative", "absolute"}
+        How ``sigma_range`` is read (see ``docs/algorithm.md``).
+    separable : bool
+        True: the seed's X-then-Y pass; False: the exact 2-D filter.
+    border : {"nearest", "skip"}
+        Taps outside the image: ``"nearest"`` repeats the edge pixel
+        (scipy.ndimage's ``mode='nearest'``); ``"skip"`` drops them.
+
+    Conventions: ``docs/conventions.md``.
+    """
+
+    radius_px: int = 7
+    sigma_spatial: float | None = None
+    sigma_range: float = 0.05
+    range_mode: str = "relative"
+    separable: bool = True
+    border: str = "nearest"
+
+    def __post_init__(self):
+        s = object.__setattr__
+        s(self, "radius_px", _integer("radius_px", self.radius_px, lo=0))
+        if self.sigma_spatial is not None:
+            s(self, "sigma_spatial", _number("sigma_spatial", self.sigma_spatial, lo=0.0, lo_open=True))
+        s(self, "sigma_range", _number("sigma_range", self.sigma_range, lo=0.0, lo_open=True, allow_inf=True))
+        s(self, "range_mode", _choice("range_mode", self.range_mode, ("relative", "absolute")))
+        if not isinstance(self.separable, (bool, np.bool_)):
+            raise ValueError(f"separable must be a bool, got {self.separable!r}")
+        s(self, "separable", bool(self.separable))
+        s(self, "border", _choice("border", self.border, BORDERS))
+
+    @property
+    def effective_sigma_spatial(self) -> float:
+        return (self.radius_px + 1) / 2.0 if self.sigma_spatial is None else self.sigma_spatial
