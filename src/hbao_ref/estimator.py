@@ -1,0 +1,366 @@
+"""The horizon-based estimator (seed: "The horizon-based estimator"; steps 3-8 of docs/algorithm.md).
+
+For each pixel ``P`` and each of ``N`` screen directions, march the depth
+image, snap every sample to its texel, unproject it with that texel's depth,
+and integrate the rise of the horizon with the seed's per-sample attenuation::
+
+    a(S)  = sin(phi(S)) - sin(t(S) + bias)          # the seed's AO(S)
+    if a(S) > a_max:  WAO += W(r) * (a(S) - a_max);  a_max = a(S)
+    A     = 1 - mean over directions of WAO
+
+``phi(S)`` is the elevation of ``D = S - P`` above the eye-space XY plane
+(``sin phi = D.z / |D|``) and ``t(S)`` the elevation of the tangent plane in
+the vertical slice through ``D`` (the tangent plane cut by that slice), so
+every sample is compared with the tangent in the direction it really lies in.
+On a plane ``D`` lies in the tangent plane and ``a(S) = 0`` exactly (up to
+rounding): snapping alone creates no occlusion. When every sample lies on the
+nominal slice, ``t(S) = t`` and this is the seed's recurrence word for word.
+See docs/algorithm.md for the derivation and the sources of each step;
+conventions (frames, pixel centres, noise layout) are in docs/conventions.md.
+
+Vectorisation: Python loops run over tiles of pixels, directions and steps,
+never over pixels; each tile is sorted by its step count so that the pixels
+still marching at step ``j`` are a prefix of the tile.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .camera import Camera
+from .geometry import background_mask, check_depth, eye_positions, prepare_normals
+from .noise import check_noise, noise_texture, tile_noise
+from .params import HBAOParams
+
+__all__ = ["hbao", "converged_hbao", "prepare", "Prepared"]
+
+#: Projected radii are capped here (pixels) so that no coordinate overflows; no image is this large.
+MAX_RADIUS_PX = 1e15
+#: Pixels per tile; bounds the working memory (about 40 arrays of this length).
+TILE = 1 << 16
+
+
+@dataclass
+class Prepared:
+    """Per-pixel set-up shared by :func:`hbao` and :func:`converged_hbao` (steps 1-3).
+
+    Positions are stored divided by the eye-space radius ``R`` (``P' = P / R``),
+    so that ``|D'| = r`` directly and the march is invariant to the scale of
+    depth; background texels hold NaN, so every comparison involving them is
+    false and they never occlude.
+    """
+
+    camera: Camera
+    background: np.ndarray  # (H, W) bool
+    positions: np.ndarray  # (H, W, 3) float64 eye space (NaN background)
+    normals: np.ndarray  # (H, W, 3) float64 unit normals used (NaN background)
+    radius_px: np.ndarray  # (H, W) float64 projected radius (0 at background)
+    px: np.ndarray  # flat arrays of P' = P / R in the working dtype, (H*W,)
+    py: np.ndarray
+    pz: np.ndarray
+
+
+def prepare(depth, camera: Camera, *, radius: float, normals=None, background_depth: float = math.inf,
+            max_radius_px: float | None = None, dtype=np.float64) -> Prepared:
+    """Steps 1-3: validate, unproject, choose normals, project the radius. See :func:`hbao`."""
+    if not isinstance(camera, Camera):
+        raise ValueError(f"camera must be a hbao_ref.Camera, got {type(camera).__name__}")
+    d = check_depth(depth, camera)
+    bg = background_mask(d, background_depth)
+    P = eye_positions(d, camera, bg)
+    n = prepare_normals(normals, P, camera)
+    # R_px = R * fy / d (perspective) or R * fy (orthographic), computed without overflow.
+    if camera.ortho:
+        rpx = np.full(d.shape, radius * camera.fy)
+    else:
+        safe_d = np.where(bg, 1.0, np.maximum(d, radius * camera.fy / MAX_RADIUS_PX))
+        rpx = radius * camera.fy / safe_d
+    rpx = np.minimum(rpx, MAX_RADIUS_PX)
+    if max_radius_px is not None:
+        rpx = np.minimum(rpx, max_radius_px)
+    rpx[bg] = 0.0
+    # P' = P / R, kept inside the float32 range; |D'| beyond ~1 is out of the radius anyway.
+    Pn = np.clip(P / radius, -1e30, 1e30).astype(dtype)
+    flat = Pn.reshape(-1, 3)
+    return Prepared(camera, bg, P, n, rpx, np.ascontiguousarray(flat[:, 0]),
+                    np.ascontiguousarray(flat[:, 1]), np.ascontiguousarray(flat[:, 2]))
+
+
+class _Slice:
+    """Per-pixel constants of one tile for the sample update (prefix-sliceable)."""
+
+    def __init__(self, prep: Prepared, idx: np.ndarray, dtype, bias_deg: float, falloff: str, offscreen: str):
+        cam = prep.camera
+        self.W, self.H = cam.width, cam.height
+        self.dtype = dtype
+        self.idx = idx
+        self.row = (idx // self.W).astype(dtype)
+        self.col = (idx % self.W).astype(dtype)
+        self.xc = self.col + dtype(0.5)
+        self.yc = self.row + dtype(0.5)
+        self.Px = prep.px[idx]
+        self.Py = prep.py[idx]
+        self.Pz = prep.pz[idx]
+        nrm = prep.normals.reshape(-1, 3)[idx]
+        self.nx = nrm[:, 0].astype(dtype)
+        self.ny = nrm[:, 1].astype(dtype)
+        nz = nrm[:, 2]
+        self.nz2 = (nz * nz).astype(dtype)
+        self.abs_nz = np.abs(nz).astype(dtype)
+        self.sgn_nz = np.where(nz < 0, -1.0, 1.0).astype(dtype)
+        b = math.radians(bias_deg)
+        self.cos_b = dtype(math.cos(b))
+        self.sin_b = dtype(math.sin(b))
+        self.biased = bias_deg != 0.0
+        self.quadratic = falloff == "quadratic"
+        self.clamp = offscreen == "clamp"
+        self.tiny = dtype(np.finfo(dtype).tiny)
+        self.sx, self.sy, self.sz = prep.px, prep.py, prep.pz
+
+    def update(self, n: int, x: np.ndarray, y: np.ndarray, a_max: np.ndarray, wao: np.ndarray, record=None):
+        """Evaluate one sample for the first ``n`` pixels at continuous pixel position ``(x, y)``.
+
+        Updates ``a_max`` and ``wao`` (length ``n`` views) in place.
+        """
+        dt = self.dtype
+        W, H = self.W, self.H
+        # Snap to the texel containing (x, y); coordinates beyond the border are
+        # first clipped to one texel outside it, which decides the same.
+        col = np.floor(np.clip(x, -1, W)).astype(np.int64)
+        row = np.floor(np.clip(y, -1, H)).astype(np.int64)
+        if self.clamp:
+            np.clip(col, 0, W - 1, out=col)
+            np.clip(row, 0, H - 1, out=row)
+            onscreen = None
+        else:
+            onscreen = (col >= 0) & (col < W) & (row >= 0) & (row < H)
+            np.clip(col, 0, W - 1, out=col)
+            np.clip(row, 0, H - 1, out=row)
+        s = row * W + col
+        # D' = (S - P) / R, clipped: any component beyond 4 is outside the radius anyway.
+        Dx = np.clip(np.take(self.sx, s) - self.Px[:n], -4, 4)
+        Dy = np.clip(np.take(self.sy, s) - self.Py[:n], -4, 4)
+        Dz = np.clip(np.take(self.sz, s) - self.Pz[:n], -4, 4)
+        dxy2 = Dx * Dx + Dy * Dy
+        r2 = dxy2 + Dz * Dz
+        # sin(phi) = D.z / |D|
+        sin_phi = Dz / np.sqrt(np.maximum(r2, self.tiny))
+        # Tangent in the vertical slice through D: T = (D.xy * |nz|, -sgn(nz) n.xy . D.xy)
+        ndot = self.nx[:n] * Dx + self.ny[:n] * Dy
+        den2 = self.nz2[:n] * dxy2 + ndot * ndot
+        inv_den = 1 / np.sqrt(np.maximum(den2, self.tiny))
+        sin_t = -self.sgn_nz[:n] * ndot * inv_den
+        if self.biased:
+            cos_t = self.abs_nz[:n] * np.sqrt(dxy2) * inv_den
+            sin_tb = np.where(sin_t > self.cos_b, dt(1), sin_t * self.cos_b + cos_t * self.sin_b)
+        else:
+            sin_tb = sin_t
+        a = sin_phi - sin_tb
+        # r < 1, a real (non-background) sample, a defined slice, and a rising horizon.
+        ok = (r2 < 1) & (r2 > self.tiny) & (den2 > self.tiny) & (a > a_max)
+        if onscreen is not None:
+            ok &= onscreen
+        w = (1 - r2) if self.quadratic else dt(1)
+        wao += np.where(ok, w * (a - a_max), dt(0))
+        np.copyto(a_max, a, where=ok)
+        if record is not None:
+            record(n, s, ok, a, sin_phi, sin_tb)
+
+
+def _tiles(order: np.ndarray, tile: int):
+    for start in range(0, order.size, tile):
+        yield order[start:start + tile]
+
+
+def _resolve_noise(params: HBAOParams, noise) -> np.ndarray | None:
+    if noise is not None:
+        return check_noise(noise)
+    if params.noise == "none":
+        return None
+    return noise_texture(params.noise_size, params.seed)
+
+
+def _check_dtype(dtype):
+    dt = np.dtype(dtype)
+    if dt not in (np.dtype(np.float32), np.dtype(np.float64)):
+        raise ValueError(f"dtype must be float32 or float64, got {dt}")
+    return dt.type
+
+
+def hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=None, noise=None,
+         dtype=np.float64, pixels=None) -> np.ndarray:
+    """Horizon-based ambient occlusion of a depth image (the sampled estimator).
+
+    Parameters
+    ----------
+    depth : (H, W) array_like
+        Linear eye depth ``d = -Z_eye``; background where non-finite, ``<= 0``
+        or ``>= params.background_depth``. Any real float or integer dtype.
+    camera : Camera
+        The camera that produced ``depth`` (``camera.shape == depth.shape``).
+    params : HBAOParams, optional
+        Estimator parameters (defaults: ``HBAOParams()``).
+    normals : (H, W, 3) array_like, optional
+        Unit eye-space normals facing the camera; cleaned by the rule in
+        docs/conventions.md. ``None``: face normals reconstructed from depth.
+    noise : (h, w, 2) array_like, optional
+        A caller-supplied noise tile (rotation fraction, jitter) in ``[0, 1)``,
+        used instead of ``params.noise``; layout as :func:`noise_texture`.
+    dtype : float32 or float64
+        Working and output dtype (float64 is the reference precision).
+    pixels : (K, 2) int array_like, optional
+        ``(row, col)`` of the only pixels to evaluate; the result is then a
+        ``(K,)`` array (the same values the full image has there).
+
+    Returns
+    -------
+    (H, W) ndarray of ``dtype``
+        Ambient accessibility in ``[0, 1]`` (1 = unoccluded); background is
+        exactly 1.
+
+    Conventions: docs/conventions.md. Algorithm and sources: docs/algorithm.md.
+    """
+    params = HBAOParams() if params is None else params
+    if not isinstance(params, HBAOParams):
+        raise ValueError(f"params must be an HBAOParams, got {type(params).__name__}")
+    dt = _check_dtype(dtype)
+    noise_tile = _resolve_noise(params, noise)
+    prep = prepare(depth, camera, radius=params.radius, normals=normals, background_depth=params.background_depth,
+                   max_radius_px=params.max_radius_px, dtype=dt)
+    if pixels is None:
+        return _hbao_prepared(prep, params, noise_tile, dt).reshape(camera.shape)
+    return _hbao_prepared(prep, params, noise_tile, dt, _check_pixels(pixels, camera.shape))
+
+
+def _check_pixels(pixels, shape) -> np.ndarray:
+    """Flat indices of a ``(K, 2)`` array of ``(row, col)`` (validated)."""
+    H, W = shape
+    pix = np.asarray(pixels)
+    if pix.ndim != 2 or pix.shape[1] != 2 or not np.issubdtype(pix.dtype, np.integer):
+        raise ValueError(f"pixels must be a (K, 2) integer array of (row, col), got shape {pix.shape}")
+    if np.any(pix[:, 0] < 0) or np.any(pix[:, 0] >= H) or np.any(pix[:, 1] < 0) or np.any(pix[:, 1] >= W):
+        raise ValueError("pixels has a (row, col) outside the image")
+    return (pix[:, 0] * W + pix[:, 1]).astype(np.int64)
+
+
+def _hbao_prepared(prep: Prepared, params: HBAOParams, noise_tile, dt, sel=None, record=None) -> np.ndarray:
+    """Steps 4-8 for the flat pixel indices ``sel`` (default: all); returns a flat array."""
+    H, W = prep.camera.shape
+    N, steps = params.directions, params.steps
+    rpx = prep.radius_px.reshape(-1)
+    # Step 3: R_px < 1 -> nothing to sample (A = 1); steps = min(steps, floor(R_px)).
+    nsteps = np.minimum(steps, np.floor(rpx)).astype(np.int64)
+    sel = np.arange(H * W) if sel is None else sel
+    out = np.ones(sel.size, dtype=dt)
+    live = np.flatnonzero(nsteps[sel] >= 1)
+    # Sort by step count (descending, stable) so the pixels marching at step j are a prefix.
+    live = live[np.argsort(-nsteps[sel][live], kind="stable")]
+    for pos in _tiles(live, TILE):
+        idx = sel[pos]
+        sl = _Slice(prep, idx, dt, params.angle_bias_deg, params.falloff, params.offscreen)
+        ns = nsteps[idx]
+        counts = [int(np.count_nonzero(ns > j)) for j in range(steps)]
+        step_px = (rpx[idx] / (ns + 1)).astype(dt)
+        if noise_tile is None:
+            rot = np.zeros(idx.size, dt)
+            jit = np.zeros(idx.size, dt)
+        else:
+            r64, j64 = tile_noise(noise_tile, idx // W, idx % W)
+            rot, jit = r64.astype(dt), j64.astype(dt)
+        total = np.zeros(idx.size, dt)
+        for k in range(N):
+            theta = (dt(2 * math.pi) * (dt(k) + rot)) / dt(N)
+            c, s = np.cos(theta), -np.sin(theta)  # screen step: (dx, dy) = (cos, -sin)
+            a_max = np.zeros(idx.size, dt)
+            wao = np.zeros(idx.size, dt)
+            for j in range(steps):
+                n = counts[j]
+                if n == 0:
+                    break
+                dist = (dt(j + 1) + jit[:n]) * step_px[:n]
+                sl.update(n, sl.xc[:n] + dist * c[:n], sl.yc[:n] + dist * s[:n], a_max[:n], wao[:n],
+                          None if record is None else record(idx, k, j))
+            total += wao
+        out[pos] = np.clip(1 - total / dt(N), 0, 1)
+    return out
+
+
+def converged_hbao(depth, camera: Camera, *, radius: float, angle_bias_deg: float = 0.0, falloff: str = "quadratic",
+                   directions: int = 256, normals=None, offscreen: str = "clamp", background_depth: float = math.inf,
+                   max_radius_px: float | None = None, pixels=None, dtype=np.float64, progress: bool = False):
+    """The continuous limit of :func:`hbao`: no noise, a sample at every texel, many directions.
+
+    Direction ``k`` of ``N`` is at angle ``2 pi k / N`` (no rotation); along it
+    the march visits one sample per texel column (or row, whichever axis the
+    direction is closer to) at distances ``m / max(|cos|, |sin|)``,
+    ``m = 1, 2, ...`` while the distance is ``<= R_px``. Everything else
+    (snapping, tangent, bias, falloff, background, off-screen rule) is the
+    sampled estimator's, so the difference between the two is the sampled
+    estimator's sampling error. See docs/algorithm.md.
+
+    Parameters
+    ----------
+    depth, camera, normals
+        As for :func:`hbao` (docs/conventions.md).
+    radius, angle_bias_deg, falloff, offscreen, background_depth, max_radius_px
+        As the fields of :class:`HBAOParams`.
+    directions : int
+        Number of directions (default 256).
+    pixels : (K, 2) int array_like, optional
+        ``(row, col)`` of the pixels to evaluate; returns a ``(K,)`` array.
+        Default: every pixel, an ``(H, W)`` array.
+    progress : bool
+        Show a progress bar over directions.
+
+    Returns
+    -------
+    ndarray of ``dtype``
+        Ambient accessibility in ``[0, 1]``.
+    """
+    p = HBAOParams(radius=radius, directions=directions, steps=1, angle_bias_deg=angle_bias_deg, falloff=falloff,
+                   max_radius_px=max_radius_px, offscreen=offscreen, noise="none", background_depth=background_depth)
+    dt = _check_dtype(dtype)
+    prep = prepare(depth, camera, radius=p.radius, normals=normals, background_depth=p.background_depth,
+                   max_radius_px=p.max_radius_px, dtype=dt)
+    H, W = camera.shape
+    rpx = prep.radius_px.reshape(-1)
+    sel = np.arange(H * W) if pixels is None else _check_pixels(pixels, camera.shape)
+    out = np.ones(sel.size, dtype=dt)
+    live = np.flatnonzero(rpx[sel] >= 1)
+    # Sort by radius (descending): along any direction, the pixels still marching are a prefix.
+    live = live[np.argsort(-rpx[sel][live], kind="stable")]
+    N = p.directions
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=N * max(1, -(-live.size // TILE)), desc="converged_hbao", unit="dir")
+    for pos in _tiles(live, TILE):
+        idx = sel[pos]
+        sl = _Slice(prep, idx, dt, p.angle_bias_deg, p.falloff, p.offscreen)
+        r = rpx[idx]
+        total = np.zeros(idx.size, dt)
+        for k in range(N):
+            theta = 2 * math.pi * k / N
+            c, s = math.cos(theta), -math.sin(theta)
+            unit = 1.0 / max(abs(c), abs(s))  # pixels per step: one texel along the major axis
+            m_max = int(math.floor(r[0] / unit)) if r.size else 0
+            counts = np.searchsorted(-r, -(np.arange(1, m_max + 1) * unit), side="right")
+            a_max = np.zeros(idx.size, dt)
+            wao = np.zeros(idx.size, dt)
+            for m in range(1, m_max + 1):
+                n = int(counts[m - 1])
+                if n == 0:
+                    break
+                dist = dt(m * unit)
+                sl.update(n, sl.xc[:n] + dist * dt(c), sl.yc[:n] + dist * dt(s), a_max[:n], wao[:n])
+            total += wao
+            if bar is not None:
+                bar.update(1)
+        out[pos] = np.clip(1 - total / dt(N), 0, 1)
+    if bar is not None:
+        bar.close()
+    return out.reshape(H, W) if pixels is None else out

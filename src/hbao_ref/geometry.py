@@ -1,0 +1,190 @@
+"""Steps 1 and 2 of the estimator: eye-space positions and the normals used.
+
+* Step 1 (seed appendix, "eye-space position of a sample"): every pixel centre
+  is unprojected with its own linear depth (``docs/conventions.md``).
+* Step 2 (seed, "Normals": use the per-pixel face normal, never the smoothed
+  one; SDK ``min_diff``): when no normals are given, the face normal is
+  reconstructed from one-sided differences of eye-space positions, keeping
+  along each image axis the difference with the smaller length, so that a
+  depth edge does not bend it. Given normals are cleaned by the one rule in
+  ``docs/conventions.md``.
+
+Everything here works in float64 whatever the estimator's working dtype: it is
+per-pixel set-up, cheap next to the march.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .camera import Camera
+
+__all__ = ["background_mask", "eye_positions", "view_vectors", "reconstruct_normals", "prepare_normals", "check_depth"]
+
+#: Given normals shorter than this are degenerate and replaced by reconstructed ones.
+MIN_NORMAL_LENGTH = 1e-6
+
+
+def check_depth(depth, camera: Camera | None = None, name: str = "depth") -> np.ndarray:
+    """Validate a depth image and return it as float64 (a copy; the input is never modified).
+
+    Accepts any real floating or integer dtype, any memory layout; rejects
+    boolean, complex and object arrays and anything that is not 2-D. With a
+    camera, the shape must be ``camera.shape``.
+    """
+    a = np.asarray(depth)
+    if a.dtype == np.bool_:
+        raise ValueError(f"{name} must be a real-valued array, got boolean")
+    if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):
+        raise ValueError(f"{name} must be a real-valued array, got dtype {a.dtype}")
+    if a.ndim != 2:
+        raise ValueError(f"{name} must be a 2-D (H, W) array, got shape {a.shape}")
+    if a.shape[0] < 1 or a.shape[1] < 1:
+        raise ValueError(f"{name} must not be empty, got shape {a.shape}")
+    if camera is not None and a.shape != camera.shape:
+        raise ValueError(f"{name} has shape {a.shape} but the camera is {camera.height}x{camera.width} (H, W) = {camera.shape}")
+    return np.array(a, dtype=np.float64, order="C", copy=True)
+
+
+def background_mask(depth: np.ndarray, background_depth: float = np.inf) -> np.ndarray:
+    """True where a pixel is background: depth non-finite, ``<= 0`` or ``>= background_depth``."""
+    d = np.asarray(depth, dtype=np.float64)
+    bg = ~np.isfinite(d)
+    with np.errstate(invalid="ignore"):
+        bg |= ~(d > 0) | (d >= background_depth)
+    return bg
+
+
+def eye_positions(depth: np.ndarray, camera: Camera, background: np.ndarray) -> np.ndarray:
+    """``(H, W, 3)`` float64 eye-space positions of all pixel centres; background pixels are NaN."""
+    d = np.where(background, 1.0, depth)
+    ax, bx, ay, by = camera.unproject_coefficients()
+    x = np.arange(camera.width, dtype=np.float64) + 0.5
+    y = np.arange(camera.height, dtype=np.float64) + 0.5
+    P = np.empty(depth.shape + (3,))
+    P[..., 0] = (x[None, :] - camera.cx) * (ax * d + bx)
+    P[..., 1] = -(y[:, None] - camera.cy) * (ay * d + by)
+    P[..., 2] = -d
+    P[background] = np.nan
+    return P
+
+
+def view_vectors(P: np.ndarray, camera: Camera) -> np.ndarray:
+    """Unit vectors from each point toward the camera: ``-P/|P|`` (perspective), ``+Z`` (orthographic)."""
+    if camera.ortho:
+        V = np.zeros_like(P)
+        V[..., 2] = 1.0
+        return V
+    length = np.sqrt(np.sum(P * P, axis=-1, keepdims=True))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        V = -P / length
+    # A point at the eye (impossible for depth > 0) or a NaN background point.
+    bad = ~np.isfinite(V).all(axis=-1)
+    V[bad] = (0.0, 0.0, 1.0)
+    return V
+
+
+def _normalise(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    length = np.sqrt(np.sum(v * v, axis=-1, keepdims=True))
+    ok = np.isfinite(length[..., 0]) & (length[..., 0] > 0)
+    out = np.where(ok[..., None], v / np.where(ok[..., None], length, 1.0), 0.0)
+    return out, ok
+
+
+def _min_diff(P: np.ndarray, axis: int, sign: int) -> tuple[np.ndarray, np.ndarray]:
+    """SDK ``min_diff`` along an image axis: the shorter of the two one-sided differences.
+
+    ``sign=+1`` differentiates toward increasing index (right, for columns),
+    ``sign=-1`` toward decreasing index (up, for rows). Returns the difference
+    vectors and a mask of pixels where at least one side was available (both
+    ends non-background and inside the image).
+    """
+    H, W = P.shape[:2]
+    n = P.shape[axis]
+    fwd = np.full_like(P, np.nan)  # P[idx + sign] - P
+    bwd = np.full_like(P, np.nan)  # P - P[idx - sign]
+    sl = [slice(None)] * 3
+
+    def take(a, b):
+        s = list(sl)
+        s[axis] = slice(a, b)
+        return tuple(s)
+
+    if n > 1:
+        d = P[take(1, n)] - P[take(0, n - 1)]  # P[k+1] - P[k], stored at k
+        if sign > 0:
+            fwd[take(0, n - 1)] = d
+            bwd[take(1, n)] = d
+        else:
+            fwd[take(1, n)] = -d  # P[k-1] - P[k]
+            bwd[take(0, n - 1)] = -d  # P[k] - P[k+1]
+    l_f = np.sum(fwd * fwd, axis=-1)
+    l_b = np.sum(bwd * bwd, axis=-1)
+    ok_f = np.isfinite(l_f)
+    ok_b = np.isfinite(l_b)
+    # SDK: (length2(V1) < length2(V2)) ? V1 : V2, with V1 the forward difference.
+    use_f = ok_f & (~ok_b | (l_f < np.where(ok_b, l_b, np.inf)))
+    out = np.where(use_f[..., None], fwd, bwd)
+    ok = ok_f | ok_b
+    out[~ok] = 0.0
+    return out, ok
+
+
+def reconstruct_normals(P: np.ndarray, camera: Camera) -> np.ndarray:
+    """Per-pixel face normals from eye-space positions (SDK ``min_diff`` tangents).
+
+    ``n = normalise(dP/dx x dP/dy_up)`` with ``dP/dx`` the shorter of
+    ``P[i, j+1] - P`` and ``P - P[i, j-1]`` and ``dP/dy_up`` the shorter of
+    ``P[i-1, j] - P`` and ``P - P[i+1, j]`` (row ``i - 1`` is up); background
+    neighbours and the image border are never used. A pixel with only one
+    usable axis gets the normal closest to the view vector that is
+    perpendicular to that tangent; a pixel with none gets the view vector.
+    Normals face the camera. Background pixels get NaN. Shapes ``(H, W, 3)``.
+    See ``docs/conventions.md``.
+    """
+    background = ~np.isfinite(P).all(axis=-1)
+    V = view_vectors(P, camera)
+    tu, ok_u = _min_diff(P, axis=1, sign=+1)
+    tv, ok_v = _min_diff(P, axis=0, sign=-1)
+    n = np.cross(tu, tv)
+    n, ok_n = _normalise(n)
+    both = ok_u & ok_v & ok_n
+    # One axis only (or collinear tangents): the normal nearest V perpendicular to the tangent.
+    t = np.where(ok_u[..., None], tu, tv)
+    t, ok_t = _normalise(t)
+    m = V - np.sum(V * t, axis=-1, keepdims=True) * t
+    m, ok_m = _normalise(m)
+    n = np.where(both[..., None], n, np.where((ok_t & ok_m)[..., None], m, V))
+    flip = np.sum(n * V, axis=-1) < 0
+    n[flip] = -n[flip]
+    n[background] = np.nan
+    return n
+
+
+def prepare_normals(normals, P: np.ndarray, camera: Camera) -> np.ndarray:
+    """The normals the estimator uses: given ones cleaned by the documented rule, else reconstructed.
+
+    Rule (``docs/conventions.md``): a given normal that is not finite or is
+    shorter than ``MIN_NORMAL_LENGTH`` is replaced by the reconstructed one; any
+    other is normalised; one facing away from the camera is flipped.
+    Returns ``(H, W, 3)`` float64 unit normals (NaN at background pixels).
+    """
+    recon = reconstruct_normals(P, camera)
+    if normals is None:
+        return recon
+    a = np.asarray(normals)
+    if a.dtype == np.bool_ or not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):
+        raise ValueError(f"normals must be a real-valued (H, W, 3) array, got dtype {a.dtype}")
+    if a.shape != P.shape:
+        raise ValueError(f"normals must have shape {P.shape} (H, W, 3) to match depth, got {a.shape}")
+    a = a.astype(np.float64)
+    with np.errstate(invalid="ignore", over="ignore"):
+        length = np.sqrt(np.sum(a * a, axis=-1))
+        good = np.isfinite(length) & (length >= MIN_NORMAL_LENGTH) & np.isfinite(a).all(axis=-1)
+        n = np.where(good[..., None], a / np.where(good, length, 1.0)[..., None], recon)
+    V = view_vectors(P, camera)
+    flip = np.sum(n * V, axis=-1) < 0
+    n[flip] = -n[flip]
+    background = ~np.isfinite(P).all(axis=-1)
+    n[background] = np.nan
+    return n

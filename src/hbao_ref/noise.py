@@ -1,0 +1,78 @@
+"""The per-pixel randomisation: a tiled, seeded noise texture (seed: "per-pixel randomisation").
+
+The seed rotates the set of directions randomly per pixel and jitters the
+samples by a random fraction of a step. NVIDIA's SDK reads both from a tiled
+64x64 texture (``tRandom.Load(pos & 63)``); HBAO+ and the scanberg port use a
+4x4 tile. hbao-ref defaults to a 4x4 tile because a 15x15 blur (the seed's
+example) then averages each of the 16 rotations almost evenly, so the blur
+removes the noise instead of leaving structured residue; any size can be
+asked for.
+
+Layout (``docs/conventions.md``, "Noise texture"): ``(size, size, 2)`` float64,
+pixel ``(i, j)`` reads texel ``(i % size, j % size)``; channel 0 is the
+rotation fraction ``u`` (direction ``k`` of ``N`` is at angle
+``2 pi (k + u) / N``), channel 1 the jitter ``s`` (sample ``j`` at distance
+``(j + 1 + s) * step``). Values are stratified: over the ``size**2`` texels
+both channels take one value in each interval ``[m, m+1) / size**2`` (a
+random permutation, a random offset inside the stratum), rounded down to a
+multiple of ``2**-16`` so that float32 (and any GPU texture of 32-bit floats)
+holds them exactly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["noise_texture", "tile_noise"]
+
+_QUANT = 2.0**16
+
+
+def noise_texture(size: int = 4, seed: int = 0) -> np.ndarray:
+    """The deterministic noise texture hbao-ref uses for ``noise="texture"``.
+
+    Parameters
+    ----------
+    size : int
+        Side of the square tile (>= 1).
+    seed : int
+        Seed (>= 0) of NumPy's PCG64 generator.
+
+    Returns
+    -------
+    ndarray, shape (size, size, 2), float64
+        ``[..., 0]`` rotation fraction in ``[0, 1)``, ``[..., 1]`` jitter in
+        ``[0, 1)``; multiples of ``2**-16``. Layout: ``docs/conventions.md``.
+    """
+    from .params import _integer
+
+    size = _integer("size", size)
+    seed = _integer("seed", seed, lo=0)
+    rng = np.random.Generator(np.random.PCG64(seed))
+    n = size * size
+    out = np.empty((n, 2))
+    for c in range(2):
+        strata = rng.permutation(n)
+        u = (strata + rng.random(n)) / n
+        out[:, c] = np.floor(u * _QUANT) / _QUANT
+    return out.reshape(size, size, 2)
+
+
+def tile_noise(noise: np.ndarray, rows: np.ndarray, cols: np.ndarray):
+    """Rotation fraction and jitter read by pixels ``(rows, cols)`` from a tiled texture."""
+    th, tw = noise.shape[:2]
+    texel = noise[rows % th, cols % tw]
+    return texel[..., 0], texel[..., 1]
+
+
+def check_noise(noise, name: str = "noise") -> np.ndarray:
+    """Validate a caller-supplied noise array: ``(h, w, 2)``, finite, values in ``[0, 1)``."""
+    a = np.asarray(noise)
+    if a.dtype == bool or not np.issubdtype(a.dtype, np.number):
+        raise ValueError(f"{name} must be a real (h, w, 2) array, got dtype {a.dtype}")
+    if a.ndim != 3 or a.shape[2] != 2 or a.shape[0] < 1 or a.shape[1] < 1:
+        raise ValueError(f"{name} must have shape (h, w, 2), got {a.shape}")
+    a = a.astype(np.float64)
+    if not np.all(np.isfinite(a)) or np.any(a < 0) or np.any(a >= 1):
+        raise ValueError(f"{name} values must be finite and in [0, 1)")
+    return a
