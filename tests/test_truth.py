@@ -346,7 +346,7 @@ def test_scrambled_replica_is_a_net_and_uniform():
         assert np.all(counts == 1)
     # marginal uniformity of one point over many randomisations
     keys = rng.integers(0, 2**32, size=(20000, 2), dtype=np.uint32)
-    u = truth._to_unit(truth._owen_scramble(base[5, 0], keys[:, 0]) ^ keys[:, 1])
+    u = truth._to_unit24(truth._owen_scramble(base[5, 0], keys[:, 0]) ^ keys[:, 1])
     assert abs(u.mean() - 0.5) < 4 * np.sqrt(1 / 12 / u.size)
     assert np.all((u > 0) & (u < 1))
 

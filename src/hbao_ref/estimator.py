@@ -26,6 +26,7 @@ still marching at step ``j`` are a prefix of the tile.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -82,8 +83,12 @@ def prepare(depth, camera: Camera, *, radius: float, normals=None, background_de
     if max_radius_px is not None:
         rpx = np.minimum(rpx, max_radius_px)
     rpx[bg] = 0.0
-    # P' = P / R, kept inside the float32 range; |D'| beyond ~1 is out of the radius anyway.
-    Pn = np.clip(P / radius, -1e30, 1e30).astype(dtype)
+    # P' = P / R, bounded by 1e18 so that |D'|^2 < 1.2e37 never overflows, even in float32;
+    # a coordinate that large is far outside the radius of any pixel that is marched.
+    if camera.height * camera.width >= 2**31:
+        raise ValueError(f"depth has {camera.height * camera.width} pixels; at most 2**31 - 1 are supported")
+    with np.errstate(over="ignore"):
+        Pn = np.clip(P / radius, -1e18, 1e18).astype(dtype)
     flat = Pn.reshape(-1, 3)
     return Prepared(camera, bg, P, n, rpx, np.ascontiguousarray(flat[:, 0]),
                     np.ascontiguousarray(flat[:, 1]), np.ascontiguousarray(flat[:, 2]))
@@ -97,20 +102,19 @@ class _Slice:
         self.W, self.H = cam.width, cam.height
         self.dtype = dtype
         self.idx = idx
-        self.row = (idx // self.W).astype(dtype)
-        self.col = (idx % self.W).astype(dtype)
-        self.xc = self.col + dtype(0.5)
-        self.yc = self.row + dtype(0.5)
+        self.xc = (idx % self.W).astype(dtype) + dtype(0.5)
+        self.yc = (idx // self.W).astype(dtype) + dtype(0.5)
         self.Px = prep.px[idx]
         self.Py = prep.py[idx]
         self.Pz = prep.pz[idx]
         nrm = prep.normals.reshape(-1, 3)[idx]
-        self.nx = nrm[:, 0].astype(dtype)
-        self.ny = nrm[:, 1].astype(dtype)
         nz = nrm[:, 2]
+        sgn = np.where(nz < 0, -1.0, 1.0)
+        # The sign of the slice tangent is folded into (mx, my) = -sgn(nz) (nx, ny).
+        self.mx = (-sgn * nrm[:, 0]).astype(dtype)
+        self.my = (-sgn * nrm[:, 1]).astype(dtype)
         self.nz2 = (nz * nz).astype(dtype)
         self.abs_nz = np.abs(nz).astype(dtype)
-        self.sgn_nz = np.where(nz < 0, -1.0, 1.0).astype(dtype)
         b = math.radians(bias_deg)
         self.cos_b = dtype(math.cos(b))
         self.sin_b = dtype(math.sin(b))
@@ -123,51 +127,59 @@ class _Slice:
     def update(self, n: int, x: np.ndarray, y: np.ndarray, a_max: np.ndarray, wao: np.ndarray, record=None):
         """Evaluate one sample for the first ``n`` pixels at continuous pixel position ``(x, y)``.
 
-        Updates ``a_max`` and ``wao`` (length ``n`` views) in place.
+        Updates ``a_max`` and ``wao`` (length ``n`` views) in place. A sample
+        that does not count gets ``a = NaN``; ``np.fmax`` ignores NaN, so it
+        then changes neither the horizon nor ``WAO``.
         """
-        dt = self.dtype
         W, H = self.W, self.H
-        # Snap to the texel containing (x, y); coordinates beyond the border are
-        # first clipped to one texel outside it, which decides the same.
-        col = np.floor(np.clip(x, -1, W)).astype(np.int64)
-        row = np.floor(np.clip(y, -1, H)).astype(np.int64)
-        if self.clamp:
-            np.clip(col, 0, W - 1, out=col)
-            np.clip(row, 0, H - 1, out=row)
-            onscreen = None
-        else:
-            onscreen = (col >= 0) & (col < W) & (row >= 0) & (row < H)
-            np.clip(col, 0, W - 1, out=col)
-            np.clip(row, 0, H - 1, out=row)
-        s = row * W + col
-        # D' = (S - P) / R, clipped: any component beyond 4 is outside the radius anyway.
-        Dx = np.clip(np.take(self.sx, s) - self.Px[:n], -4, 4)
-        Dy = np.clip(np.take(self.sy, s) - self.Py[:n], -4, 4)
-        Dz = np.clip(np.take(self.sz, s) - self.Pz[:n], -4, 4)
+        # Snap to the texel containing (x, y): floor, here truncation of the
+        # coordinate clamped to [0, W - 1] (the same texel for x in [0, W)).
+        valid = None
+        if not self.clamp:
+            valid = (x >= 0) & (x < W) & (y >= 0) & (y < H)
+        col = np.clip(x, 0, W - 1).astype(np.int32)
+        row = np.clip(y, 0, H - 1).astype(np.int32)
+        row *= W
+        row += col
+        s = row
+        # D' = (S - P) / R; background texels are NaN, so everything derived from them is NaN.
+        Dx = np.take(self.sx, s)
+        Dx -= self.Px[:n]
+        Dy = np.take(self.sy, s)
+        Dy -= self.Py[:n]
+        Dz = np.take(self.sz, s)
+        Dz -= self.Pz[:n]
         dxy2 = Dx * Dx + Dy * Dy
         r2 = dxy2 + Dz * Dz
         # sin(phi) = D.z / |D|
         sin_phi = Dz / np.sqrt(np.maximum(r2, self.tiny))
-        # Tangent in the vertical slice through D: T = (D.xy * |nz|, -sgn(nz) n.xy . D.xy)
-        ndot = self.nx[:n] * Dx + self.ny[:n] * Dy
+        # Tangent in the vertical slice through D: T = (|nz| D.xy, -sgn(nz) n.xy . D.xy)
+        ndot = self.mx[:n] * Dx + self.my[:n] * Dy
         den2 = self.nz2[:n] * dxy2 + ndot * ndot
         inv_den = 1 / np.sqrt(np.maximum(den2, self.tiny))
-        sin_t = -self.sgn_nz[:n] * ndot * inv_den
+        sin_t = ndot * inv_den
         if self.biased:
+            # sin(min(t + b, 90 deg)) = sin t cos b + cos t sin b, or 1 once t > 90 deg - b.
             cos_t = self.abs_nz[:n] * np.sqrt(dxy2) * inv_den
-            sin_tb = np.where(sin_t > self.cos_b, dt(1), sin_t * self.cos_b + cos_t * self.sin_b)
+            sin_tb = sin_t * self.cos_b + cos_t * self.sin_b
+            np.copyto(sin_tb, 1, where=sin_t > self.cos_b)
         else:
             sin_tb = sin_t
         a = sin_phi - sin_tb
-        # r < 1, a real (non-background) sample, a defined slice, and a rising horizon.
-        ok = (r2 < 1) & (r2 > self.tiny) & (den2 > self.tiny) & (a > a_max)
-        if onscreen is not None:
-            ok &= onscreen
-        w = (1 - r2) if self.quadratic else dt(1)
-        wao += np.where(ok, w * (a - a_max), dt(0))
-        np.copyto(a_max, a, where=ok)
+        # Counts only inside the radius (r < 1) and with a defined slice (|T| > 0).
+        ok = (r2 < 1) & (den2 > 0)
+        if valid is not None:
+            ok &= valid
+        np.copyto(a, np.nan, where=~ok)
+        # if a > a_max: WAO += W(r) (a - a_max); a_max = a.   (W > 0 inside the radius)
+        delta = a - a_max
+        if self.quadratic:
+            delta *= 1 - r2
+        np.fmax(delta, 0, out=delta)
+        wao += delta
         if record is not None:
-            record(n, s, ok, a, sin_phi, sin_tb)
+            record(n, s, a, a_max, sin_phi, sin_tb)
+        np.fmax(a_max, a, out=a_max)
 
 
 def _tiles(order: np.ndarray, tile: int):
@@ -191,7 +203,7 @@ def _check_dtype(dtype):
 
 
 def hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=None, noise=None,
-         dtype=np.float64, pixels=None) -> np.ndarray:
+         dtype=np.float64, pixels=None, workers: int | None = None) -> np.ndarray:
     """Horizon-based ambient occlusion of a depth image (the sampled estimator).
 
     Parameters
@@ -214,6 +226,9 @@ def hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=Non
     pixels : (K, 2) int array_like, optional
         ``(row, col)`` of the only pixels to evaluate; the result is then a
         ``(K,)`` array (the same values the full image has there).
+    workers : int, optional
+        Threads over tiles of pixels (default: the number of CPUs, at most 8).
+        The result does not depend on it, bit for bit.
 
     Returns
     -------
@@ -230,9 +245,10 @@ def hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=Non
     noise_tile = _resolve_noise(params, noise)
     prep = prepare(depth, camera, radius=params.radius, normals=normals, background_depth=params.background_depth,
                    max_radius_px=params.max_radius_px, dtype=dt)
+    workers = _check_workers(workers)
     if pixels is None:
-        return _hbao_prepared(prep, params, noise_tile, dt).reshape(camera.shape)
-    return _hbao_prepared(prep, params, noise_tile, dt, _check_pixels(pixels, camera.shape))
+        return _hbao_prepared(prep, params, noise_tile, dt, workers=workers).reshape(camera.shape)
+    return _hbao_prepared(prep, params, noise_tile, dt, _check_pixels(pixels, camera.shape), workers=workers)
 
 
 def _check_pixels(pixels, shape) -> np.ndarray:
@@ -246,7 +262,7 @@ def _check_pixels(pixels, shape) -> np.ndarray:
     return (pix[:, 0] * W + pix[:, 1]).astype(np.int64)
 
 
-def _hbao_prepared(prep: Prepared, params: HBAOParams, noise_tile, dt, sel=None, record=None) -> np.ndarray:
+def _hbao_prepared(prep: Prepared, params: HBAOParams, noise_tile, dt, sel=None, record=None, workers=1) -> np.ndarray:
     """Steps 4-8 for the flat pixel indices ``sel`` (default: all); returns a flat array."""
     H, W = prep.camera.shape
     N, steps = params.directions, params.steps
@@ -258,7 +274,8 @@ def _hbao_prepared(prep: Prepared, params: HBAOParams, noise_tile, dt, sel=None,
     live = np.flatnonzero(nsteps[sel] >= 1)
     # Sort by step count (descending, stable) so the pixels marching at step j are a prefix.
     live = live[np.argsort(-nsteps[sel][live], kind="stable")]
-    for pos in _tiles(live, TILE):
+
+    def tile(pos):
         idx = sel[pos]
         sl = _Slice(prep, idx, dt, params.angle_bias_deg, params.falloff, params.offscreen)
         ns = nsteps[idx]
@@ -273,19 +290,48 @@ def _hbao_prepared(prep: Prepared, params: HBAOParams, noise_tile, dt, sel=None,
         total = np.zeros(idx.size, dt)
         for k in range(N):
             theta = (dt(2 * math.pi) * (dt(k) + rot)) / dt(N)
-            c, s = np.cos(theta), -np.sin(theta)  # screen step: (dx, dy) = (cos, -sin)
+            # screen step (dx, dy) = (cos, -sin), times the step length
+            dx = np.cos(theta) * step_px
+            dy = -np.sin(theta) * step_px
             a_max = np.zeros(idx.size, dt)
             wao = np.zeros(idx.size, dt)
             for j in range(steps):
                 n = counts[j]
                 if n == 0:
                     break
-                dist = (dt(j + 1) + jit[:n]) * step_px[:n]
-                sl.update(n, sl.xc[:n] + dist * c[:n], sl.yc[:n] + dist * s[:n], a_max[:n], wao[:n],
+                m = dt(j + 1) + jit[:n]  # sample j at (j + 1 + s) * step_px
+                sl.update(n, sl.xc[:n] + m * dx[:n], sl.yc[:n] + m * dy[:n], a_max[:n], wao[:n],
                           None if record is None else record(idx, k, j))
             total += wao
         out[pos] = np.clip(1 - total / dt(N), 0, 1)
+
+    _run_tiles(tile, list(_tiles(live, TILE)), workers if record is None else 1)
     return out
+
+
+def _run_tiles(fn, tiles, workers):
+    """Run ``fn`` over tiles, in a thread pool when ``workers > 1`` (NumPy releases the GIL in its kernels).
+
+    Tiles write disjoint parts of the output and do not depend on each other,
+    so the result is the same, bit for bit, for any number of workers.
+    """
+    if workers <= 1 or len(tiles) <= 1:
+        for t in tiles:
+            fn(t)
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        for f in [pool.submit(fn, t) for t in tiles]:
+            f.result()
+
+
+def _check_workers(workers):
+    if workers is None:
+        return max(1, min(os.cpu_count() or 1, 8))
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"workers must be a positive integer or None, got {workers!r}")
+    return int(workers)
 
 
 def converged_hbao(depth, camera: Camera, *, radius: float, angle_bias_deg: float = 0.0, falloff: str = "quadratic",

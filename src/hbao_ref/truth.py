@@ -57,9 +57,10 @@ point), randomised per point and per replica by a hash-based Owen
 Scrambling", JCGT 9(4); hash from Vegdahl 2021, "Building a Better LK Hash")
 followed by a uniformly random digital shift (XOR).  Both are nested digit
 permutations, so the stratification survives; the XOR with a uniform random
-32-bit word makes every point *exactly* uniform on the ``2^-32`` grid
-(values are taken at cell centres), so each replica mean is an unbiased
-estimate.  ``(u1, u2)`` in ``(0, 1)^2`` are mapped to the hemisphere by the
+32-bit word makes every point *exactly* uniform on the ``2^-32`` grid; the
+top 24 bits are used, at the centres of the ``2^-24`` cells (exact in
+float32, never 0 or 1), so each replica mean is an unbiased estimate (up to
+that ``2^-24`` quantisation).  ``(u1, u2)`` in ``(0, 1)^2`` are mapped to the hemisphere by the
 exact area-preserving maps::
 
     uniform: cos(theta) = u1,        phi = 2 pi u2   (Archimedes)
@@ -208,16 +209,20 @@ def _lk_permutation(x: np.ndarray, seed: np.ndarray) -> np.ndarray:
     return x
 
 
+def _owen_scramble_reversed(rx: np.ndarray, seed: np.ndarray) -> np.ndarray:
+    """Owen-scramble the values whose bit reversals are ``rx`` (broadcast against ``seed``)."""
+    return _reverse_bits(_lk_permutation(rx, seed))
+
+
 def _owen_scramble(x: np.ndarray, seed: np.ndarray) -> np.ndarray:
     """Hash-based nested-uniform scramble (Burley 2020): reverse, LK-permute, reverse."""
-    shape = np.broadcast_shapes(x.shape, seed.shape)
-    x = np.broadcast_to(x, shape)
-    return _reverse_bits(_lk_permutation(_reverse_bits(x), np.broadcast_to(seed, shape)))
+    return _owen_scramble_reversed(_reverse_bits(x), seed)
 
 
-def _to_unit(x: np.ndarray) -> np.ndarray:
-    # cell centres of the 2^-32 grid: values in (0, 1), never 0 or 1
-    return (x.astype(np.float64) + 0.5) * (1.0 / 4294967296.0)
+def _to_unit24(x: np.ndarray) -> np.ndarray:
+    # float32: the top 24 bits, at cell centres of the 2^-24 grid (exact in
+    # float32, in (0, 1)); still exactly uniform on that grid after the shift
+    return ((x >> np.uint32(8)).astype(np.float32) + np.float32(0.5)) * np.float32(2.0**-24)
 
 
 # ---------------------------------------------------------------------------
@@ -352,7 +357,8 @@ def raytraced_ao(
         Origin offset along the normal; ``None``:
         ``max(1e-4 * R, 1e-5 * L)``, ``L`` the scene's coordinate magnitude.
     batch : int
-        Rays traced per batch (bounds memory: roughly 150 bytes per ray).
+        Rays in flight at once, shared among the threads (bounds memory:
+        under 150 bytes per ray, about 200 MB at the default 2^21).
     threads : int or None
         Worker threads for Embree (it releases the GIL); ``None``: all CPUs.
 
@@ -434,56 +440,60 @@ def raytraced_ao(
     keys = rng.integers(0, 2**32, size=(P, replicas, 4), dtype=np.uint32)
     base = sobol_2d(m)  # (m, 2)
 
-    origins_all = pts + off * nrm - centre
-    b1_all, b2_all = orthonormal_basis(nrm)
+    origins_all = (pts + off * nrm - centre).astype(np.float32)
+    b1_all, b2_all = (b.astype(np.float32) for b in orthonormal_basis(nrm))
+    n_all = nrm.astype(np.float32)
+    rbase = _reverse_bits(base)  # (m, 2): the scramble works on bit-reversed digits
+    Rf = np.float32(R)
+
+    def block(p0: int, p1: int):
+        """Generate, trace and reduce the rays of points p0:p1 (runs in a worker thread)."""
+        pb = p1 - p0
+        k = keys[p0:p1, :, :, None]  # (pb, K, 4, 1)
+        # Owen scramble (reverse o LK o reverse; the first reverse is rbase) + digital shift
+        x1 = _owen_scramble_reversed(rbase[:, 0], k[:, :, 0]) ^ k[:, :, 2]  # (pb, K, m)
+        x2 = _owen_scramble_reversed(rbase[:, 1], k[:, :, 1]) ^ k[:, :, 3]
+        u1, u2 = _to_unit24(x1).reshape(pb, samples), _to_unit24(x2).reshape(pb, samples)
+        del x1, x2
+        cz = u1 if weighting == "uniform" else np.sqrt(u1)
+        sz = np.sqrt(np.maximum(np.float32(0), np.float32(1) - cz * cz))
+        u2 *= np.float32(2 * np.pi)
+        lx = sz * np.cos(u2)
+        ly = sz * np.sin(u2)
+        del u1, u2, sz
+        dirs = np.empty((pb, samples, 3), dtype=np.float32)
+        for c in range(3):
+            d = dirs[:, :, c]
+            np.multiply(lx, b1_all[p0:p1, c, None], out=d)
+            d += ly * b2_all[p0:p1, c, None]
+            d += cz * n_all[p0:p1, c, None]
+        del lx, ly, cz
+        orig = np.empty((pb, samples, 3), dtype=np.float32)
+        orig[...] = origins_all[p0:p1, None, :]
+        res = scene.run(orig.reshape(-1, 3), dirs.reshape(-1, 3), query=query,
+                        dists=np.full(pb * samples, Rf, dtype=np.float32))
+        if falloff == "none":
+            occ = (res != -1).astype(np.float64)
+        else:
+            r = np.minimum(res.astype(np.float64), R) / R
+            occ = 1.0 - r * r
+        rep = occ.reshape(pb, replicas, m).mean(axis=2)  # replica means (pb, K)
+        return p0, p1, 1.0 - rep.mean(axis=1), rep.std(axis=1, ddof=1) / math.sqrt(replicas)
 
     A = np.empty(P)
     se = np.empty(P)
-    per_batch = max(1, batch // samples)
-    pool = ThreadPoolExecutor(threads) if threads > 1 else None
-    try:
-        for p0 in range(0, P, per_batch):
-            p1 = min(P, p0 + per_batch)
-            k = keys[p0:p1, :, :, None]  # (pb, K, 4, 1)
-            u1 = _to_unit(_owen_scramble(base[:, 0], k[:, :, 0]) ^ k[:, :, 2])  # (pb, K, m)
-            u2 = _to_unit(_owen_scramble(base[:, 1], k[:, :, 1]) ^ k[:, :, 3])
-            cz = u1 if weighting == "uniform" else np.sqrt(u1)
-            sz = np.sqrt(np.maximum(0.0, 1.0 - cz * cz))
-            phi = (2.0 * np.pi) * u2
-            lx = sz * np.cos(phi)
-            ly = sz * np.sin(phi)
-            del u1, u2, phi, sz
-            b1 = b1_all[p0:p1, None, None, :]
-            b2 = b2_all[p0:p1, None, None, :]
-            nn = nrm[p0:p1, None, None, :]
-            dirs = lx[..., None] * b1 + ly[..., None] * b2 + cz[..., None] * nn
-            del lx, ly, cz
-            dirs = np.ascontiguousarray(dirs.reshape(-1, 3), dtype=np.float32)
-            orig = np.ascontiguousarray(
-                np.repeat(origins_all[p0:p1].astype(np.float32), samples, axis=0))
-            nray = dirs.shape[0]
-            dists = np.full(nray, R, dtype=np.float32)
-            res = _trace(scene, orig, dirs, dists, query, pool, threads)
-            if falloff == "none":
-                occ = (res != -1).astype(np.float64)
-            else:
-                r = np.minimum(res.astype(np.float64), R) / R
-                occ = 1.0 - r * r
-            rep = occ.reshape(p1 - p0, replicas, m).mean(axis=2)  # replica means (pb, K)
-            A[p0:p1] = 1.0 - rep.mean(axis=1)
-            se[p0:p1] = rep.std(axis=1, ddof=1) / math.sqrt(replicas)
-    finally:
-        if pool is not None:
-            pool.shutdown()
+    # `batch` rays in flight in total, shared among the threads
+    per_block = max(1, batch // (samples * threads))
+    # with few points, still give every thread some work
+    per_block = min(per_block, max(1, -(-P // threads)))
+    ranges = [(p0, min(P, p0 + per_block)) for p0 in range(0, P, per_block)]
+    if threads > 1 and len(ranges) > 1:
+        with ThreadPoolExecutor(threads) as pool:
+            results = pool.map(lambda r: block(*r), ranges)
+            for p0, p1, a, e in results:
+                A[p0:p1], se[p0:p1] = a, e
+    else:
+        for p0, p1 in ranges:
+            _, _, A[p0:p1], se[p0:p1] = block(p0, p1)
     np.clip(A, 0.0, 1.0, out=A)
     return TruthAO(A.reshape(lead), se.reshape(lead))
-
-
-def _trace(scene, orig, dirs, dists, query, pool, threads):
-    n = dirs.shape[0]
-    if pool is None or n < 4096:
-        return scene.run(orig, dirs, query=query, dists=dists)
-    edges = np.linspace(0, n, 2 * threads + 1).astype(int)
-    sl = [slice(a, b) for a, b in zip(edges[:-1], edges[1:]) if b > a]
-    parts = pool.map(lambda s: scene.run(orig[s], dirs[s], query=query, dists=dists[s]), sl)
-    return np.concatenate(list(parts))
