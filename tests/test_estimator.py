@@ -313,3 +313,40 @@ def test_params_json_round_trip():
     assert HBAOParams.from_json(HBAOParams().to_json()) == HBAOParams()
     with pytest.raises(ValueError, match="radiuss"):
         HBAOParams.from_dict({"radiuss": 1.0})
+
+
+# ----------------------------------------------------------------------------- stages and workers
+
+def test_stages_are_consistent_with_the_result():
+    rng = np.random.default_rng(21)
+    depth, cam = random_scene(rng, H=14, W=17)
+    p = HBAOParams(radius=2.0, directions=5, steps=7)
+    ao, st = hbao(depth, cam, p, return_stages=True)
+    np.testing.assert_array_equal(ao, hbao(depth, cam, p))
+    assert set(st) == set(hbao_ref.estimator.STAGES)
+    assert st["wao"].shape == depth.shape + (5,)
+    # A from the per-direction WAO, as step 8 says
+    np.testing.assert_allclose(np.clip(1 - st["wao"].mean(axis=-1), 0, 1), ao, atol=1e-12)
+    # with W = 1 the sum telescopes: WAO = a_max = sin_h - sin_t of the horizon sample
+    p1 = p.replace(falloff="none")
+    ao1, st1 = hbao(depth, cam, p1, return_stages=True)
+    has = np.isfinite(st1["sin_h"])
+    np.testing.assert_allclose(st1["wao"][has], (st1["sin_h"] - st1["sin_t"])[has], atol=1e-12)
+    np.testing.assert_array_equal(st1["wao"][~has], 0)
+    # positions: the slow loop's unprojection of pixel (3, 4)
+    d = depth[3, 4]
+    if np.isfinite(d) and d > 0:
+        np.testing.assert_allclose(st["positions"][3, 4], [(4.5 - cam.cx) * d / cam.fx, -(3.5 - cam.cy) * d / cam.fy, -d])
+    assert np.array_equal(st["steps"] >= 1, np.isfinite(st["positions"][..., 0]) & (st["radius_px"] >= 1))
+
+
+def test_result_independent_of_workers_and_tiles(monkeypatch):
+    rng = np.random.default_rng(22)
+    depth, cam = random_scene(rng, H=40, W=50)
+    p = HBAOParams(radius=1.5)
+    ref = hbao(depth, cam, p, workers=1)
+    monkeypatch.setattr(hbao_ref.estimator, "TILE", 97)
+    for w in (1, 2, 3):
+        assert hbao(depth, cam, p, workers=w).tobytes() == ref.tobytes()
+    with pytest.raises(ValueError, match="workers"):
+        hbao(depth, cam, p, workers=0)

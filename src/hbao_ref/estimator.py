@@ -203,7 +203,7 @@ def _check_dtype(dtype):
 
 
 def hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=None, noise=None,
-         dtype=np.float64, pixels=None, workers: int | None = None) -> np.ndarray:
+         dtype=np.float64, pixels=None, workers: int | None = None, return_stages: bool = False):
     """Horizon-based ambient occlusion of a depth image (the sampled estimator).
 
     Parameters
@@ -229,12 +229,15 @@ def hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=Non
     workers : int, optional
         Threads over tiles of pixels (default: the number of CPUs, at most 8).
         The result does not depend on it, bit for bit.
+    return_stages : bool
+        Also return a dict of every intermediate stage (see :data:`STAGES`),
+        for finding the first stage where a port departs from the reference.
 
     Returns
     -------
     (H, W) ndarray of ``dtype``
         Ambient accessibility in ``[0, 1]`` (1 = unoccluded); background is
-        exactly 1.
+        exactly 1. With ``return_stages``, ``(ao, stages)``.
 
     Conventions: docs/conventions.md. Algorithm and sources: docs/algorithm.md.
     """
@@ -246,9 +249,62 @@ def hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=Non
     prep = prepare(depth, camera, radius=params.radius, normals=normals, background_depth=params.background_depth,
                    max_radius_px=params.max_radius_px, dtype=dt)
     workers = _check_workers(workers)
+    if return_stages:
+        if pixels is not None:
+            raise ValueError("return_stages needs the whole image: pass pixels=None")
+        stages = _new_stages(prep, params, noise_tile, dt)
+        ao = _hbao_prepared(prep, params, noise_tile, dt, stages=stages, workers=workers).reshape(camera.shape)
+        return ao, _finish_stages(stages, ao, camera.shape, params.directions)
     if pixels is None:
         return _hbao_prepared(prep, params, noise_tile, dt, workers=workers).reshape(camera.shape)
     return _hbao_prepared(prep, params, noise_tile, dt, _check_pixels(pixels, camera.shape), workers=workers)
+
+
+#: The stage dumps of ``hbao(..., return_stages=True)``: name -> (shape, meaning). See docs/stages.md.
+STAGES = {
+    "positions": ("(H, W, 3)", "eye-space position of each pixel centre (step 1); NaN at background"),
+    "normals": ("(H, W, 3)", "unit eye-space normal used (step 2); NaN at background"),
+    "radius_px": ("(H, W)", "projected radius R_px after clamps (step 3); 0 at background"),
+    "steps": ("(H, W)", "samples per direction, min(steps, floor(R_px)); 0 = not marched (step 3)"),
+    "rotation": ("(H, W)", "rotation fraction u read from the noise (step 4)"),
+    "jitter": ("(H, W)", "jitter s read from the noise (step 4)"),
+    "sin_h": ("(H, W, N)", "sin(phi) of the sample that set the horizon of direction k; NaN if none (step 6)"),
+    "sin_t": ("(H, W, N)", "sin(t + bias) of that same sample (step 5); NaN if none"),
+    "a_max": ("(H, W, N)", "final horizon above the tangent, sin_h - sin_t; 0 if none (step 6)"),
+    "wao": ("(H, W, N)", "WAO of direction k, the attenuated sum (step 6)"),
+    "ao": ("(H, W)", "accessibility A = clip(1 - mean_k WAO, 0, 1) (step 8)"),
+}
+
+
+def _new_stages(prep: Prepared, params: HBAOParams, noise_tile, dt):
+    H, W = prep.camera.shape
+    N = params.directions
+    n = H * W
+    st = {
+        "sin_h": np.full((n, N), np.nan, dt),
+        "sin_t": np.full((n, N), np.nan, dt),
+        "a_max": np.zeros((n, N), dt),
+        "wao": np.zeros((n, N), dt),
+    }
+    st["positions"] = prep.positions.copy()
+    st["normals"] = prep.normals.copy()
+    st["radius_px"] = prep.radius_px.copy()
+    st["steps"] = np.minimum(params.steps, np.floor(prep.radius_px)).astype(np.int64)
+    if noise_tile is None:
+        st["rotation"] = np.zeros((H, W))
+        st["jitter"] = np.zeros((H, W))
+    else:
+        i, j = np.mgrid[0:H, 0:W]
+        st["rotation"], st["jitter"] = tile_noise(noise_tile, i, j)
+    return st
+
+
+def _finish_stages(st, ao, shape, N):
+    H, W = shape
+    for k in ("sin_h", "sin_t", "a_max", "wao"):
+        st[k] = st[k].reshape(H, W, N)
+    st["ao"] = ao.copy()
+    return {k: st[k] for k in STAGES}
 
 
 def _check_pixels(pixels, shape) -> np.ndarray:
@@ -262,7 +318,7 @@ def _check_pixels(pixels, shape) -> np.ndarray:
     return (pix[:, 0] * W + pix[:, 1]).astype(np.int64)
 
 
-def _hbao_prepared(prep: Prepared, params: HBAOParams, noise_tile, dt, sel=None, record=None, workers=1) -> np.ndarray:
+def _hbao_prepared(prep: Prepared, params: HBAOParams, noise_tile, dt, sel=None, stages=None, workers=1) -> np.ndarray:
     """Steps 4-8 for the flat pixel indices ``sel`` (default: all); returns a flat array."""
     H, W = prep.camera.shape
     N, steps = params.directions, params.steps
@@ -295,18 +351,33 @@ def _hbao_prepared(prep: Prepared, params: HBAOParams, noise_tile, dt, sel=None,
             dy = -np.sin(theta) * step_px
             a_max = np.zeros(idx.size, dt)
             wao = np.zeros(idx.size, dt)
+            record = None if stages is None else _horizon_recorder(stages, idx, k)
             for j in range(steps):
                 n = counts[j]
                 if n == 0:
                     break
                 m = dt(j + 1) + jit[:n]  # sample j at (j + 1 + s) * step_px
-                sl.update(n, sl.xc[:n] + m * dx[:n], sl.yc[:n] + m * dy[:n], a_max[:n], wao[:n],
-                          None if record is None else record(idx, k, j))
+                sl.update(n, sl.xc[:n] + m * dx[:n], sl.yc[:n] + m * dy[:n], a_max[:n], wao[:n], record)
+            if stages is not None:
+                stages["wao"][idx, k] = wao
+                stages["a_max"][idx, k] = a_max
             total += wao
         out[pos] = np.clip(1 - total / dt(N), 0, 1)
 
-    _run_tiles(tile, list(_tiles(live, TILE)), workers if record is None else 1)
+    _run_tiles(tile, list(_tiles(live, TILE)), workers)
     return out
+
+
+def _horizon_recorder(stages, idx, k):
+    """A callback for :meth:`_Slice.update` that keeps the sines of the sample that set the horizon."""
+
+    def record(n, s, a, a_max, sin_phi, sin_tb):
+        rises = a > a_max  # the samples that raise the horizon (NaN: no)
+        where = idx[:n][rises]
+        stages["sin_h"][where, k] = sin_phi[rises]
+        stages["sin_t"][where, k] = sin_tb[rises]
+
+    return record
 
 
 def _run_tiles(fn, tiles, workers):
