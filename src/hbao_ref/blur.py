@@ -1,0 +1,801 @@
+"""Cross bilateral blur of an AO image and joint bilateral upsampling of half-resolution AO.
+
+The seed, "Filtering and resolution" (``/work/shared/SEED_DIGEST.md``):
+
+* **Cross bilateral filter** [Petschnigg et al. 04, Eisemann & Durand 04]: the
+  AO image is blurred with a Gaussian whose weights also depend on eye depth,
+  so that the blur does not cross depth edges. "Strictly it is not separable,
+  but it is applied in X and then in Y." :func:`cross_bilateral_blur` gives both
+  the seed's separable X-then-Y pass (``separable=True``) and the exact 2-D
+  filter it approximates (``separable=False``).
+* **Half-resolution AO** [Kopf et al. 07, joint bilateral upsampling]: AO is
+  computed at half resolution from a half-resolution depth image; the blur
+  still runs at full resolution and reads full-resolution eye depth, which stops
+  AO bleeding across edges. :func:`bilateral_upsample_blur` does that.
+
+Weights (``w`` for output pixel ``p`` and tap ``q``)::
+
+    w(p, q) = exp(-|x_q - x_p|^2 / (2 sigma_s^2)) * exp(-(z_q - z_p)^2 / (2 sigma_r(p)^2))
+
+with ``|x_q - x_p|`` in full-resolution pixels, ``z`` linear eye depth,
+``sigma_r(p) = sigma_range * z_p`` (``range_mode="relative"``, scale invariant)
+or ``sigma_range`` (``"absolute"``, depth units), and the weights normalised to
+sum 1 over the taps. ``sigma_range = inf`` switches the range term off (a plain
+Gaussian). Pixel, depth and background conventions: ``docs/conventions.md``.
+Design notes and measured numbers: ``docs/_blur_notes.md``.
+
+Implementation: vectorised NumPy; Python loops run over kernel offsets only
+(``2 r + 1`` per separable pass, ``(2 r + 1)^2`` for the exact filter), never
+over pixels. A slow per-pixel loop version of every path lives in
+``tests/test_blur.py`` and the tests hold these functions equal to it.
+
+References
+----------
+Petschnigg, G., et al. (2004). Digital photography with flash and no-flash image pairs. SIGGRAPH.
+Eisemann, E., & Durand, F. (2004). Flash photography enhancement via intrinsic relighting. SIGGRAPH.
+Kopf, J., Cohen, M. F., Lischinski, D., & Uyttendaele, M. (2007). Joint bilateral upsampling. SIGGRAPH.
+Bavoil, L., Sainz, M., & Dimitrov, R. (2008). Image-space horizon-based ambient occlusion. SIGGRAPH talks.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .params import BlurParams, _number
+
+__all__ = [
+    "cross_bilateral_blur",
+    "bilateral_upsample_blur",
+    "half_resolution_shape",
+    "sigma_range_from_sharpness",
+    "sigma_spatial_from_blur_falloff",
+]
+
+# |dz| * k, with k = 1 / (sqrt(2) sigma_r), beyond which the range weight exp(-t^2) is exactly 0 in
+# float32 and in float64 (exp(-1600) underflows in both: float64 reaches its smallest subnormal at
+# exp(-745)). Clamping t to this bound therefore changes no weight; it only keeps t^2 finite.
+_T_MAX = 40.0
+
+# The option names shared with BlurParams, and their defaults (the signature's defaults).
+_OPTION_DEFAULTS = {
+    "radius_px": 7,
+    "sigma_spatial": None,
+    "sigma_range": 0.05,
+    "range_mode": "relative",
+    "separable": True,
+    "border": "nearest",
+}
+
+
+# --------------------------------------------------------------------------------------------------
+# Parameter helpers
+
+
+def sigma_range_from_sharpness(sharpness) -> float:
+    """Absolute range sigma equivalent to the ``Sharpness`` of HBAO+/scanberg/gl_ssao blurs.
+
+    Those ports weigh a tap by ``w = exp2(-r^2 * BlurFalloff - (Sharpness * dz)^2)`` with ``dz``
+    the eye-depth difference to the centre. The range factor maps exactly onto ours::
+
+        exp2(-(s dz)^2) = exp(-ln(2) s^2 dz^2) = exp(-dz^2 / (2 sigma^2))
+        =>  sigma = 1 / (s * sqrt(2 ln 2))
+
+    Use the result with ``range_mode="absolute"`` (it is in the depth units the port's ``dz`` is
+    in; gl_ssao uploads ``Sharpness = blurSharpness / meters2viewspace``, so pass that quotient).
+
+    Parameters
+    ----------
+    sharpness : float
+        The shader's ``Sharpness`` (> 0, per depth unit); ``0`` turns the range term off there,
+        which here is ``sigma_range = inf`` and is what is returned for ``0``.
+
+    Returns
+    -------
+    float
+        ``sigma_range`` in depth units (``inf`` for ``sharpness == 0``).
+
+    Raises
+    ------
+    ValueError
+        If ``sharpness`` is negative or not finite.
+
+    Conventions: ``docs/conventions.md``.
+    """
+    s = _number("sharpness", sharpness, lo=0.0)
+    if s == 0.0:
+        return math.inf
+    return 1.0 / (s * math.sqrt(2.0 * math.log(2.0)))
+
+
+def sigma_spatial_from_blur_falloff(blur_falloff) -> float:
+    """Spatial sigma (pixels) equivalent to the ``BlurFalloff`` of HBAO+/scanberg/gl_ssao blurs.
+
+    Those ports use ``exp2(-r^2 * BlurFalloff)`` with ``BlurFalloff = 1 / (2 sigma_b^2)``; since
+    ``exp2(-r^2 f) = exp(-r^2 / (2 sigma^2))`` with ``sigma = 1 / sqrt(2 f ln 2) = sigma_b / sqrt(ln 2)``,
+    their kernel is ``1 / sqrt(ln 2) = 1.2011`` times wider than a natural Gaussian with the same
+    ``sigma_b``. (``BlurParams``' default ``(radius_px + 1) / 2`` is HBAO+'s ``sigma_b`` used in a
+    natural Gaussian, i.e. a slightly narrower kernel than HBAO+'s; see ``docs/_blur_notes.md``.)
+
+    Parameters
+    ----------
+    blur_falloff : float
+        The shader's ``BlurFalloff`` (> 0, per pixel squared).
+
+    Returns
+    -------
+    float
+        ``sigma_spatial`` in pixels.
+
+    Conventions: ``docs/conventions.md``.
+    """
+    f = _number("blur_falloff", blur_falloff, lo=0.0, lo_open=True)
+    return 1.0 / math.sqrt(2.0 * f * math.log(2.0))
+
+
+def half_resolution_shape(shape) -> tuple[int, int]:
+    """Shape of the half-resolution image of a full image of shape ``(H, W)``: ``(ceil(H/2), ceil(W/2))``.
+
+    Half-resolution pixel ``(a, b)`` covers full-resolution pixels ``2a..2a+1`` x ``2b..2b+1``
+    (clipped to the image: for an odd size the last half-resolution row/column covers a single
+    full-resolution row/column). See :func:`bilateral_upsample_blur` for where its centre lies.
+
+    Conventions: ``docs/conventions.md``.
+    """
+    try:
+        h, w = (int(s) for s in shape)
+    except (TypeError, ValueError):
+        raise ValueError(f"shape must be a pair (H, W), got {shape!r}") from None
+    if h < 1 or w < 1:
+        raise ValueError(f"shape must be positive, got {shape!r}")
+    return ((h + 1) // 2, (w + 1) // 2)
+
+
+def _differs(a, b) -> bool:
+    if a is None or b is None:
+        return (a is None) != (b is None)
+    return a != b
+
+
+def _resolve_params(params, options) -> BlurParams:
+    """One BlurParams from ``params`` and the keyword options (see the precedence rule in the docstrings)."""
+    explicit = BlurParams(**options)  # validates every option, a bad one raises ValueError naming it
+    if params is None:
+        return explicit
+    if not isinstance(params, BlurParams):
+        raise ValueError(f"params must be a BlurParams or None, got {type(params).__name__}")
+    for name, value in options.items():
+        if _differs(value, _OPTION_DEFAULTS[name]) and _differs(value, getattr(params, name)):
+            raise ValueError(
+                f"{name}={value!r} conflicts with params.{name}={getattr(params, name)!r}: "
+                "give the option in params or as a keyword, not both"
+            )
+    return params
+
+
+def _working_dtype(ao_dtype, dtype) -> np.dtype:
+    if dtype is not None:
+        try:
+            dt = np.dtype(dtype)
+        except TypeError:
+            raise ValueError(f"dtype must be float32 or float64, got {dtype!r}") from None
+        if dt not in (np.dtype(np.float32), np.dtype(np.float64)):
+            raise ValueError(f"dtype must be float32 or float64, got {dtype!r}")
+        return dt
+    if ao_dtype.kind == "f":
+        # float16 works in float32 (too little range for exp); longdouble in float64 (the reference).
+        return np.dtype(np.float32) if ao_dtype.itemsize <= 4 else np.dtype(np.float64)
+    return np.dtype(np.float64)
+
+
+def _real_2d(name, x):
+    a = np.asarray(x)
+    if a.dtype.kind == "c":
+        raise ValueError(f"{name} must be real, got dtype {a.dtype}")
+    if a.dtype.kind not in "biuf":
+        raise ValueError(f"{name} must be a real numeric array, got dtype {a.dtype}")
+    if a.ndim != 2:
+        raise ValueError(f"{name} must be a 2-D (H, W) array, got shape {a.shape}")
+    if a.size == 0:
+        raise ValueError(f"{name} must not be empty, got shape {a.shape}")
+    return a
+
+
+def _depth_image(name, x, work, background_depth):
+    """Depth in the working dtype, background replaced by 0, and the validity mask.
+
+    Background (``docs/conventions.md``) is decided on the depth *in the working dtype*: a finite
+    float64 depth beyond float32's range is infinite in float32 and so background there. The
+    conversion is done without cast-overflow warnings.
+    """
+    a = _real_2d(name, x)
+    if a.dtype.kind == "b":
+        raise ValueError(f"{name} must not be boolean (docs/conventions.md, Dtypes)")
+    big = np.finfo(work).max
+    if a.dtype.kind == "f" and np.finfo(a.dtype).max > big:
+        over = np.abs(a) > big  # NaN compares False
+        if over.any():
+            a = np.where(over, np.copysign(np.inf, a), a)
+    z = a.astype(work)
+    valid = np.isfinite(z) & (z > 0)
+    if background_depth <= big:
+        valid &= z < np.float64(background_depth)  # compared in float64: exact for either dtype
+    z = np.where(valid, z, work.type(0))
+    return z, valid
+
+
+def _ao_image(name, x, valid, work):
+    """AO clipped to [0, 1] in the working dtype, 0 at background pixels (whose AO is never read)."""
+    a = _real_2d(name, x)
+    if a.dtype.kind != "f":
+        a = a.astype(np.float64)
+    if a.shape != valid.shape:
+        raise ValueError(f"{name} has shape {a.shape} but its depth has shape {valid.shape}")
+    bad = ~np.isfinite(a) & valid
+    if bad.any():
+        i, j = np.argwhere(bad)[0]
+        raise ValueError(f"{name} must be finite where depth is valid; {name}[{i}, {j}] = {a[i, j]!r}")
+    a = np.where(valid, np.clip(np.where(valid, a, 0), 0, 1), 0)
+    return a.astype(work)
+
+
+class _Range:
+    """Per-centre coefficients of the range term ``exp(-t^2)``, ``t = (z_q - z_p) * k(p)``.
+
+    ``k = 1 / (sqrt(2) sigma_r)``. ``sigma_r`` is clamped to ``[tiny, max / 1000]`` of the working
+    dtype (only absurd inputs reach the clamp) so that ``k`` and ``clip = _T_MAX / k`` are finite;
+    ``k = 0`` at background centres (their output is overwritten). When ``zmax * kmax`` (a bound on
+    ``|t|``) is small enough that ``t^2`` cannot overflow, ``clip`` is ``None`` (the fast path);
+    otherwise ``dz`` is clamped to ``[-clip, clip]`` first, which changes no weight (see _T_MAX).
+    """
+
+    def __init__(self, zc, valid, sigma_range, mode, work, zmax):
+        fi = np.finfo(work)
+        lo, hi = float(fi.tiny), float(fi.max) / 1e3
+        if mode == "absolute":
+            s = min(max(float(sigma_range), lo), hi)
+            k = np.asarray(1.0 / (math.sqrt(2.0) * s), dtype=work)
+            kmax = float(k)
+        else:
+            z64 = zc.astype(np.float64)
+            if sigma_range > 1.0:
+                z64 = np.minimum(z64, hi / sigma_range)
+            sr = np.clip(z64 * sigma_range, lo, hi)
+            k = np.where(valid, 1.0 / (math.sqrt(2.0) * sr), 0.0).astype(work)
+            kmax = float(k.max())
+        self.k = k
+        bound = float(zmax) * kmax  # |t| <= |dz| k <= zmax * kmax (all depths used lie in [0, zmax])
+        if bound * bound < float(fi.max) / 4:
+            self.clip = self.neg_clip = None
+        else:
+            with_k = np.where(k > 0, k, 1).astype(work)
+            self.clip = (np.asarray(_T_MAX, dtype=work) / with_k).astype(work)
+            self.neg_clip = -self.clip
+
+    def view(self, index):
+        """The coefficients of a sub-grid ``zc[index]`` (used by the half-resolution classes)."""
+        out = _Range.__new__(_Range)
+        out.k = self.k if self.k.ndim == 0 else self.k[index]
+        if self.clip is None:
+            out.clip = out.neg_clip = None
+        else:
+            out.clip = self.clip if self.clip.ndim == 0 else self.clip[index]
+            out.neg_clip = -out.clip
+        return out
+
+
+# --------------------------------------------------------------------------------------------------
+# The accumulation kernel shared by every path
+
+
+def _rows(x, r0, r1):
+    """Rows ``r0:r1`` of an array aligned with the output grid (scalars and single rows broadcast)."""
+    if np.ndim(x) == 0 or x.shape[0] == 1:
+        return x
+    return x[r0:r1]
+
+
+# Output elements per block of rows (all taps of a block run before the next block): the working
+# set stays cache-resident while the Python overhead per block stays small. 2^16 measured fastest of
+# 2^12..2^21 on the development machine, 1.1-1.5x faster than whole-image passes (docs/_blur_notes.md).
+_BLOCK = 1 << 16
+
+
+def _accumulate(taps, zc, rng, shape, work):
+    """``num = sum_q w A_q``, ``den = sum_q w B_q`` with ``w = exp(ln_s - t^2)`` (or ``exp(ln_s)``).
+
+    ``taps`` yields ``(ln_s, A_q, B_q, z_q)``: the log spatial weight (scalar or array), the tap's
+    value and weight multipliers (``A = ao * valid``, ``B = valid`` for a plain pass) and its depth,
+    each already aligned with the output grid (a slice of a padded array). The image is processed
+    in blocks of rows, all taps of one block at a time.
+    """
+    taps = list(taps)
+    h, w_ = shape
+    num = np.zeros(shape, dtype=work)
+    den = np.zeros(shape, dtype=work)
+    step = max(1, _BLOCK // w_)
+    wbuf = np.empty((min(step, h), w_), dtype=work)
+    tbuf = np.empty_like(wbuf)
+    for r0 in range(0, h, step):
+        r1 = min(r0 + step, h)
+        w = wbuf[: r1 - r0]
+        tmp = tbuf[: r1 - r0]
+        nu, de = num[r0:r1], den[r0:r1]
+        zcb = _rows(zc, r0, r1)
+        if rng is not None:
+            k = _rows(rng.k, r0, r1)
+            if rng.clip is not None:
+                lo, hi = _rows(rng.neg_clip, r0, r1), _rows(rng.clip, r0, r1)
+        for ln_s, a_q, b_q, z_q in taps:
+            ln_s = _rows(ln_s, r0, r1)
+            if rng is None:
+                w[...] = np.exp(ln_s)
+            else:
+                np.subtract(z_q[r0:r1], zcb, out=w)
+                if rng.clip is not None:
+                    np.clip(w, lo, hi, out=w)
+                np.multiply(w, k, out=w)
+                np.multiply(w, w, out=w)
+                np.subtract(ln_s, w, out=w)
+                np.exp(w, out=w)
+            np.multiply(w, a_q[r0:r1], out=tmp)
+            nu += tmp
+            np.multiply(w, b_q[r0:r1], out=tmp)
+            de += tmp
+    return num, den
+
+
+def _pad(arrays, pad_width, border):
+    """Pad ``(A, B, z)``: ``"nearest"`` repeats the edge; ``"skip"`` gives the outside zero weight."""
+    a, b, z = arrays
+    if border == "nearest":
+        return tuple(np.pad(x, pad_width, mode="edge") for x in (a, b, z))
+    return (np.pad(a, pad_width), np.pad(b, pad_width), np.pad(z, pad_width, mode="edge"))
+
+
+def _ln_spatial(d, sigma):
+    """``ln`` of the spatial Gaussian, ``-d^2 / (2 sigma^2)`` (``d`` in full-resolution pixels)."""
+    return -(np.asarray(d, dtype=np.float64) ** 2) / (2.0 * sigma * sigma)
+
+
+def _pass_1d(a, b, z, rng, r, sigma, border, axis, work):
+    """One separable pass along ``axis`` (1 = X, 0 = Y) over the full-resolution grid."""
+    h, w = a.shape
+    pw = ((0, 0), (r, r)) if axis == 1 else ((r, r), (0, 0))
+    ap, bp, zp = _pad((a, b, z), pw, border)
+    ln_s = _ln_spatial(np.arange(-r, r + 1), sigma)
+
+    def taps():
+        for k in range(-r, r + 1):
+            sl = (slice(None), slice(r + k, r + k + w)) if axis == 1 else (slice(r + k, r + k + h), slice(None))
+            yield float(ln_s[k + r]), ap[sl], bp[sl], zp[sl]
+
+    return _accumulate(taps(), z, rng, a.shape, work)
+
+
+def _exact_2d(a, b, z, rng, r, sigma, border, work):
+    """The exact non-separable ``(2r+1)^2`` filter over the full-resolution grid."""
+    h, w = a.shape
+    ap, bp, zp = _pad((a, b, z), ((r, r), (r, r)), border)
+
+    def taps():
+        for ky in range(-r, r + 1):
+            for kx in range(-r, r + 1):
+                sl = (slice(r + ky, r + ky + h), slice(r + kx, r + kx + w))
+                yield -(kx * kx + ky * ky) / (2.0 * sigma * sigma), ap[sl], bp[sl], zp[sl]
+
+    return _accumulate(taps(), z, rng, a.shape, work)
+
+
+def _finish(num, den, valid, work):
+    out = np.ones(num.shape, dtype=work)
+    np.divide(num, den, out=out, where=valid & (den > 0))
+    np.clip(out, 0, 1, out=out)
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# Full-resolution cross bilateral blur
+
+
+def cross_bilateral_blur(
+    ao,
+    depth,
+    *,
+    radius_px=7,
+    sigma_spatial=None,
+    sigma_range=0.05,
+    range_mode="relative",
+    separable=True,
+    border="nearest",
+    background_depth=math.inf,
+    params: BlurParams | None = None,
+    dtype=None,
+):
+    """Cross bilateral blur of an AO image guided by linear eye depth (the seed's 15x15 blur).
+
+    Seed, "Filtering and resolution": a cross bilateral filter [Petschnigg et al. 04, Eisemann &
+    Durand 04] blurs AO with a depth-dependent Gaussian so that edges do not blur; "strictly it is
+    not separable, but it is applied in X and then in Y".
+
+    For output pixel ``p`` and tap ``q = p + (dx, dy)``, ``|dx|, |dy| <= radius_px``::
+
+        w(p, q) = exp(-(dx^2 + dy^2) / (2 sigma_s^2)) * exp(-(z_q - z_p)^2 / (2 sigma_r(p)^2))
+        A'(p)   = sum_q w(p, q) A(q) / sum_q w(p, q)
+
+    with ``sigma_r(p) = sigma_range * z_p`` (``"relative"``: scaling all depths by ``k > 0`` gives the
+    same result) or ``sigma_range`` (``"absolute"``, depth units); ``sigma_range = inf`` drops the
+    range factor (a plain Gaussian). ``separable=True`` is the seed's X pass followed by a Y pass
+    over the X-pass output, the Y pass still weighting by the full-resolution depth of its centre
+    and taps (``w = exp(-dy^2/2 sigma_s^2) exp(-(z_(i+dy, j) - z_p)^2 / 2 sigma_r(p)^2)``);
+    ``separable=False`` is the exact 2-D filter it approximates.
+
+    Parameters
+    ----------
+    ao : (H, W) array_like, real
+        Ambient accessibility in ``[0, 1]`` (values outside are clipped to ``[0, 1]`` on input).
+        Must be finite wherever ``depth`` is valid; ignored at background pixels.
+    depth : (H, W) array_like, real (not bool)
+        Linear eye depth ``d = -Z_eye`` (``docs/conventions.md``). Background pixels (non-finite,
+        ``<= 0`` or ``>= background_depth``) neither give nor receive: their output is exactly 1 and
+        they have zero weight as taps.
+    radius_px : int, optional
+        Kernel radius ``r >= 0`` in pixels (``2 r + 1`` taps per axis; default 7, the seed's 15x15).
+    sigma_spatial : float or None, optional
+        Spatial sigma in pixels (> 0); ``None`` means ``(radius_px + 1) / 2``.
+    sigma_range : float, optional
+        Range sigma (> 0, ``inf`` allowed); see ``range_mode``. Default 0.05.
+    range_mode : {"relative", "absolute"}, optional
+        ``"relative"``: ``sigma_r = sigma_range * depth[centre]``; ``"absolute"``: depth units.
+    separable : bool, optional
+        True (default): X pass then Y pass; False: the exact ``(2r+1)^2`` filter.
+    border : {"nearest", "skip"}, optional
+        Taps outside the image: ``"nearest"`` repeats the edge pixel (value, depth and background
+        status; scipy.ndimage's ``mode='nearest'``), at its virtual position (so its spatial weight
+        uses the offset); ``"skip"`` drops them (the weights are renormalised over the rest).
+    background_depth : float, optional
+        Depth at or beyond which a pixel is background (> 0, default ``inf``).
+    params : BlurParams or None, optional
+        If given, its fields are used. An option keyword left at (or set to) its default defers to
+        ``params``; an option keyword set to a non-default value that differs from the field in
+        ``params`` raises ``ValueError`` (give each option once). ``background_depth`` and
+        ``dtype`` are not fields of ``BlurParams`` and always come from the keywords.
+    dtype : {None, float32, float64}, optional
+        Working and output dtype. Default: ``ao``'s floating dtype (float16 -> float32, longdouble
+        -> float64), float64 for integer or boolean ``ao``. ``depth`` is converted to it.
+
+    Returns
+    -------
+    (H, W) ndarray of ``dtype``
+        Blurred accessibility in ``[0, 1]``, exactly 1 at background pixels, never NaN.
+
+    Raises
+    ------
+    ValueError
+        Naming the parameter: shapes differ or are not 2-D/non-empty, ``radius_px < 0`` or not an
+        integer, ``sigma_spatial``/``sigma_range <= 0`` or NaN, unknown ``range_mode``/``border``,
+        bad ``background_depth``/``dtype``, non-finite ``ao`` at a valid pixel, boolean ``depth``.
+
+    Notes
+    -----
+    The weight sum of a valid pixel is at least 1, so the normalisation never divides by zero: the
+    centre tap ``q = p`` is inside the image, not background, and has ``dx = dy = 0`` and
+    ``z_q - z_p = 0`` exactly, so its weight is ``exp(0) = 1``; every other weight is ``>= 0``. In
+    the separable form the same holds for each pass (the Y pass's centre is again ``p``, whose
+    X-pass value is finite because its own X-pass sum is ``>= 1``).
+
+    Conventions: ``docs/conventions.md``; design notes and timings: ``docs/_blur_notes.md``.
+
+    References
+    ----------
+    Seed digest, "Filtering and resolution" (``/work/shared/SEED_DIGEST.md``); Petschnigg et al.
+    2004; Eisemann & Durand 2004.
+    """
+    p = _resolve_params(
+        params,
+        dict(
+            radius_px=radius_px,
+            sigma_spatial=sigma_spatial,
+            sigma_range=sigma_range,
+            range_mode=range_mode,
+            separable=separable,
+            border=border,
+        ),
+    )
+    bd = _number("background_depth", background_depth, lo=0.0, lo_open=True, allow_inf=True)
+    ao_arr = np.asarray(ao)
+    work = _working_dtype(ao_arr.dtype, dtype)
+    z, valid = _depth_image("depth", depth, work, bd)
+    a = _ao_image("ao", ao_arr, valid, work)
+    if not valid.any():
+        return np.ones(z.shape, dtype=work)
+
+    r, sigma = p.radius_px, p.effective_sigma_spatial
+    b = valid.astype(work)
+    rng = None
+    if not math.isinf(p.sigma_range):
+        rng = _Range(z, valid, p.sigma_range, p.range_mode, work, z.max())
+
+    if p.separable:
+        num, den = _pass_1d(a, b, z, rng, r, sigma, p.border, 1, work)
+        t = np.zeros(z.shape, dtype=work)
+        np.divide(num, den, out=t, where=valid)  # den >= 1 where valid (see Notes)
+        num, den = _pass_1d(t, b, z, rng, r, sigma, p.border, 0, work)
+    else:
+        num, den = _exact_2d(a, b, z, rng, r, sigma, p.border, work)
+    return _finish(num, den, valid, work)
+
+
+# --------------------------------------------------------------------------------------------------
+# Joint bilateral upsampling of half-resolution AO
+
+
+def _half_centres(q, n_full):
+    """Full-resolution coordinate of the centre of half-resolution index ``q`` (any integer).
+
+    ``2q + 1`` (the middle of the block ``2q..2q+1``), except the last block of an odd size, which
+    covers the single pixel ``n_full - 1`` and is centred on it, at ``n_full - 0.5``. Indices outside
+    the image (virtual taps of ``border="nearest"``) lie on the regular grid ``2q + 1``.
+    """
+    q = np.asarray(q)
+    c = 2.0 * q + 1.0
+    if n_full % 2:
+        c = np.where(q == n_full // 2, n_full - 0.5, c)
+    return c
+
+
+def _tap_range(parity, r):
+    """Half-res offsets ``k`` (relative to ``i // 2``) whose block overlaps ``[i - r, i + r]``, ``i % 2 == parity``.
+
+    Block ``a`` covers ``2a, 2a+1``; it overlaps iff ``2a + 1 >= i - r`` and ``2a <= i + r``, i.e.
+    ``ceil((parity - r - 1) / 2) <= k <= floor((parity + r) / 2)``. Equivalently: the taps whose
+    (regular) centre is within ``r + 0.5`` full-res pixels of the centre of ``i``.
+    """
+    return -((r + 1 - parity) // 2), (parity + r) // 2
+
+
+def _fallback(ii, jj, z_full, zh, vh, ah, r, border):
+    """AO for valid full-res pixels ``(ii, jj)`` whose total weight is 0 (see bilateral_upsample_blur)."""
+    hh, wh = zh.shape
+    h, w = z_full.shape
+    zc = z_full[ii, jj].astype(np.float64)
+    best_dz = np.full(ii.shape, np.inf)
+    best_d2 = np.full(ii.shape, np.inf)
+    best_ao = np.ones(ii.shape, dtype=np.float64)
+    a0, b0, pi, pj = ii // 2, jj // 2, ii % 2, jj % 2
+    lo_y, hi_y = _tap_range(pi, r)
+    lo_x, hi_x = _tap_range(pj, r)
+    kmax = (r + 1) // 2
+    for ky in range(-kmax, kmax + 1):
+        qa = a0 + ky
+        ok_y = (ky >= lo_y) & (ky <= hi_y)
+        if border == "skip":
+            ok_y &= (qa >= 0) & (qa < hh)
+        dy = _half_centres(qa, h) - (ii + 0.5)
+        qa = np.clip(qa, 0, hh - 1)
+        for kx in range(-kmax, kmax + 1):
+            qb = b0 + kx
+            ok = ok_y & (kx >= lo_x) & (kx <= hi_x)
+            if border == "skip":
+                ok &= (qb >= 0) & (qb < wh)
+            dx = _half_centres(qb, w) - (jj + 0.5)
+            qb = np.clip(qb, 0, wh - 1)
+            ok &= vh[qa, qb]
+            adz = np.abs(zc - zh[qa, qb].astype(np.float64))
+            d2 = dx * dx + dy * dy
+            better = ok & ((adz < best_dz) | ((adz == best_dz) & (d2 < best_d2)))
+            best_dz = np.where(better, adz, best_dz)
+            best_d2 = np.where(better, d2, best_d2)
+            best_ao = np.where(better, ah[qa, qb], best_ao)
+    return best_ao
+
+
+def bilateral_upsample_blur(
+    ao_half,
+    depth_half,
+    depth_full,
+    *,
+    radius_px=7,
+    sigma_spatial=None,
+    sigma_range=0.05,
+    range_mode="relative",
+    separable=True,
+    border="nearest",
+    background_depth=math.inf,
+    params: BlurParams | None = None,
+    dtype=None,
+):
+    """Joint bilateral upsampling blur of half-resolution AO to full resolution [Kopf et al. 07].
+
+    Seed, "Filtering and resolution": AO is rendered at half resolution from a half-resolution
+    depth image; the blur still runs at full resolution and reads full-resolution eye depth, which
+    stops AO bleeding across edges. This is the cross bilateral blur of
+    :func:`cross_bilateral_blur` whose taps are half-resolution pixels.
+
+    Grid convention: for a full image of shape ``(H, W)`` the half image has shape
+    ``(ceil(H/2), ceil(W/2))`` (:func:`half_resolution_shape`); half pixel ``(a, b)`` covers full
+    pixels ``2a..2a+1`` x ``2b..2b+1`` clipped to the image, and its centre, in full-resolution
+    pixel coordinates (``docs/conventions.md``: full pixel ``(i, j)`` is centred at
+    ``(j + 0.5, i + 0.5)``), is the centre of the block it covers: ``x = 2b + 1``, ``y = 2a + 1``,
+    except that the last column (row) of an odd ``W`` (``H``) covers one pixel and is centred on it,
+    ``x = W - 0.5`` (``y = H - 0.5``).
+
+    Exact form (``separable=False``): for full-res output pixel ``p = (i, j)`` and half-res tap ``q``::
+
+        w(p, q) = exp(-|c_q - c_p|^2 / (2 sigma_s^2)) * exp(-(depth_half[q] - depth_full[p])^2 / (2 sigma_r(p)^2))
+
+    with ``c`` the centres above (distances in full-res pixels), ``sigma_r(p)`` as in
+    :func:`cross_bilateral_blur` with ``depth_full[p]``. The taps are the half-res pixels whose block
+    overlaps the full-res window ``[i - r, i + r] x [j - r, j + r]`` (the same footprint as the
+    full-res kernel; equivalently, centres within ``r + 0.5`` px per axis): ``r + 1`` taps per axis,
+    about ``r / 2`` on each side (``r = 1``: the two nearest centres, as bilinear; ``r = 0``: the one
+    block containing ``p``, nearest-neighbour upsampling). On the 2:1 grid this footprint cannot be
+    symmetric about ``p`` (``r = 7``, even row: centres at ``-7.5, -5.5, ..., 6.5`` px), a mean shift
+    of the normalised spatial weights of ``-0.112`` px (``+0.112`` for odd rows/columns) with the
+    default sigma; see ``docs/_blur_notes.md``.
+
+    Separable form (``separable=True``, the seed's blur X then blur Y at full resolution): the X
+    pass, for every full-res pixel ``p``, filters the half-res row ``i // 2`` along x with the
+    weights above (range term against ``depth_full[p]``) and keeps both sums ``N(p) = sum w ao``
+    and ``D(p) = sum w``. The Y pass is the full-resolution Y pass of :func:`cross_bilateral_blur`
+    over rows ``i - r .. i + r``, weighting each row ``i'`` by
+    ``exp(-(i'-i)^2/2 sigma_s^2) exp(-(depth_full[i', j] - depth_full[p])^2 / 2 sigma_r(p)^2)``, and
+    returns ``sum w N / sum w D``: carrying ``D`` (instead of normalising the X pass) lets a row
+    whose half-res row holds no tap at its depth (a depth edge inside a 2x2 block) drop out instead
+    of passing on the AO of the other surface.
+
+    Parameters
+    ----------
+    ao_half : (ceil(H/2), ceil(W/2)) array_like, real
+        Half-resolution accessibility in ``[0, 1]`` (clipped on input), finite where
+        ``depth_half`` is valid.
+    depth_half : (ceil(H/2), ceil(W/2)) array_like, real (not bool)
+        The half-resolution linear eye depth the AO was computed from. Background taps (same rule
+        as ``docs/conventions.md``) have zero weight.
+    depth_full : (H, W) array_like, real (not bool)
+        Full-resolution linear eye depth; background full-res pixels output exactly 1.
+    radius_px, sigma_spatial, sigma_range, range_mode, separable, border, background_depth, params, dtype
+        As in :func:`cross_bilateral_blur`; ``radius_px`` and ``sigma_spatial`` are in
+        full-resolution pixels. ``border="nearest"`` repeats the edge half-res pixel at the virtual
+        centre ``2q + 1``; ``"skip"`` drops taps outside the half-res image (in the separable Y
+        pass, rows outside the full-res image). ``dtype`` defaults from ``ao_half``.
+
+    Returns
+    -------
+    (H, W) ndarray of ``dtype``
+        Full-resolution accessibility in ``[0, 1]``, exactly 1 at background pixels, never NaN.
+
+    Raises
+    ------
+    ValueError
+        Naming the parameter, as :func:`cross_bilateral_blur`; also if ``ao_half`` and
+        ``depth_half`` differ in shape or are not ``half_resolution_shape(depth_full.shape)``.
+
+    Notes
+    -----
+    Fallback: unlike the full-res blur, a valid full-res pixel has no guaranteed tap (its own block
+    may be background at half resolution, or every tap's range weight may underflow). Where the
+    total weight is exactly 0 the output is the AO of the valid half-res tap of the exact footprint
+    (border rule included) with the smallest ``|depth_half[q] - depth_full[p]|``, ties going to the
+    smaller spatial distance, then to the first in row-major offset order; this is the limit of
+    the normalised filter as ``sigma_r -> 0``, so the fallback continues the filter. If the
+    footprint holds no valid tap at all the output is 1 (no information: treated as unoccluded,
+    like background). Both forms use this rule. No 0/0 is ever evaluated.
+
+    Conventions: ``docs/conventions.md``; design notes and measurements: ``docs/_blur_notes.md``.
+
+    References
+    ----------
+    Seed digest, "Filtering and resolution" (``/work/shared/SEED_DIGEST.md``); Kopf et al. 2007.
+    """
+    p = _resolve_params(
+        params,
+        dict(
+            radius_px=radius_px,
+            sigma_spatial=sigma_spatial,
+            sigma_range=sigma_range,
+            range_mode=range_mode,
+            separable=separable,
+            border=border,
+        ),
+    )
+    bd = _number("background_depth", background_depth, lo=0.0, lo_open=True, allow_inf=True)
+    ao_arr = np.asarray(ao_half)
+    work = _working_dtype(ao_arr.dtype, dtype)
+    zf, vf = _depth_image("depth_full", depth_full, work, bd)
+    zh, vh = _depth_image("depth_half", depth_half, work, bd)
+    h, w = zf.shape
+    hh, wh = half_resolution_shape(zf.shape)
+    if zh.shape != (hh, wh):
+        raise ValueError(
+            f"depth_half has shape {zh.shape} but depth_full {zf.shape} needs (ceil(H/2), ceil(W/2)) = {(hh, wh)}"
+        )
+    ah = _ao_image("ao_half", ao_arr, vh, work)
+    if not vf.any():
+        return np.ones((h, w), dtype=work)
+
+    r, sigma = p.radius_px, p.effective_sigma_spatial
+    bh = vh.astype(work)
+    zmax = max(float(zf.max()), float(zh.max()))
+    rng = None if math.isinf(p.sigma_range) else _Range(zf, vf, p.sigma_range, p.range_mode, work, zmax)
+    pad = (r + 2) // 2  # >= every |offset| of _tap_range
+
+    if p.separable:
+        num, den = _upsample_separable(ah, bh, zh, zf, vf, rng, r, sigma, p.border, pad, work)
+    else:
+        num, den = _upsample_exact(ah, bh, zh, zf, rng, r, sigma, p.border, pad, work)
+
+    out = _finish(num, den, vf, work)
+    need = vf & ~(den > 0)
+    if need.any():
+        ii, jj = np.nonzero(need)
+        out[ii, jj] = _fallback(ii, jj, zf, zh, vh, ah, r, p.border).astype(work)
+    return out
+
+
+def _upsample_exact(ah, bh, zh, zf, rng, r, sigma, border, pad, work):
+    h, w = zf.shape
+    ap, bp, zp = _pad((ah, bh, zh), ((pad, pad), (pad, pad)), border)
+    num = np.zeros((h, w), dtype=work)
+    den = np.zeros((h, w), dtype=work)
+    for pi in (0, 1):
+        rows = np.arange(pi, h, 2)
+        n = rows.size
+        if n == 0:
+            continue
+        ly, hy = _tap_range(pi, r)
+        for pj in (0, 1):
+            cols = np.arange(pj, w, 2)
+            m = cols.size
+            if m == 0:
+                continue
+            lx, hx = _tap_range(pj, r)
+            index = (slice(pi, None, 2), slice(pj, None, 2))
+            zc = zf[index]
+            sub = None if rng is None else rng.view(index)
+
+            def taps():
+                for ky in range(ly, hy + 1):
+                    dy = _half_centres(np.arange(n) + ky, h) - (rows + 0.5)
+                    for kx in range(lx, hx + 1):
+                        dx = _half_centres(np.arange(m) + kx, w) - (cols + 0.5)
+                        ln_s = _ln_spatial(dy, sigma)[:, None] + _ln_spatial(dx, sigma)[None, :]
+                        sl = (slice(pad + ky, pad + ky + n), slice(pad + kx, pad + kx + m))
+                        yield ln_s.astype(work), ap[sl], bp[sl], zp[sl]
+
+            nu, de = _accumulate(taps(), zc, sub, (n, m), work)
+            num[index] = nu
+            den[index] = de
+    return num, den
+
+
+def _upsample_separable(ah, bh, zh, zf, vf, rng, r, sigma, border, pad, work):
+    h, w = zf.shape
+    # X pass: full-res rows i read half-res row i // 2 (no row padding needed), padded along x.
+    ap, bp, zp = _pad((ah, bh, zh), ((0, 0), (pad, pad)), border)
+    rows_half = np.arange(h) // 2
+    ap, bp, zp = ap[rows_half], bp[rows_half], zp[rows_half]
+    nx = np.zeros((h, w), dtype=work)
+    dx_sum = np.zeros((h, w), dtype=work)
+    for pj in (0, 1):
+        cols = np.arange(pj, w, 2)
+        m = cols.size
+        if m == 0:
+            continue
+        lx, hx = _tap_range(pj, r)
+        index = (slice(None), slice(pj, None, 2))
+        sub = None if rng is None else rng.view(index)
+
+        def taps():
+            for kx in range(lx, hx + 1):
+                dx = _half_centres(np.arange(m) + kx, w) - (cols + 0.5)
+                sl = (slice(None), slice(pad + kx, pad + kx + m))
+                yield _ln_spatial(dx, sigma)[None, :].astype(work), ap[sl], bp[sl], zp[sl]
+
+        nu, de = _accumulate(taps(), zf[index], sub, (h, m), work)
+        nx[index] = nu
+        dx_sum[index] = de
+    # Y pass at full resolution: rows weighted by full-res depth, sums carried (see docstring).
+    vfw = vf.astype(work)
+    return _pass_1d(nx * vfw, dx_sum * vfw, zf, rng, r, sigma, border, 0, work)

@@ -1,0 +1,136 @@
+"""The seed's whole pipeline (seed, "Pipeline and parameters"):
+
+    AO (full or half resolution) -> blur X -> blur Y -> colour adjustment
+
+Each stage is its own public function, so a notebook or a GPU port can stop
+after any of them: :func:`hbao_ref.hbao` (AO), :func:`hbao_ref.downsample_depth`
+and :func:`hbao_ref.half_camera` (half resolution),
+:func:`hbao_ref.cross_bilateral_blur` and
+:func:`hbao_ref.bilateral_upsample_blur` (blur), :func:`apply_ao` (colour).
+Conventions: ``docs/conventions.md``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .blur import bilateral_upsample_blur, cross_bilateral_blur
+from .camera import Camera
+from .estimator import hbao
+from .geometry import check_depth
+from .params import BlurParams, HBAOParams
+from .resolution import downsample_depth, half_camera
+
+__all__ = ["render", "apply_ao", "RESOLUTIONS"]
+
+RESOLUTIONS = ("full", "half")
+
+
+def apply_ao(color, ao):
+    """The seed's colour adjustment: linear colour multiplied by accessibility, ``C' = C * A``.
+
+    Parameters
+    ----------
+    color : (H, W) or (H, W, C) array_like
+        Linear (not sRGB-encoded) colour; any number of channels. To darken
+        only the ambient term of a shading model, pass that term instead.
+    ao : (H, W) array_like
+        Accessibility in ``[0, 1]`` (``docs/conventions.md``).
+
+    Returns
+    -------
+    ndarray, float64 (or color's float dtype), color's shape.
+    """
+    c = np.asarray(color)
+    a = np.asarray(ao)
+    if c.dtype == np.bool_ or not (np.issubdtype(c.dtype, np.floating) or np.issubdtype(c.dtype, np.integer)):
+        raise ValueError(f"color must be a real-valued array, got dtype {c.dtype}")
+    if c.shape[:2] != a.shape or c.ndim not in (2, 3):
+        raise ValueError(f"color must have shape (H, W) or (H, W, C) with (H, W) = {a.shape}, got {c.shape}")
+    out_dtype = c.dtype if np.issubdtype(c.dtype, np.floating) else np.float64
+    a = a.astype(out_dtype)
+    return c.astype(out_dtype) * (a if c.ndim == 2 else a[..., None])
+
+
+def render(depth, camera: Camera, params: HBAOParams | None = None, *, normals=None,
+           blur: BlurParams | None = BlurParams(), resolution: str = "full", color=None, dtype=np.float64,
+           workers: int | None = None, return_stages: bool = False):
+    """AO of a depth image through the whole pipeline: estimator, blur, colour.
+
+    Parameters
+    ----------
+    depth : (H, W) array_like
+        Linear eye depth (``docs/conventions.md``).
+    camera : Camera
+    params : HBAOParams, optional
+        Estimator parameters (default ``HBAOParams()``).
+    normals : (H, W, 3) array_like, optional
+        Unit eye-space normals; default: reconstructed from depth.
+    blur : BlurParams or None
+        The cross bilateral blur (default: the seed's 15x15); ``None``: no blur
+        (at half resolution the AO is then upsampled nearest-neighbour, the
+        ``radius_px = 0`` case of :func:`bilateral_upsample_blur`).
+    resolution : {"full", "half"}
+        ``"half"``: AO from the half-resolution depth (:func:`downsample_depth`,
+        :func:`half_camera`), blurred at full resolution with full-resolution
+        depth (joint bilateral upsampling).
+    color : (H, W) or (H, W, C) array_like, optional
+        Linear colour to adjust by AO (:func:`apply_ao`).
+    dtype : float32 or float64
+        Working and output dtype.
+    workers : int, optional
+        Threads for the estimator (the result does not depend on it).
+    return_stages : bool
+        Also return a dict of the intermediate images: the estimator's stages
+        (``hbao(..., return_stages=True)``; at half resolution they are the
+        half-resolution image's), plus ``"raw_ao"`` (the estimator's output, at
+        its own resolution), ``"blurred_ao"`` (the final AO) and, at half
+        resolution, ``"depth_half"`` and ``"normals_half"``.
+
+    Returns
+    -------
+    ao : (H, W) ndarray
+        Final accessibility in ``[0, 1]``.
+    ao, color_out
+        When ``color`` is given.
+    (..., stages)
+        With ``return_stages``, a dict is appended.
+    """
+    params = HBAOParams() if params is None else params
+    if not isinstance(params, HBAOParams):
+        raise ValueError(f"params must be an HBAOParams, got {type(params).__name__}")
+    if blur is not None and not isinstance(blur, BlurParams):
+        raise ValueError(f"blur must be a BlurParams or None, got {type(blur).__name__}")
+    if resolution not in RESOLUTIONS:
+        raise ValueError(f"resolution must be one of {', '.join(map(repr, RESOLUTIONS))}, got {resolution!r}")
+    if not isinstance(camera, Camera):
+        raise ValueError(f"camera must be a hbao_ref.Camera, got {type(camera).__name__}")
+    d = check_depth(depth, camera)
+    stages = {}
+    if resolution == "full":
+        raw = hbao(d, camera, params, normals=normals, dtype=dtype, workers=workers, return_stages=return_stages)
+        if return_stages:
+            raw, stages = raw
+        if blur is None:
+            ao = raw
+        else:
+            ao = cross_bilateral_blur(raw, d, params=blur, background_depth=params.background_depth, dtype=dtype)
+    else:
+        dh, nh = downsample_depth(d, normals, background_depth=params.background_depth)
+        cam_h = half_camera(camera)
+        p_h = params if params.max_radius_px is None else params.replace(max_radius_px=max(1.0, params.max_radius_px / 2))
+        raw = hbao(dh, cam_h, p_h, normals=nh, dtype=dtype, workers=workers, return_stages=return_stages)
+        if return_stages:
+            raw, stages = raw
+            stages["depth_half"] = dh
+            stages["normals_half"] = nh
+        up = blur if blur is not None else BlurParams(radius_px=0)
+        ao = bilateral_upsample_blur(raw, dh, d, params=up, background_depth=params.background_depth, dtype=dtype)
+    ao = np.asarray(ao, dtype=dtype)
+    if return_stages:
+        stages["raw_ao"] = raw
+        stages["blurred_ao"] = ao
+    out = (ao,) if color is None else (ao, apply_ao(color, ao))
+    if return_stages:
+        out = out + (stages,)
+    return out[0] if len(out) == 1 else out

@@ -1,0 +1,226 @@
+"""A GLSL port of the sampled estimator, run with moderngl on a headless EGL context.
+
+This is what a GPU port looks like when it is checked against the oracle: the
+shader (``hbao.comp``, a ``#version 430`` compute shader, one invocation per
+pixel, float32 throughout) computes every stage itself from the same inputs a
+renderer has, a linear-depth texture, optional normals, the camera intrinsics
+and the noise tile:
+
+* step 1: unprojection of the pixel centre from the R32F depth texture;
+* step 2: the min_diff face normal (or the cleaned given normal);
+* steps 3-8: projected radius, step count, rotation and jitter from the RG32F
+  noise texture, march with snapping, per-sample tangent and angle bias,
+  per-sample attenuation recurrence, off-screen clamp/skip, result.
+
+Nothing computed by the NumPy reference is uploaded. The tests
+(``tests/test_glsl_port.py``) compare the output with
+``hbao_ref.hbao(..., dtype=np.float64)``; measured agreement and the reason for
+the residual differences are in ``docs/_glsl_notes.md``.
+
+Requires ``moderngl`` (the ``gl`` extra) and an EGL driver able to give an
+OpenGL 4.3 core context; on a machine without a GPU Mesa's llvmpipe does
+(Debian/Ubuntu: ``apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri``).
+Conventions (frames, pixel centres, depth, normals, noise layout):
+``docs/conventions.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from importlib import resources
+
+import numpy as np
+
+from ..camera import Camera
+from ..noise import check_noise, noise_texture
+from ..params import HBAOParams
+
+__all__ = ["gl_available", "gl_unavailable_reason", "run_glsl_hbao", "shader_source", "GLSLHBAO"]
+
+#: Same cap as hbao_ref.estimator.MAX_RADIUS_PX.
+_MAX_RADIUS_PX = 1e15
+#: Work-group size of the compute shader (``local_size_x/y`` in hbao.comp).
+_GROUP = 8
+
+_ctx = None
+_ctx_error: str | None = None
+_programs: dict = {}
+
+
+def shader_source(name: str = "hbao.comp") -> str:
+    """The GLSL source of one of the port's shaders (shipped next to this module)."""
+    return resources.files(__package__).joinpath(name).read_text(encoding="utf-8")
+
+
+def _context():
+    """The shared standalone EGL context (created once); raises RuntimeError if none can be made."""
+    global _ctx, _ctx_error
+    if _ctx is not None:
+        return _ctx
+    if _ctx_error is not None:
+        raise RuntimeError(_ctx_error)
+    try:
+        import moderngl
+    except ImportError as e:  # pragma: no cover - depends on the environment
+        _ctx_error = f"moderngl is not installed ({e}); pip install 'hbao-ref[gl]'"
+        raise RuntimeError(_ctx_error) from None
+    try:
+        _ctx = moderngl.create_standalone_context(backend="egl", require=430)
+    except Exception as e:  # pragma: no cover - depends on the environment
+        _ctx_error = (f"cannot create an OpenGL 4.3 EGL context ({type(e).__name__}: {e}); "
+                      "install Mesa's EGL (libegl1 libegl-mesa0 libgl1-mesa-dri) or a GPU driver")
+        raise RuntimeError(_ctx_error) from None
+    return _ctx
+
+
+def gl_available() -> bool:
+    """True if an OpenGL 4.3 context can be created with moderngl's EGL backend."""
+    try:
+        _context()
+    except RuntimeError:
+        return False
+    return True
+
+
+def gl_unavailable_reason() -> str | None:
+    """Why :func:`gl_available` is False (``None`` when it is True)."""
+    return None if gl_available() else _ctx_error
+
+
+def gl_renderer() -> str:
+    """The GL_RENDERER string of the context (e.g. ``llvmpipe (LLVM 15.0.6, 256 bits)``)."""
+    return _context().info["GL_RENDERER"]
+
+
+def _program(name: str):
+    ctx = _context()
+    prog = _programs.get(name)
+    if prog is None:
+        prog = ctx.compute_shader(shader_source(name))
+        _programs[name] = prog
+    return prog
+
+
+def _set(prog, name, value):
+    """Set a uniform if the compiler kept it (unused uniforms are optimised away)."""
+    try:
+        prog[name].value = value
+    except KeyError:
+        pass
+
+
+def _texture(ctx, arr: np.ndarray, components: int):
+    """A float32 texture of an ``(H, W[, C])`` array, row-major: texelFetch(ivec2(col, row)) = arr[row, col]."""
+    a = np.ascontiguousarray(arr, dtype=np.float32)
+    h, w = a.shape[:2]
+    tex = ctx.texture((w, h), components, a.tobytes(), dtype="f4", alignment=4)
+    import moderngl
+
+    tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+    tex.repeat_x = tex.repeat_y = False
+    return tex
+
+
+def _float32_or_inf(v: float) -> float:
+    """``v`` as the float32 the shader will see (finite values beyond float32's range become inf)."""
+    with np.errstate(over="ignore"):
+        return float(np.float32(v))
+
+
+class GLSLHBAO:
+    """The compiled port; :func:`run_glsl_hbao` is the one-call form.
+
+    ``GLSLHBAO().run(depth, camera, params, normals=..., noise=...)`` returns the
+    ``(H, W)`` float32 accessibility image.
+    """
+
+    def __init__(self):
+        self.ctx = _context()
+        self.prog = _program("hbao.comp")
+
+    def run(self, depth, camera: Camera, params: HBAOParams | None = None, *, normals=None, noise=None) -> np.ndarray:
+        params = HBAOParams() if params is None else params
+        if not isinstance(params, HBAOParams):
+            raise ValueError(f"params must be an HBAOParams, got {type(params).__name__}")
+        if not isinstance(camera, Camera):
+            raise ValueError(f"camera must be a hbao_ref.Camera, got {type(camera).__name__}")
+        d = np.asarray(depth)
+        if d.dtype == np.bool_ or not (np.issubdtype(d.dtype, np.floating) or np.issubdtype(d.dtype, np.integer)):
+            raise ValueError(f"depth must be a real-valued array, got dtype {d.dtype}")
+        if d.shape != camera.shape:
+            raise ValueError(f"depth has shape {d.shape} but the camera is (H, W) = {camera.shape}")
+        H, W = camera.shape
+        with np.errstate(over="ignore", invalid="ignore"):
+            d32 = d.astype(np.float32)
+
+        if noise is not None:
+            tile = check_noise(noise)
+        elif params.noise == "none":
+            tile = np.zeros((1, 1, 2))
+        else:
+            tile = noise_texture(params.noise_size, params.seed)
+
+        ctx, prog = self.ctx, self.prog
+        res = []
+        try:
+            t_depth = _texture(ctx, d32, 1)
+            res.append(t_depth)
+            t_noise = _texture(ctx, tile.astype(np.float32), 2)
+            res.append(t_noise)
+            if normals is not None:
+                nrm = np.asarray(normals)
+                if nrm.shape != (H, W, 3):
+                    raise ValueError(f"normals must have shape {(H, W, 3)} (H, W, 3), got {nrm.shape}")
+                with np.errstate(over="ignore", invalid="ignore"):
+                    n4 = np.zeros((H, W, 4), np.float32)
+                    n4[..., :3] = nrm.astype(np.float32)
+            else:
+                n4 = np.zeros((1, 1, 4), np.float32)
+            t_normals = _texture(ctx, n4, 4)
+            res.append(t_normals)
+            out = ctx.buffer(reserve=H * W * 4)
+            res.append(out)
+
+            t_depth.use(0)
+            t_normals.use(1)
+            t_noise.use(2)
+            _set(prog, "u_depth", 0)
+            _set(prog, "u_normals", 1)
+            _set(prog, "u_noise", 2)
+            _set(prog, "u_size", (W, H))
+            _set(prog, "u_cam", (camera.fx, camera.fy, camera.cx, camera.cy))
+            _set(prog, "u_ortho", int(camera.ortho))
+            _set(prog, "u_radius", params.radius)
+            _set(prog, "u_directions", params.directions)
+            _set(prog, "u_steps", params.steps)
+            b = math.radians(params.angle_bias_deg)
+            _set(prog, "u_cos_bias", math.cos(b))
+            _set(prog, "u_sin_bias", math.sin(b))
+            _set(prog, "u_quadratic", int(params.falloff == "quadratic"))
+            _set(prog, "u_clamp", int(params.offscreen == "clamp"))
+            cap = _MAX_RADIUS_PX if params.max_radius_px is None else min(params.max_radius_px, _MAX_RADIUS_PX)
+            _set(prog, "u_max_radius_px", cap)
+            bgd = _float32_or_inf(params.background_depth)
+            _set(prog, "u_has_bg_depth", int(math.isfinite(bgd)))
+            _set(prog, "u_bg_depth", bgd if math.isfinite(bgd) else 0.0)
+            _set(prog, "u_has_normals", int(normals is not None))
+            out.bind_to_storage_buffer(0)
+            prog.run(-(-W // _GROUP), -(-H // _GROUP), 1)
+            ctx.finish()
+            return np.frombuffer(out.read(), dtype=np.float32).reshape(H, W).copy()
+        finally:
+            for r in res:
+                r.release()
+
+
+def run_glsl_hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=None, noise=None) -> np.ndarray:
+    """Run the GLSL port of :func:`hbao_ref.hbao` and return the ``(H, W)`` float32 accessibility.
+
+    Same inputs and meaning as :func:`hbao_ref.hbao` (``docs/conventions.md``):
+    ``depth`` linear eye depth (uploaded as R32F), ``camera``, ``params``
+    (``HBAOParams``), optional ``normals`` (uploaded as RGBA32F and cleaned in
+    the shader) and optional ``noise`` tile (uploaded as RG32F; default the
+    tile ``params.noise`` asks for). Raises ``RuntimeError`` when no OpenGL 4.3
+    EGL context can be created (see :func:`gl_available`).
+    """
+    return GLSLHBAO().run(depth, camera, params, normals=normals, noise=noise)

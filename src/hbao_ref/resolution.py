@@ -1,0 +1,81 @@
+"""Half-resolution AO (seed, "Half-resolution AO"): the half-resolution depth image and camera.
+
+The seed renders AO "at half resolution from a half-resolution depth image";
+the blur then runs at full resolution reading full-resolution eye depth
+(:func:`hbao_ref.blur.bilateral_upsample_blur`, joint bilateral upsampling).
+
+How the half-resolution depth is made: each half-resolution pixel ``(a, b)``
+covers the full-resolution block ``2a..2a+1 x 2b..2b+1`` (clipped for odd
+sizes, :func:`hbao_ref.blur.half_resolution_shape`) and takes the depth of the
+block's **nearest valid pixel** (minimum depth; background only if the whole
+block is background), together with that same pixel's normal. Why:
+
+* no depth is invented — an average of a foreground and a background pixel
+  is a point floating in the air between them, which would occlude both;
+* the nearest surface wins, as it would in a depth test, so thin foreground
+  objects (rails, wires, leaves) survive the downsampling;
+* depth and normal stay a pair from one real pixel.
+
+The half-resolution camera is the full camera scaled by 1/2:
+``fx/2, fy/2, cx/2, cy/2``, size ``(ceil(H/2), ceil(W/2))``; half pixel
+``(a, b)`` is centred at full-resolution ``(2b + 1, 2a + 1)``. Projected
+radius, step counts and noise are therefore all computed in the
+half-resolution image's own pixels; ``max_radius_px`` is given in
+full-resolution pixels and halved (as the scanberg port does).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .camera import Camera
+from .geometry import background_mask, check_depth
+
+__all__ = ["half_camera", "downsample_depth"]
+
+
+def half_camera(camera: Camera) -> Camera:
+    """The camera of the half-resolution image (``docs/conventions.md``; see module doc)."""
+    return Camera((camera.width + 1) // 2, (camera.height + 1) // 2, camera.fx / 2, camera.fy / 2,
+                  camera.cx / 2, camera.cy / 2, camera.ortho)
+
+
+def downsample_depth(depth, normals=None, *, background_depth: float = np.inf):
+    """Half-resolution depth (and normals): the nearest valid pixel of each 2x2 block.
+
+    Parameters
+    ----------
+    depth : (H, W) array_like
+        Linear eye depth (``docs/conventions.md``).
+    normals : (H, W, 3) array_like, optional
+        Normals, picked from the same pixel as the depth.
+    background_depth : float
+        Background threshold (as :class:`hbao_ref.HBAOParams`).
+
+    Returns
+    -------
+    depth_half : (ceil(H/2), ceil(W/2)) float64
+        ``+inf`` where the whole block is background.
+    normals_half : (ceil(H/2), ceil(W/2), 3) float64 or None
+    """
+    d = check_depth(depth)
+    H, W = d.shape
+    h, w = (H + 1) // 2, (W + 1) // 2
+    bg = background_mask(d, background_depth)
+    key = np.where(bg, np.inf, d)
+    # Pad odd sizes with background so that every block is 2x2.
+    pad = np.full((2 * h, 2 * w), np.inf)
+    pad[:H, :W] = key
+    blocks = pad.reshape(h, 2, w, 2).transpose(0, 2, 1, 3).reshape(h, w, 4)
+    pick = np.argmin(blocks, axis=-1)  # first minimum: row-major order within the block
+    dh = np.take_along_axis(blocks, pick[..., None], axis=-1)[..., 0]
+    if normals is None:
+        return dh, None
+    n = np.asarray(normals, dtype=np.float64)
+    if n.shape != (H, W, 3):
+        raise ValueError(f"normals must have shape {(H, W, 3)} to match depth, got {n.shape}")
+    padn = np.zeros((2 * h, 2 * w, 3))
+    padn[:H, :W] = n
+    nb = padn.reshape(h, 2, w, 2, 3).transpose(0, 2, 1, 3, 4).reshape(h, w, 4, 3)
+    nh = np.take_along_axis(nb, pick[..., None, None], axis=2)[:, :, 0]
+    return dh, nh

@@ -1,0 +1,467 @@
+"""The GLSL port (hbao_ref.ports.glsl, shader src/hbao_ref/ports/hbao.comp) checked against the oracle.
+
+The port computes every stage itself in float32 (unprojection from an R32F depth texture, min_diff
+normals or cleaned given normals, projected radius, noise from an RG32F texture, march, tangent,
+bias, recurrence, clamp/skip); the oracle is ``hbao_ref.hbao(..., dtype=np.float64)``.
+
+How the thresholds are derived (measured numbers: docs/_glsl_notes.md)
+---------------------------------------------------------------------
+The estimator is a continuous function of its float inputs except at four kinds of decisions:
+snapping ``floor(x)``/``floor(y)`` of a sample position, the step count ``floor(R_px)``, the radius
+test ``r < 1`` (a jump only with ``falloff="none"``; with ``1 - r^2`` the weight is 0 there) and
+min_diff's choice of the shorter one-sided difference (reconstructed normals). The recurrence
+``if a > a_max`` and the bias clamp are continuous. Away from those thresholds the float32 port
+differs from float64 by rounding only: per sample ``a`` carries a few float32 ulps (~1e-7; the port
+forms every eye-space difference from the depth difference and the integer texel offset, so there is
+no cancellation), and the recurrence telescopes, so ``|A32 - A64|`` stays at a few 1e-6 (measured
+max 3.2e-6 over every case below). ``TOL_DECIDED = 2e-5`` is that bound with a 6x margin.
+
+A float32 sample position differs from the float64 one by up to ~``dist * 3e-7`` px (the radius,
+step and angle each carry an ulp or two): measured, every pixel off by more than ``TOL_DECIDED``
+had a sample within 5e-6 px of a texel edge. ``SNAP_MARGIN_PX = 1e-4`` is 20x that, so a pixel
+whose float64 samples are all at least 1e-4 px from every texel edge (and whose other decisions are
+at least as clear, ``*_MARGIN`` below) is "decided": float32 must take the same branch everywhere
+and agree to ``TOL_DECIDED``. Pixels that are not decided (0.3-1.5 % of the terrain pixels) may
+flip a sample into the neighbouring texel; there the two are different, equally valid evaluations
+(the float32 reference ``hbao(..., dtype=np.float32)`` flips even more of them) and the test only
+requires them to be rare: the pooled 99.9th percentile of ``|A32 - A64|`` over every pixel of every
+case must be <= 1e-4 (the issue's target) and the ambiguous fraction <= ``MAX_AMBIGUOUS``.
+
+Inputs: depth is rounded to float32 before both see it (the port's input *is* an R32F texture, so
+this compares arithmetic, not input quantisation; the effect of quantising float64 depth is measured
+separately in docs/_glsl_notes.md).
+
+Negative controls: the same comparison must reject a port run with a wrong angle bias, a wrong
+falloff, pixel centres at integers (cx shifted half a pixel) and a transposed noise tile.
+
+``HBAO_REQUIRE_GL=1`` turns "no OpenGL 4.3 EGL context" from a skip into a failure (set it in CI,
+which installs Mesa's llvmpipe).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from hbao_ref import Camera, HBAOParams, hbao, noise_texture
+from hbao_ref.estimator import prepare
+
+sys.path.insert(0, os.path.dirname(__file__))
+from scenes import plane_depth, random_normals, random_scene, tilted_normal  # noqa: E402
+
+from hbao_ref.ports.glsl import gl_available, gl_unavailable_reason, run_glsl_hbao  # noqa: E402
+
+if not gl_available():
+    if os.environ.get("HBAO_REQUIRE_GL"):
+        raise RuntimeError(f"HBAO_REQUIRE_GL is set but the GLSL port cannot run: {gl_unavailable_reason()}")
+    pytest.skip(f"no OpenGL 4.3 EGL context for the GLSL port: {gl_unavailable_reason()}", allow_module_level=True)
+
+#: |A_glsl - A_ref64| allowed at decided pixels (measured max 3.2e-6; see the module docstring).
+TOL_DECIDED = 2e-5
+#: A pixel is decided if every float64 sample position is at least this far (px) from a texel edge ...
+SNAP_MARGIN_PX = 1e-4
+#: ... its R_px at least this far (px) from an integer (where floor(R_px) matters) ...
+RPX_MARGIN_PX = 1e-4
+#: ... every |r^2 - 1| at least this (falloff "none" only) ...
+R2_MARGIN = 1e-5
+#: ... and min_diff's two squared lengths differ by at least this fraction (reconstructed normals only).
+MINDIFF_MARGIN = 1e-5
+#: At most this fraction of one scene's pixels may be undecided. Orthographic scenes have one R_px
+#: and a 4x4 noise tile, so their sample offsets repeat in 16 classes of pixels and the undecided
+#: fraction comes in multiples of 1/16 (measured 6.25 % on the 30-degree plane); perspective
+#: scenes measured <= 1.5 %.
+MAX_AMBIGUOUS = 0.2
+#: ... and of all pixels of all cases together.
+MAX_AMBIGUOUS_POOLED = 0.03
+#: Pooled over every case: 99.9th percentile and fraction above 1e-4 (the issue's targets).
+P999_MAX = 1e-4
+FRAC_ABOVE_1E4_MAX = 1e-3
+
+
+# ----------------------------------------------------------------------------- scenes
+
+
+def f32_exact(d):
+    with np.errstate(over="ignore", invalid="ignore"):
+        return np.asarray(d, dtype=np.float32).astype(np.float64)
+
+
+def terrain(H=120, W=160, ortho=False, seed=0):
+    """A smooth rolling terrain with a raised disc (a depth step), mild noise and a patch of sky."""
+    rng = np.random.default_rng(seed)
+    cam = Camera.orthographic(6.0, W, H) if ortho else Camera.perspective(60.0, W, H)
+    i, j = np.mgrid[0:H, 0:W]
+    d = 4 + 0.4 * np.sin(j / 7.0 + 1) * np.cos(i / 5.0) + 0.25 * np.sin(i / 3.1 + j / 4.3) + 0.02 * i
+    d += np.where((j - W * 0.6) ** 2 + (i - H * 0.4) ** 2 < (H * 0.15) ** 2, -0.8, 0.0)
+    d += 0.01 * rng.standard_normal((H, W))
+    d[:3, :5] = np.inf
+    return f32_exact(d), cam
+
+
+def tilted_plane(tilt, ortho, H=48, W=64):
+    n = tilted_normal(tilt, 20.0)
+    cam = Camera.orthographic(4.0, W, H) if ortho else Camera.perspective(60.0, W, H)
+    d = plane_depth(cam, n, [0, 0, -5.0])
+    d[~(d > 0)] = np.inf
+    return f32_exact(d), cam, np.broadcast_to(n, d.shape + (3,))
+
+
+# ----------------------------------------------------------------------------- decision margins
+
+
+def decision_margins(depth, cam, p: HBAOParams, normals=None, noise=None) -> dict:
+    """Per pixel (float64, from the reference's own set-up): distance of each discontinuous decision
+    of the estimator from its threshold (np.inf where the decision does not arise)."""
+    H, W = cam.shape
+    prep = prepare(depth, cam, radius=p.radius, normals=normals, background_depth=p.background_depth,
+                   max_radius_px=p.max_radius_px)
+    rpx = prep.radius_px
+    ns = np.minimum(p.steps, np.floor(rpx)).astype(np.int64)
+    live = ns >= 1
+    out = {}
+    # floor(R_px) (and R_px < 1) only matters while R_px < steps + 1.
+    near = np.abs(rpx - np.round(rpx))
+    out["rpx"] = np.where(~prep.background & (rpx < p.steps + 1), near, np.inf)
+    if noise is not None:
+        tile = np.asarray(noise, dtype=np.float64)
+    elif p.noise == "none":
+        tile = np.zeros((1, 1, 2))
+    else:
+        tile = noise_texture(p.noise_size, p.seed)
+    i, j = np.mgrid[0:H, 0:W]
+    u = tile[i % tile.shape[0], j % tile.shape[1], 0]
+    s = tile[i % tile.shape[0], j % tile.shape[1], 1]
+    step = rpx / (ns + 1)
+    snap = np.full((H, W), np.inf)
+    r2m = np.full((H, W), np.inf)
+    Pn = prep.positions / p.radius
+    for k in range(p.directions):
+        th = 2 * math.pi * (k + u) / p.directions
+        c, sn = np.cos(th), -np.sin(th)
+        for m in range(p.steps):
+            act = live & (ns > m)
+            dist = (m + 1 + s) * step
+            x = j + 0.5 + dist * c
+            y = i + 0.5 + dist * sn
+            snap = np.where(act, np.minimum(snap, np.minimum(np.abs(x - np.round(x)), np.abs(y - np.round(y)))), snap)
+            if p.falloff == "none":
+                col = np.clip(np.floor(x), 0, W - 1).astype(np.int64)
+                row = np.clip(np.floor(y), 0, H - 1).astype(np.int64)
+                D = Pn[row, col] - Pn
+                r2 = np.sum(D * D, axis=-1)
+                ok = act & np.isfinite(r2)
+                r2m = np.where(ok, np.minimum(r2m, np.abs(np.where(ok, r2, 0) - 1)), r2m)
+    out["snap"] = snap
+    out["r2"] = r2m
+    md = np.full((H, W), np.inf)
+    if normals is None:
+        Pp = np.pad(prep.positions, ((1, 1), (1, 1), (0, 0)), constant_values=np.nan)
+        C = Pp[1:-1, 1:-1]
+        for (ai, aj), (bi, bj) in (((1, 2), (1, 0)), ((0, 1), (2, 1))):  # (right, left), (up, down)
+            fa = Pp[ai:ai + H, aj:aj + W] - C
+            fb = C - Pp[bi:bi + H, bj:bj + W]
+            la, lb = np.sum(fa * fa, -1), np.sum(fb * fb, -1)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                rel = np.abs(la - lb) / np.maximum(la, lb)
+                # A tie only matters if the two differences point different ways: the normal then
+                # jumps by about that angle, which moves every sin t, and A, by about as much. On a
+                # plane they are parallel (up to depth rounding) and either choice gives its normal.
+                sin_ab = np.linalg.norm(np.cross(fa, fb), axis=-1) / np.sqrt(la * lb)
+            rel = np.where(sin_ab > TOL_DECIDED / 2, rel, np.inf)
+            md = np.where(np.isfinite(rel), np.minimum(md, rel), md)
+    out["mindiff"] = md
+    return out
+
+
+def ambiguous_mask(margins: dict) -> np.ndarray:
+    return ((margins["snap"] < SNAP_MARGIN_PX) | (margins["rpx"] < RPX_MARGIN_PX)
+            | (margins["r2"] < R2_MARGIN) | (margins["mindiff"] < MINDIFF_MARGIN))
+
+
+# ----------------------------------------------------------------------------- comparison
+
+
+@dataclass
+class Report:
+    name: str
+    err: np.ndarray  # |A_glsl - A_ref| per pixel
+    ambiguous: np.ndarray  # bool per pixel
+
+    @property
+    def decided_max(self) -> float:
+        e = self.err[~self.ambiguous]
+        return float(e.max()) if e.size else 0.0
+
+    @property
+    def n_decided_bad(self) -> int:
+        return int(np.count_nonzero(self.err[~self.ambiguous] > TOL_DECIDED))
+
+    @property
+    def ambiguous_fraction(self) -> float:
+        return float(np.mean(self.ambiguous))
+
+    @property
+    def ok(self) -> bool:
+        return self.n_decided_bad == 0 and self.ambiguous_fraction <= MAX_AMBIGUOUS
+
+    def row(self) -> str:
+        e = self.err
+        return (f"| {self.name} | {e.max():.1e} | {np.sqrt(np.mean(e * e)):.1e} | {np.quantile(e, 0.999):.1e} | "
+                f"{np.mean(e > 1e-4):.2%} | {self.decided_max:.1e} | {self.ambiguous_fraction:.2%} |")
+
+
+def compare(name, depth, cam, p, *, normals=None, noise=None, glsl_params=None, glsl_camera=None, glsl_noise=None):
+    ref = hbao(depth, cam, p, normals=normals, noise=noise, dtype=np.float64)
+    g = run_glsl_hbao(depth, glsl_camera or cam, glsl_params or p, normals=normals,
+                      noise=noise if glsl_noise is None else glsl_noise)
+    assert g.dtype == np.float32 and g.shape == cam.shape
+    amb = ambiguous_mask(decision_margins(depth, cam, p, normals=normals, noise=noise))
+    return Report(name, np.abs(g.astype(np.float64) - ref), amb), g, ref
+
+
+def _assert_ok(rep: Report):
+    assert rep.n_decided_bad == 0, (
+        f"{rep.name}: {rep.n_decided_bad} decided pixels differ by more than {TOL_DECIDED} "
+        f"(max {rep.decided_max:.3e})")
+    assert rep.ambiguous_fraction <= MAX_AMBIGUOUS, (rep.name, rep.ambiguous_fraction)
+
+
+# ----------------------------------------------------------------------------- cases
+
+_SMALL_PARAMS = [
+    dict(falloff=f, angle_bias_deg=b, offscreen=o, noise=nz)
+    for f in ("quadratic", "none") for b in (0.0, 30.0) for o in ("clamp", "skip") for nz in ("texture", "none")
+]
+
+
+def small_cases():
+    rng = np.random.default_rng(2024)
+    for ortho in (False, True):
+        for given in (False, True):
+            for bgd in (math.inf, 40.0):
+                d, cam = random_scene(rng, ortho=ortho)
+                d = f32_exact(d)
+                normals = random_normals(rng, d.shape) if given else None
+                for kw in _SMALL_PARAMS:
+                    p = HBAOParams(radius=float(rng.uniform(0.8, 2.0)), directions=int(rng.integers(3, 9)),
+                                   steps=int(rng.integers(2, 8)), background_depth=bgd,
+                                   seed=int(rng.integers(0, 100)), **kw)
+                    name = f"small {'ortho' if ortho else 'persp'} {'given' if given else 'recon'} bg={bgd} {kw}"
+                    yield name, d, cam, p, normals
+
+
+TERRAIN_PARAMS = [
+    ("quadratic, bias 30, clamp, noise", dict()),
+    ("none, bias 0, clamp, noise", dict(falloff="none", angle_bias_deg=0.0)),
+    ("quadratic, bias 0, skip, no noise", dict(angle_bias_deg=0.0, offscreen="skip", noise="none")),
+    ("none, bias 30, skip, 8x8 noise seed 3", dict(falloff="none", offscreen="skip", noise_size=8, seed=3)),
+]
+
+
+def terrain_cases():
+    for ortho in (False, True):
+        d, cam = terrain(ortho=ortho)
+        for given in (False, True):
+            normals = None
+            if given:
+                # Given normals: the reference's own reconstruction, perturbed, with a few bad ones
+                # (NaN, zero, tiny, reversed, huge) that the cleaning rule must handle.
+                rng = np.random.default_rng(7 + ortho)
+                normals = prepare(d, cam, radius=1.0).normals + 0.05 * rng.standard_normal(d.shape + (3,))
+                normals[5, 5] = np.nan
+                normals[6, 6] = 0.0
+                normals[7, 7] = (1e-8, 0, 0)
+                normals[8, 8] *= -1
+                normals[9, 9] *= 1e20
+            for label, kw in TERRAIN_PARAMS[::2] if given else TERRAIN_PARAMS:
+                p = HBAOParams(radius=0.8, directions=8, steps=6, **kw)
+                name = f"terrain 160x120 {'ortho' if ortho else 'persp'} {'given' if given else 'recon'}: {label}"
+                yield name, d, cam, p, normals
+
+
+def flip_cases():
+    """Cases where float32 does flip samples across texel edges (measured: 1-4 pixels each)."""
+    d, cam = terrain()
+    for k in (1e-3, 1e4):  # the same terrain scaled (scale invariance), depth re-rounded to float32
+        p = HBAOParams(radius=0.8 * k, directions=8, steps=6)
+        yield f"terrain 160x120 persp recon, depth and R x {k:g}", f32_exact(d * k), cam, p, None
+    d, cam = terrain(seed=3)
+    p = HBAOParams(radius=2.0, directions=16, steps=8, falloff="none", angle_bias_deg=0.0)
+    yield "terrain 160x120 persp recon, R_px 40-60, N=16, steps=8, none, bias 0", d, cam, p, None
+
+
+def plane_cases():
+    for ortho in (False, True):
+        for tilt in (30.0, 60.0, 85.0):
+            d, cam, n = tilted_plane(tilt, ortho)
+            for given in (False, True):
+                # ortho R_px = 0.55 * 12 = 6.6: not an integer (an integer R_px is a floor() tie)
+                p = HBAOParams(radius=0.55 if ortho else 1.0, directions=8, steps=8, angle_bias_deg=0.0)
+                name = f"plane {tilt:.0f} deg {'ortho' if ortho else 'persp'} {'given' if given else 'recon'}"
+                yield name, d, cam, p, (n if given else None)
+
+
+# ----------------------------------------------------------------------------- tests
+
+_POOLED: list[np.ndarray] = []
+_POOLED_AMB: list[np.ndarray] = []
+
+
+_GROUPS = {"small": small_cases, "terrain": terrain_cases, "flip": flip_cases, "plane": plane_cases}
+
+
+@pytest.mark.parametrize("group", list(_GROUPS))
+def test_port_matches_reference(group):
+    cases = _GROUPS[group]()
+    n = 0
+    for name, d, cam, p, normals in cases:
+        rep, g, ref = compare(name, d, cam, p, normals=normals)
+        _assert_ok(rep)
+        bg = ~np.isfinite(d) | ~(d > 0) | (d >= p.background_depth)
+        assert np.all(g[bg] == 1.0), name
+        assert np.all((g >= 0) & (g <= 1)), name
+        _POOLED.append(rep.err.ravel())
+        _POOLED_AMB.append(rep.ambiguous.ravel())
+        n += 1
+    assert n > 0
+
+
+def test_pooled_percentiles():
+    """The issue's targets over every pixel of every case (ambiguous pixels included)."""
+    if not _POOLED:
+        for gen in _GROUPS.values():
+            for name, d, cam, p, normals in gen():
+                rep = compare(name, d, cam, p, normals=normals)[0]
+                _POOLED.append(rep.err.ravel())
+                _POOLED_AMB.append(rep.ambiguous.ravel())
+    e = np.concatenate(_POOLED)
+    assert np.mean(np.concatenate(_POOLED_AMB)) <= MAX_AMBIGUOUS_POOLED
+    assert np.quantile(e, 0.999) <= P999_MAX, np.quantile(e, 0.999)
+    assert np.mean(e > 1e-4) <= FRAC_ABOVE_1E4_MAX, np.mean(e > 1e-4)
+
+
+def test_planes_have_no_false_occlusion():
+    """The reference's plane property holds in the port too (exact normals; every pixel)."""
+    for ortho in (False, True):
+        for tilt in (30.0, 60.0, 85.0):
+            d, cam, n = tilted_plane(tilt, ortho)
+            p = HBAOParams(radius=0.5 if ortho else 1.0, directions=8, steps=8, angle_bias_deg=0.0)
+            g = run_glsl_hbao(d, cam, p, normals=n)
+            assert g.min() >= 1 - 2e-5, (ortho, tilt, g.min())
+
+
+def test_explicit_noise_tile_and_max_radius():
+    d, cam = terrain(60, 80, seed=4)
+    rng = np.random.default_rng(3)
+    tile = np.floor(rng.random((3, 5, 2)) * 2**16) / 2**16  # a non-square tile, float32-exact
+    p = HBAOParams(radius=1.5, directions=7, steps=9, max_radius_px=12.5)
+    rep, _, _ = compare("noise 3x5 tile, max_radius_px 12.5", d, cam, p, noise=tile)
+    _assert_ok(rep)
+
+
+@pytest.mark.parametrize("wrong", ["bias", "falloff", "pixel_centre", "noise_transposed", "steps"])
+def test_comparison_detects_wrong_port(wrong):
+    """The comparison can fail: a port with one deliberate mistake is rejected."""
+    d, cam = terrain(60, 80, seed=1)
+    p = HBAOParams(radius=0.8, directions=6, steps=6, angle_bias_deg=0.0, noise_size=4, seed=5)
+    kw = {}
+    if wrong == "bias":
+        kw["glsl_params"] = p.replace(angle_bias_deg=30.0)
+    elif wrong == "falloff":
+        kw["glsl_params"] = p.replace(falloff="none")
+    elif wrong == "steps":
+        kw["glsl_params"] = p.replace(steps=5)
+    elif wrong == "pixel_centre":  # pixel centres at integers: the classic half-pixel bug
+        kw["glsl_camera"] = Camera(cam.width, cam.height, cam.fx, cam.fy, cam.cx + 0.5, cam.cy + 0.5, cam.ortho)
+    elif wrong == "noise_transposed":  # (j, i) instead of (i, j)
+        tile = noise_texture(4, 5)
+        kw["noise"] = tile
+        kw["glsl_noise"] = tile.transpose(1, 0, 2)
+    rep, _, _ = compare(f"wrong {wrong}", d, cam, p, **kw)
+    assert not rep.ok
+    assert rep.n_decided_bad > 0.2 * rep.err.size, (wrong, rep.n_decided_bad)
+
+
+def test_bad_input():
+    d, cam = terrain(8, 10)
+    with pytest.raises(ValueError):
+        run_glsl_hbao(d, cam, "not params")
+    with pytest.raises(ValueError):
+        run_glsl_hbao(d[:, :5], cam, HBAOParams())
+    with pytest.raises(ValueError):
+        run_glsl_hbao(d > 0, cam, HBAOParams())
+    with pytest.raises(ValueError):
+        run_glsl_hbao(d, cam, HBAOParams(), normals=np.zeros((3, 3, 3)))
+
+
+# ----------------------------------------------------------------------------- measurement (docs/_glsl_notes.md)
+
+
+def _measure():  # pragma: no cover - run by hand: python tests/test_glsl_port.py
+    from hbao_ref.ports.glsl import GLSLHBAO, gl_renderer
+
+    print("renderer:", gl_renderer())
+    print("| case | max abs | RMSE | p99.9 | > 1e-4 | max (decided) | undecided |")
+    print("|---|---|---|---|---|---|---|")
+    pooled, pooled32 = [], []
+    worst_flip_margin = np.inf
+    for gen in _GROUPS.values():
+        errs, errs32, amb = [], [], []
+        for name, d, cam, p, normals in gen():
+            rep, g, ref = compare(name, d, cam, p, normals=normals)
+            ref32 = hbao(d, cam, p, normals=normals, dtype=np.float32)
+            e32 = np.abs(ref32.astype(np.float64) - ref)
+            pooled.append(rep.err.ravel())
+            pooled32.append(e32.ravel())
+            if gen is small_cases:
+                errs.append(rep.err.ravel())
+                errs32.append(e32.ravel())
+                amb.append(rep.ambiguous.ravel())
+                continue
+            print(rep.row())
+            print(Report(name + " — *float32 reference*", e32, rep.ambiguous).row())
+            bad = rep.err > TOL_DECIDED
+            if bad.any():
+                mg = decision_margins(d, cam, p, normals=normals)
+                worst_flip_margin = float(np.max(mg["snap"][bad])) if worst_flip_margin == np.inf else max(
+                    worst_flip_margin, float(np.max(mg["snap"][bad])))
+                print(f"<!-- {name}: {bad.sum()} px > TOL, their snap margins {np.sort(mg['snap'][bad])} -->")
+        if errs:
+            print(Report(f"small random scenes ({len(errs)} cases, pooled)", np.concatenate(errs),
+                         np.concatenate(amb)).row())
+            print(Report("small — *float32 reference*", np.concatenate(errs32), np.concatenate(amb)).row())
+    e, e32 = np.concatenate(pooled), np.concatenate(pooled32)
+    print(f"pooled port: n={e.size} max {e.max():.2e} p99.9 {np.quantile(e, .999):.2e} >1e-4 {np.mean(e > 1e-4):.3%}")
+    print(f"pooled f32 reference: max {e32.max():.2e} p99.9 {np.quantile(e32, .999):.2e} >1e-4 {np.mean(e32 > 1e-4):.3%}")
+    print("largest snap margin among pixels beyond TOL_DECIDED:", worst_flip_margin)
+    # Runtime, 320x240.
+    d, cam = terrain(240, 320)
+    p = HBAOParams(radius=0.8, directions=8, steps=6)
+    port = GLSLHBAO()
+    port.run(d, cam, p)
+    t = time.perf_counter()
+    for _ in range(5):
+        port.run(d, cam, p)
+    tg = (time.perf_counter() - t) / 5
+    t = time.perf_counter()
+    hbao(d, cam, p)
+    tr = time.perf_counter() - t
+    print(f"320x240, N=8, steps=6: GLSL {tg * 1e3:.1f} ms/frame (upload+dispatch+readback), NumPy float64 {tr * 1e3:.0f} ms")
+    # Input quantisation: float64 depth that is not float32-exact, compared with the reference on it.
+    d64, cam = terrain(seed=0)
+    d64 = d64 + 1e-4 * np.sin(np.arange(d64.size).reshape(d64.shape))
+    p = HBAOParams(radius=0.8, directions=8, steps=6)
+    ref = hbao(d64, cam, p)
+    g = run_glsl_hbao(d64, cam, p)
+    amb = ambiguous_mask(decision_margins(d64, cam, p))
+    print(Report("terrain, float64 depth (not float32-exact) uploaded as R32F", np.abs(g - ref), amb).row())
+
+
+if __name__ == "__main__":  # pragma: no cover
+    _measure()
