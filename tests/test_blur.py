@@ -115,9 +115,7 @@ def ref_blur(ao, depth, *, r, sigma_s=None, sigma_range=0.05, mode="relative", s
 
 
 def _centre(q, n_full):
-    """Centre of half-res index q in full-res pixel coordinates (block centre; odd last block: n - 0.5)."""
-    if n_full % 2 == 1 and q == n_full // 2:
-        return n_full - 0.5
+    """Centre of half-res index q in full-res pixel coordinates: 2q + 1, the half camera's regular grid."""
     return 2.0 * q + 1.0
 
 
@@ -365,7 +363,8 @@ def test_radius_zero_is_identity(separable):
     ao_h = np.random.default_rng(2).random((5, 4))
     depth_h = np.ones((5, 4))
     out = bilateral_upsample_blur(ao_h, depth_h, np.ones((9, 8)), radius_px=0, separable=separable)
-    np.testing.assert_array_equal(out, np.repeat(np.repeat(ao_h, 2, 0), 2, 1)[:9, :8])
+    # (last odd row: its tap sits 1.5 px away, weight != 1, so normalising rounds by an ulp)
+    np.testing.assert_allclose(out, np.repeat(np.repeat(ao_h, 2, 0), 2, 1)[:9, :8], rtol=0, atol=4e-16)
 
 
 @pytest.mark.parametrize("separable", [True, False])
@@ -461,7 +460,8 @@ def test_edge_preserved_and_leaks_without_range(separable, z_right):
     # at most 1 spatially, and the centre tap has weight 1 (hbao_ref.blur Notes). So
     #     |out - 1| <= 0.8 g (number of taps) : 15 per X pass (the Y pass runs along the edge and
     # averages X-pass values that each obey it), 225 for the exact filter. Left centres see
-    # exp(-(z_right - 1)^2 / (2 * 0.05^2)) <= e^-12.5.
+    # exp(-(z_right - 1)^2 / (2 * 0.05^2)) <= e^-12.5. Measured (1 | 1.25): 2.2e-4 right, 2.4e-6 left,
+    # against bounds 4.0e-3 (separable) and 6.0e-2 (exact); 1 | 10: 0 and 2.2e-16.
     h, w, r = 40, 48, 7
     depth = np.ones((h, w))
     depth[:, 24:] = z_right

@@ -14,14 +14,16 @@ min_diff's choice of the shorter one-sided difference (reconstructed normals). T
 differs from float64 by rounding only: per sample ``a`` carries a few float32 ulps (~1e-7; the port
 forms every eye-space difference from the depth difference and the integer texel offset, so there is
 no cancellation), and the recurrence telescopes, so ``|A32 - A64|`` stays at a few 1e-6 (measured
-max 3.2e-6 over every case below). ``TOL_DECIDED = 2e-5`` is that bound with a 6x margin.
+max 2.7e-6 at decided pixels over every case below). ``TOL_DECIDED = 2e-5`` is that bound with a
+7x margin.
 
 A float32 sample position differs from the float64 one by up to ~``dist * 3e-7`` px (the radius,
 step and angle each carry an ulp or two): measured, every pixel off by more than ``TOL_DECIDED``
-had a sample within 5e-6 px of a texel edge. ``SNAP_MARGIN_PX = 1e-4`` is 20x that, so a pixel
+had a sample within 7.6e-7 px of a texel edge here (within 4.8e-6 px on 320x240 with R_px up to 60).
+``SNAP_MARGIN_PX = 1e-4`` is 20x the latter, so a pixel
 whose float64 samples are all at least 1e-4 px from every texel edge (and whose other decisions are
 at least as clear, ``*_MARGIN`` below) is "decided": float32 must take the same branch everywhere
-and agree to ``TOL_DECIDED``. Pixels that are not decided (0.3-1.5 % of the terrain pixels) may
+and agree to ``TOL_DECIDED``. Pixels that are not decided (0.2-1.6 % of the terrain pixels) may
 flip a sample into the neighbouring texel; there the two are different, equally valid evaluations
 (the float32 reference ``hbao(..., dtype=np.float32)`` flips even more of them) and the test only
 requires them to be rare: the pooled 99.9th percentile of ``|A32 - A64|`` over every pixel of every
@@ -55,14 +57,15 @@ from hbao_ref.estimator import prepare
 sys.path.insert(0, os.path.dirname(__file__))
 from scenes import plane_depth, random_normals, random_scene, tilted_normal  # noqa: E402
 
-from hbao_ref.ports.glsl import gl_available, gl_unavailable_reason, run_glsl_hbao  # noqa: E402
+from hbao_ref.blur import cross_bilateral_blur  # noqa: E402
+from hbao_ref.ports.glsl import gl_available, gl_unavailable_reason, run_glsl_blur, run_glsl_hbao  # noqa: E402
 
 if not gl_available():
     if os.environ.get("HBAO_REQUIRE_GL"):
         raise RuntimeError(f"HBAO_REQUIRE_GL is set but the GLSL port cannot run: {gl_unavailable_reason()}")
     pytest.skip(f"no OpenGL 4.3 EGL context for the GLSL port: {gl_unavailable_reason()}", allow_module_level=True)
 
-#: |A_glsl - A_ref64| allowed at decided pixels (measured max 3.2e-6; see the module docstring).
+#: |A_glsl - A_ref64| allowed at decided pixels (measured max 2.7e-6; see the module docstring).
 TOL_DECIDED = 2e-5
 #: A pixel is decided if every float64 sample position is at least this far (px) from a texel edge ...
 SNAP_MARGIN_PX = 1e-4
@@ -75,7 +78,7 @@ MINDIFF_MARGIN = 1e-5
 #: At most this fraction of one scene's pixels may be undecided. Orthographic scenes have one R_px
 #: and a 4x4 noise tile, so their sample offsets repeat in 16 classes of pixels and the undecided
 #: fraction comes in multiples of 1/16 (measured 6.25 % on the 30-degree plane); perspective
-#: scenes measured <= 1.5 %.
+#: scenes measured <= 1.5 %, orthographic terrain 1.6 %.
 MAX_AMBIGUOUS = 0.2
 #: ... and of all pixels of all cases together.
 MAX_AMBIGUOUS_POOLED = 0.03
@@ -286,7 +289,7 @@ def terrain_cases():
 
 
 def flip_cases():
-    """Cases where float32 does flip samples across texel edges (measured: 1-4 pixels each)."""
+    """Larger radii and rescaled depth: where float32 flips a sample across a texel edge (measured: 0-1 px each)."""
     d, cam = terrain()
     for k in (1e-3, 1e4):  # the same terrain scaled (scale invariance), depth re-rounded to float32
         p = HBAOParams(radius=0.8 * k, directions=8, steps=6)
@@ -388,6 +391,71 @@ def test_comparison_detects_wrong_port(wrong):
     assert rep.n_decided_bad > 0.2 * rep.err.size, (wrong, rep.n_decided_bad)
 
 
+# ----------------------------------------------------------------------------- the blur port
+
+#: |blur_glsl - blur_ref64|: the blur is continuous in its inputs (no decisions but the background
+#: rule, exact on float32-exact depth), so only float32 rounding of the weights and sums remains:
+#: measured max 8.4e-7 (exact 15x15 filter), 2.6e-7 (separable). 5e-6 is a 6x margin.
+TOL_BLUR = 5e-6
+
+_BLUR_OPTIONS = [
+    dict(),
+    dict(separable=False),
+    dict(border="skip"),
+    dict(range_mode="absolute", sigma_range=0.1),
+    dict(sigma_range=math.inf),
+    dict(radius_px=3, sigma_spatial=1.7, border="skip", separable=False),
+    dict(radius_px=0),
+    dict(background_depth=40.0),
+    dict(sigma_range=1e-4),
+]
+
+
+def _blur_scene(H=60, W=80):
+    d, _ = terrain(H, W, seed=2)
+    d[20:24, 30:40] = np.nan
+    d[0, :] = 45.0  # background only with background_depth=40
+    ao = np.random.default_rng(9).random(d.shape)
+    ao[10, 10], ao[11, 11] = 1.5, -0.5  # clipped on input
+    return ao, d
+
+
+@pytest.mark.parametrize("kw", _BLUR_OPTIONS, ids=lambda kw: ",".join(f"{k}={v}" for k, v in kw.items()) or "default")
+def test_blur_port_matches_reference(kw):
+    ao, d = _blur_scene()
+    ref = cross_bilateral_blur(ao, d, dtype=np.float64, **kw)
+    g = run_glsl_blur(ao, d, **kw)
+    assert g.dtype == np.float32 and g.shape == d.shape
+    err = np.abs(g.astype(np.float64) - ref)
+    assert err.max() <= TOL_BLUR, (kw, err.max())
+
+
+@pytest.mark.parametrize("wrong", [dict(sigma_range=0.06), dict(separable=False), dict(border="skip"),
+                                   dict(sigma_spatial=4.5)])
+def test_blur_comparison_detects_wrong_port(wrong):
+    ao, d = _blur_scene()
+    ref = cross_bilateral_blur(ao, d, dtype=np.float64)
+    err = np.abs(run_glsl_blur(ao, d, **wrong).astype(np.float64) - ref)
+    assert np.mean(err > TOL_BLUR) > 0.01, (wrong, np.mean(err > TOL_BLUR))
+
+
+def test_pipeline_hbao_then_blur():
+    """AO then blur, both on the GPU path, against both in NumPy (decided pixels feed the blur)."""
+    d, cam = terrain(60, 80, seed=6)
+    p = HBAOParams(radius=0.8, directions=8, steps=6)
+    from scipy.ndimage import maximum_filter
+
+    rep, a_gl, a_ref = compare("pipeline", d, cam, p)
+    _assert_ok(rep)
+    b_ref = cross_bilateral_blur(a_ref, d, dtype=np.float64)
+    b_gl = run_glsl_blur(a_gl, d)
+    # The blur is a weighted mean over a 15x15 window (weights from depth alone), so it cannot
+    # amplify AO errors: |error| <= max AO error in the window + the blur's own rounding.
+    bound = maximum_filter(rep.err, size=15, mode="nearest") + TOL_BLUR
+    assert np.all(np.abs(b_gl - b_ref) <= bound)
+    assert np.abs(b_gl - b_ref).max() <= 1e-4
+
+
 def test_bad_input():
     d, cam = terrain(8, 10)
     with pytest.raises(ValueError):
@@ -398,6 +466,12 @@ def test_bad_input():
         run_glsl_hbao(d > 0, cam, HBAOParams())
     with pytest.raises(ValueError):
         run_glsl_hbao(d, cam, HBAOParams(), normals=np.zeros((3, 3, 3)))
+    with pytest.raises(ValueError):
+        run_glsl_blur(np.full((3, 3), np.nan), np.ones((3, 3)))
+    with pytest.raises(ValueError):
+        run_glsl_blur(np.ones((3, 3)), np.ones((3, 4)))
+    with pytest.raises(ValueError):
+        run_glsl_blur(np.ones((3, 3)), np.ones((3, 3)), radius_px=-1)
 
 
 # ----------------------------------------------------------------------------- measurement (docs/_glsl_notes.md)
@@ -453,6 +527,22 @@ def _measure():  # pragma: no cover - run by hand: python tests/test_glsl_port.p
     hbao(d, cam, p)
     tr = time.perf_counter() - t
     print(f"320x240, N=8, steps=6: GLSL {tg * 1e3:.1f} ms/frame (upload+dispatch+readback), NumPy float64 {tr * 1e3:.0f} ms")
+    print("| blur options | max abs | RMSE |")
+    print("|---|---|---|")
+    ao, d = _blur_scene(120, 160)
+    for kw in _BLUR_OPTIONS:
+        e = np.abs(run_glsl_blur(ao, d, **kw) - cross_bilateral_blur(ao, d, dtype=np.float64, **kw))
+        print(f"| {kw or 'default (r=7, separable, relative 0.05, nearest)'} | {e.max():.1e} | {np.sqrt(np.mean(e * e)):.1e} |")
+    ao, d = np.random.default_rng(0).random((240, 320)), terrain(240, 320)[0]
+    for sep in (True, False):
+        run_glsl_blur(ao, d, separable=sep)
+        t = time.perf_counter()
+        run_glsl_blur(ao, d, separable=sep)
+        tg = time.perf_counter() - t
+        t = time.perf_counter()
+        cross_bilateral_blur(ao, d, separable=sep)
+        tr = time.perf_counter() - t
+        print(f"blur 320x240 r=7 separable={sep}: GLSL {tg * 1e3:.1f} ms, NumPy {tr * 1e3:.0f} ms")
     # Input quantisation: float64 depth that is not float32-exact, compared with the reference on it.
     d64, cam = terrain(seed=0)
     d64 = d64 + 1e-4 * np.sin(np.arange(d64.size).reshape(d64.shape))

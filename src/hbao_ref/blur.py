@@ -534,15 +534,13 @@ def cross_bilateral_blur(
 def _half_centres(q, n_full):
     """Full-resolution coordinate of the centre of half-resolution index ``q`` (any integer).
 
-    ``2q + 1`` (the middle of the block ``2q..2q+1``), except the last block of an odd size, which
-    covers the single pixel ``n_full - 1`` and is centred on it, at ``n_full - 0.5``. Indices outside
-    the image (virtual taps of ``border="nearest"``) lie on the regular grid ``2q + 1``.
+    Always ``2q + 1``, the middle of the block ``2q..2q+1``, also for the last block of an odd
+    size (which covers one pixel): that is where the half-resolution camera
+    (:func:`hbao_ref.half_camera`) puts the pixel, so where its AO was computed. Indices outside
+    the image (virtual taps of ``border="nearest"``) lie on the same regular grid.
     """
-    q = np.asarray(q)
-    c = 2.0 * q + 1.0
-    if n_full % 2:
-        c = np.where(q == n_full // 2, n_full - 0.5, c)
-    return c
+    del n_full  # the grid is regular; kept for the callers' symmetry
+    return 2.0 * np.asarray(q) + 1.0
 
 
 def _tap_range(parity, r):
@@ -618,8 +616,8 @@ def bilateral_upsample_blur(
     pixels ``2a..2a+1`` x ``2b..2b+1`` clipped to the image, and its centre, in full-resolution
     pixel coordinates (``docs/conventions.md``: full pixel ``(i, j)`` is centred at
     ``(j + 0.5, i + 0.5)``), is the centre of the block it covers: ``x = 2b + 1``, ``y = 2a + 1``,
-    except that the last column (row) of an odd ``W`` (``H``) covers one pixel and is centred on it,
-    ``x = W - 0.5`` (``y = H - 0.5``).
+    also for the last column (row) of an odd ``W`` (``H``), which covers one pixel: the regular grid
+    of :func:`hbao_ref.half_camera`, where that pixel's AO was computed.
 
     Exact form (``separable=False``): for full-res output pixel ``p = (i, j)`` and half-res tap ``q``::
 

@@ -203,7 +203,8 @@ def _check_dtype(dtype):
 
 
 def hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=None, noise=None,
-         dtype=np.float64, pixels=None, workers: int | None = None, return_stages: bool = False):
+         dtype=np.float64, pixels=None, workers: int | None = None, return_stages: bool = False,
+         progress: bool = False):
     """Horizon-based ambient occlusion of a depth image (the sampled estimator).
 
     Parameters
@@ -232,6 +233,8 @@ def hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=Non
     return_stages : bool
         Also return a dict of every intermediate stage (see :data:`STAGES`),
         for finding the first stage where a port departs from the reference.
+    progress : bool
+        Show a progress bar (tqdm) over tiles when standard error is a terminal.
 
     Returns
     -------
@@ -253,11 +256,13 @@ def hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=Non
         if pixels is not None:
             raise ValueError("return_stages needs the whole image: pass pixels=None")
         stages = _new_stages(prep, params, noise_tile, dt)
-        ao = _hbao_prepared(prep, params, noise_tile, dt, stages=stages, workers=workers).reshape(camera.shape)
+        ao = _hbao_prepared(prep, params, noise_tile, dt, stages=stages, workers=workers,
+                            progress=progress).reshape(camera.shape)
         return ao, _finish_stages(stages, ao, camera.shape, params.directions)
     if pixels is None:
-        return _hbao_prepared(prep, params, noise_tile, dt, workers=workers).reshape(camera.shape)
-    return _hbao_prepared(prep, params, noise_tile, dt, _check_pixels(pixels, camera.shape), workers=workers)
+        return _hbao_prepared(prep, params, noise_tile, dt, workers=workers, progress=progress).reshape(camera.shape)
+    return _hbao_prepared(prep, params, noise_tile, dt, _check_pixels(pixels, camera.shape), workers=workers,
+                          progress=progress)
 
 
 #: The stage dumps of ``hbao(..., return_stages=True)``: name -> (shape, meaning). See docs/stages.md.
@@ -318,7 +323,8 @@ def _check_pixels(pixels, shape) -> np.ndarray:
     return (pix[:, 0] * W + pix[:, 1]).astype(np.int64)
 
 
-def _hbao_prepared(prep: Prepared, params: HBAOParams, noise_tile, dt, sel=None, stages=None, workers=1) -> np.ndarray:
+def _hbao_prepared(prep: Prepared, params: HBAOParams, noise_tile, dt, sel=None, stages=None, workers=1,
+                   progress=False) -> np.ndarray:
     """Steps 4-8 for the flat pixel indices ``sel`` (default: all); returns a flat array."""
     H, W = prep.camera.shape
     N, steps = params.directions, params.steps
@@ -364,7 +370,7 @@ def _hbao_prepared(prep: Prepared, params: HBAOParams, noise_tile, dt, sel=None,
             total += wao
         out[pos] = np.clip(1 - total / dt(N), 0, 1)
 
-    _run_tiles(tile, list(_tiles(live, TILE)), workers)
+    _run_tiles(tile, list(_tiles(live, TILE)), workers, progress)
     return out
 
 
@@ -380,21 +386,43 @@ def _horizon_recorder(stages, idx, k):
     return record
 
 
-def _run_tiles(fn, tiles, workers):
+def _progress_bar(progress, total, desc):
+    """A tqdm bar when ``progress`` is true and standard error is a terminal (or ``progress="always"``)."""
+    if not progress:
+        return None
+    import sys
+
+    if progress != "always" and not sys.stderr.isatty():
+        return None
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=desc, unit="tile", leave=False)
+
+
+def _run_tiles(fn, tiles, workers, progress=False):
     """Run ``fn`` over tiles, in a thread pool when ``workers > 1`` (NumPy releases the GIL in its kernels).
 
     Tiles write disjoint parts of the output and do not depend on each other,
     so the result is the same, bit for bit, for any number of workers.
     """
-    if workers <= 1 or len(tiles) <= 1:
-        for t in tiles:
-            fn(t)
-        return
-    from concurrent.futures import ThreadPoolExecutor
+    bar = _progress_bar(progress, len(tiles), "hbao")
+    try:
+        if workers <= 1 or len(tiles) <= 1:
+            for t in tiles:
+                fn(t)
+                if bar is not None:
+                    bar.update(1)
+            return
+        from concurrent.futures import ThreadPoolExecutor
 
-    with ThreadPoolExecutor(max_workers=workers) as pool:
-        for f in [pool.submit(fn, t) for t in tiles]:
-            f.result()
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            for f in [pool.submit(fn, t) for t in tiles]:
+                f.result()
+                if bar is not None:
+                    bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
 
 
 def _check_workers(workers):
@@ -450,11 +478,7 @@ def converged_hbao(depth, camera: Camera, *, radius: float, angle_bias_deg: floa
     # Sort by radius (descending): along any direction, the pixels still marching are a prefix.
     live = live[np.argsort(-rpx[sel][live], kind="stable")]
     N = p.directions
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=N * max(1, -(-live.size // TILE)), desc="converged_hbao", unit="dir")
+    bar = _progress_bar(progress, N * max(1, -(-live.size // TILE)), "converged_hbao")
     for pos in _tiles(live, TILE):
         idx = sel[pos]
         sl = _Slice(prep, idx, dt, p.angle_bias_deg, p.falloff, p.offscreen)

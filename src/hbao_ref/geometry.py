@@ -62,9 +62,17 @@ def eye_positions(depth: np.ndarray, camera: Camera, background: np.ndarray) -> 
     x = np.arange(camera.width, dtype=np.float64) + 0.5
     y = np.arange(camera.height, dtype=np.float64) + 0.5
     P = np.empty(depth.shape + (3,))
-    P[..., 0] = (x[None, :] - camera.cx) * (ax * d + bx)
-    P[..., 1] = -(y[:, None] - camera.cy) * (ay * d + by)
+    # Robustness (docs/stability.md, "Huge depth"): for a finite depth near float64's maximum,
+    # X = (x - cx) d / fx can overflow. Such a coordinate is saturated at +/-DBL_MAX (and the
+    # 0 * inf of a pixel centre on the principal point, whose true value is 0, becomes 0), so a
+    # valid pixel always has a finite position and no overflow warning is raised.
+    with np.errstate(over="ignore", invalid="ignore"):
+        P[..., 0] = (x[None, :] - camera.cx) * (ax * d + bx)
+        P[..., 1] = -(y[:, None] - camera.cy) * (ay * d + by)
     P[..., 2] = -d
+    if not np.isfinite(P).all():
+        big = np.finfo(np.float64).max
+        np.nan_to_num(P, copy=False, nan=0.0, posinf=big, neginf=-big)
     P[background] = np.nan
     return P
 
@@ -75,49 +83,75 @@ def view_vectors(P: np.ndarray, camera: Camera) -> np.ndarray:
         V = np.zeros_like(P)
         V[..., 2] = 1.0
         return V
-    length = np.sqrt(np.sum(P * P, axis=-1, keepdims=True))
+    # Scaled by a power of two first (exact), so |P|^2 cannot overflow for any finite P.
+    Q = _scaled(P, _exponent(np.max(np.abs(P), axis=-1)))
+    length = np.sqrt(np.sum(Q * Q, axis=-1, keepdims=True))
     with np.errstate(invalid="ignore", divide="ignore"):
-        V = -P / length
+        V = -Q / length
     # A point at the eye (impossible for depth > 0) or a NaN background point.
     bad = ~np.isfinite(V).all(axis=-1)
     V[bad] = (0.0, 0.0, 1.0)
     return V
 
 
+def _exponent(m: np.ndarray) -> np.ndarray:
+    """Integer ``e`` with ``m * 2**-e`` in ``[0.5, 1)``; 0 where ``m`` is 0, NaN or infinite.
+
+    Robustness helper (docs/stability.md): vectors are divided by ``2**e`` (their largest component's
+    binade) before squaring, which is exact, so lengths neither overflow (components up to
+    DBL_MAX) nor underflow (subnormal components), and for ordinary values every result is the
+    same, bit for bit, as without the scaling.
+    """
+    m = np.where(np.isfinite(m) & (m > 0), m, 1.0)
+    return np.frexp(m)[1]
+
+
+def _scaled(v: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """``v * 2**-e`` (``e`` per pixel, broadcast over the last axis), exact unless it underflows."""
+    return np.ldexp(v, -e[..., None])
+
+
 def _normalise(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    length = np.sqrt(np.sum(v * v, axis=-1, keepdims=True))
-    ok = np.isfinite(length[..., 0]) & (length[..., 0] > 0)
-    out = np.where(ok[..., None], v / np.where(ok[..., None], length, 1.0), 0.0)
+    # A NaN or infinite component makes the largest |component| non-finite: not ok.
+    m = np.max(np.abs(v), axis=-1)
+    ok = np.isfinite(m) & (m > 0)
+    q = _scaled(np.where(ok[..., None], v, 1.0), _exponent(m))
+    length = np.sqrt(np.sum(q * q, axis=-1, keepdims=True))
+    out = np.where(ok[..., None], q / length, 0.0)
     return out, ok
 
 
-def _min_diff(P: np.ndarray, axis: int, sign: int) -> tuple[np.ndarray, np.ndarray]:
+def _shifted(P: np.ndarray, axis: int, k: int) -> np.ndarray:
+    """``P[idx + k]`` along ``axis`` stored at ``idx`` (``k`` = +1 or -1); NaN where outside the image."""
+    out = np.full_like(P, np.nan)
+    n = P.shape[axis]
+    if n > 1:
+        dst = [slice(None)] * 3
+        src = [slice(None)] * 3
+        if k > 0:
+            dst[axis], src[axis] = slice(0, n - 1), slice(1, n)
+        else:
+            dst[axis], src[axis] = slice(1, n), slice(0, n - 1)
+        out[tuple(dst)] = P[tuple(src)]
+    return out
+
+
+def _min_diff(P: np.ndarray, axis: int, sign: int, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """SDK ``min_diff`` along an image axis: the shorter of the two one-sided differences.
 
     ``sign=+1`` differentiates toward increasing index (right, for columns),
     ``sign=-1`` toward decreasing index (up, for rows). Returns the difference
     vectors and a mask of pixels where at least one side was available (both
     ends non-background and inside the image).
+
+    The differences are returned multiplied by ``2**-e`` (``e`` per pixel, from the largest
+    coordinate of its stencil, :func:`_exponent`): exact, and what keeps differences and squared
+    lengths of positions up to DBL_MAX finite (docs/stability.md). The normal built from them is
+    unchanged by a common positive factor.
     """
-    H, W = P.shape[:2]
-    n = P.shape[axis]
-    fwd = np.full_like(P, np.nan)  # P[idx + sign] - P
-    bwd = np.full_like(P, np.nan)  # P - P[idx - sign]
-    sl = [slice(None)] * 3
-
-    def take(a, b):
-        s = list(sl)
-        s[axis] = slice(a, b)
-        return tuple(s)
-
-    if n > 1:
-        d = P[take(1, n)] - P[take(0, n - 1)]  # P[k+1] - P[k], stored at k
-        if sign > 0:
-            fwd[take(0, n - 1)] = d
-            bwd[take(1, n)] = d
-        else:
-            fwd[take(1, n)] = -d  # P[k-1] - P[k]
-            bwd[take(0, n - 1)] = -d  # P[k] - P[k+1]
+    Q = _scaled(P, e)
+    fwd = _scaled(_shifted(P, axis, sign), e) - Q  # P[idx + sign] - P
+    bwd = Q - _scaled(_shifted(P, axis, -sign), e)  # P - P[idx - sign]
     l_f = np.sum(fwd * fwd, axis=-1)
     l_b = np.sum(bwd * bwd, axis=-1)
     ok_f = np.isfinite(l_f)
@@ -144,8 +178,14 @@ def reconstruct_normals(P: np.ndarray, camera: Camera) -> np.ndarray:
     """
     background = ~np.isfinite(P).all(axis=-1)
     V = view_vectors(P, camera)
-    tu, ok_u = _min_diff(P, axis=1, sign=+1)
-    tv, ok_v = _min_diff(P, axis=0, sign=-1)
+    # One power-of-two scale per pixel for its whole 5-point stencil (see _min_diff).
+    m = np.max(np.abs(P), axis=-1)  # NaN at background
+    for axis in (0, 1):
+        for k in (-1, 1):
+            m = np.fmax(m, np.max(np.abs(_shifted(P, axis, k)), axis=-1))
+    e = _exponent(m)
+    tu, ok_u = _min_diff(P, axis=1, sign=+1, e=e)
+    tv, ok_v = _min_diff(P, axis=0, sign=-1, e=e)
     n = np.cross(tu, tv)
     n, ok_n = _normalise(n)
     both = ok_u & ok_v & ok_n
@@ -178,10 +218,15 @@ def prepare_normals(normals, P: np.ndarray, camera: Camera) -> np.ndarray:
     if a.shape != P.shape:
         raise ValueError(f"normals must have shape {P.shape} (H, W, 3) to match depth, got {a.shape}")
     a = a.astype(np.float64)
-    with np.errstate(invalid="ignore", over="ignore"):
-        length = np.sqrt(np.sum(a * a, axis=-1))
-        good = np.isfinite(length) & (length >= MIN_NORMAL_LENGTH) & np.isfinite(a).all(axis=-1)
-        n = np.where(good[..., None], a / np.where(good, length, 1.0)[..., None], recon)
+    # Lengths via _normalise's exact power-of-two scaling: a finite normal of any magnitude (up to
+    # DBL_MAX, or subnormal) is measured without overflow; |n| = 2**e |q| >= 1e-6 is tested on q.
+    finite = np.isfinite(a).all(axis=-1)
+    m = np.max(np.abs(np.where(finite[..., None], a, 0.0)), axis=-1)
+    e = _exponent(m)
+    q = _scaled(np.where(finite[..., None], a, 0.0), e)
+    qlen = np.sqrt(np.sum(q * q, axis=-1))
+    good = finite & (m > 0) & (np.ldexp(qlen, np.minimum(e, 0)) >= MIN_NORMAL_LENGTH)
+    n = np.where(good[..., None], q / np.where(good, qlen, 1.0)[..., None], recon)
     V = view_vectors(P, camera)
     flip = np.sum(n * V, axis=-1) < 0
     n[flip] = -n[flip]

@@ -54,7 +54,7 @@ def apply_ao(color, ao):
 
 def render(depth, camera: Camera, params: HBAOParams | None = None, *, normals=None,
            blur: BlurParams | None = BlurParams(), resolution: str = "full", color=None, dtype=np.float64,
-           workers: int | None = None, return_stages: bool = False):
+           workers: int | None = None, return_stages: bool = False, progress: bool = False):
     """AO of a depth image through the whole pipeline: estimator, blur, colour.
 
     Parameters
@@ -80,6 +80,8 @@ def render(depth, camera: Camera, params: HBAOParams | None = None, *, normals=N
         Working and output dtype.
     workers : int, optional
         Threads for the estimator (the result does not depend on it).
+    progress : bool
+        Progress bar for the estimator (terminal only).
     return_stages : bool
         Also return a dict of the intermediate images: the estimator's stages
         (``hbao(..., return_stages=True)``; at half resolution they are the
@@ -108,7 +110,8 @@ def render(depth, camera: Camera, params: HBAOParams | None = None, *, normals=N
     d = check_depth(depth, camera)
     stages = {}
     if resolution == "full":
-        raw = hbao(d, camera, params, normals=normals, dtype=dtype, workers=workers, return_stages=return_stages)
+        raw = hbao(d, camera, params, normals=normals, dtype=dtype, workers=workers, return_stages=return_stages,
+                   progress=progress)
         if return_stages:
             raw, stages = raw
         if blur is None:
@@ -119,7 +122,8 @@ def render(depth, camera: Camera, params: HBAOParams | None = None, *, normals=N
         dh, nh = downsample_depth(d, normals, background_depth=params.background_depth)
         cam_h = half_camera(camera)
         p_h = params if params.max_radius_px is None else params.replace(max_radius_px=max(1.0, params.max_radius_px / 2))
-        raw = hbao(dh, cam_h, p_h, normals=nh, dtype=dtype, workers=workers, return_stages=return_stages)
+        raw = hbao(dh, cam_h, p_h, normals=nh, dtype=dtype, workers=workers, return_stages=return_stages,
+                   progress=progress)
         if return_stages:
             raw, stages = raw
             stages["depth_half"] = dh

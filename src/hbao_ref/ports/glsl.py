@@ -12,6 +12,9 @@ and the noise tile:
   noise texture, march with snapping, per-sample tangent and angle bias,
   per-sample attenuation recurrence, off-screen clamp/skip, result.
 
+:func:`run_glsl_blur` is the port of :func:`hbao_ref.blur.cross_bilateral_blur`
+(``blur.comp``: separable X then Y pass, or the exact 2-D filter).
+
 Nothing computed by the NumPy reference is uploaded. The tests
 (``tests/test_glsl_port.py``) compare the output with
 ``hbao_ref.hbao(..., dtype=np.float64)``; measured agreement and the reason for
@@ -35,7 +38,8 @@ from ..camera import Camera
 from ..noise import check_noise, noise_texture
 from ..params import HBAOParams
 
-__all__ = ["gl_available", "gl_unavailable_reason", "run_glsl_hbao", "shader_source", "GLSLHBAO"]
+__all__ = ["gl_available", "gl_unavailable_reason", "gl_renderer", "run_glsl_hbao", "run_glsl_blur", "shader_source",
+           "GLSLHBAO"]
 
 #: Same cap as hbao_ref.estimator.MAX_RADIUS_PX.
 _MAX_RADIUS_PX = 1e15
@@ -224,3 +228,77 @@ def run_glsl_hbao(depth, camera: Camera, params: HBAOParams | None = None, *, no
     EGL context can be created (see :func:`gl_available`).
     """
     return GLSLHBAO().run(depth, camera, params, normals=normals, noise=noise)
+
+
+def run_glsl_blur(ao, depth, *, radius_px=7, sigma_spatial=None, sigma_range=0.05, range_mode="relative",
+                  separable=True, border="nearest", background_depth=math.inf, params=None) -> np.ndarray:
+    """Run the GLSL port of :func:`hbao_ref.blur.cross_bilateral_blur`; returns ``(H, W)`` float32.
+
+    Same arguments and meaning as the NumPy function (options, ``params`` precedence, background
+    rule, border modes); ``ao`` and ``depth`` are uploaded as R32F textures and every weight is
+    computed in the shader (``blur.comp``) in float32.
+    """
+    from ..blur import _resolve_params  # the option/params precedence rule, host-side bookkeeping only
+    from ..params import _number
+
+    p = _resolve_params(params, dict(radius_px=radius_px, sigma_spatial=sigma_spatial, sigma_range=sigma_range,
+                                     range_mode=range_mode, separable=separable, border=border))
+    bd = _number("background_depth", background_depth, lo=0.0, lo_open=True, allow_inf=True)
+    a = np.asarray(ao)
+    z = np.asarray(depth)
+    for name, x in (("ao", a), ("depth", z)):
+        if x.ndim != 2 or x.size == 0 or x.dtype.kind not in "biuf" or (name == "depth" and x.dtype.kind == "b"):
+            raise ValueError(f"{name} must be a non-empty 2-D real array, got dtype {x.dtype}, shape {x.shape}")
+    if a.shape != z.shape:
+        raise ValueError(f"ao has shape {a.shape} but depth has shape {z.shape}")
+    with np.errstate(over="ignore", invalid="ignore"):
+        z32 = z.astype(np.float32)
+        a32 = a.astype(np.float32)
+        valid = np.isfinite(z32) & (z32 > 0) & (z32 < np.float32(bd) if math.isfinite(np.float32(bd)) else True)
+    if np.any(~np.isfinite(a32) & valid):
+        raise ValueError("ao must be finite where depth is valid")
+    H, W = z.shape
+    ctx = _context()
+    prog = _program("blur.comp")
+    res = []
+    try:
+        t_depth = _texture(ctx, z32, 1)
+        t_ao = _texture(ctx, np.where(valid, a32, 0), 1)
+        out = ctx.buffer(reserve=H * W * 4)
+        res += [t_depth, t_ao, out]
+        sigma = p.effective_sigma_spatial
+        bgd = _float32_or_inf(bd)
+        common = dict(u_ao=0, u_depth=1, u_size=(W, H), u_radius=p.radius_px,
+                      u_inv_two_sigma2=1.0 / (2.0 * sigma * sigma), u_use_range=int(math.isfinite(p.sigma_range)),
+                      u_relative=int(p.range_mode == "relative"),
+                      u_sigma_range=p.sigma_range if math.isfinite(p.sigma_range) else 0.0,
+                      u_nearest=int(p.border == "nearest"), u_has_bg_depth=int(math.isfinite(bgd)),
+                      u_bg_depth=bgd if math.isfinite(bgd) else 0.0)
+        for name, value in common.items():
+            _set(prog, name, value)
+        t_depth.use(1)
+        groups = (-(-W // _GROUP), -(-H // _GROUP), 1)
+        out.bind_to_storage_buffer(0)
+        if p.separable:
+            t_ao.use(0)
+            _set(prog, "u_mode", 0)
+            prog.run(*groups)
+            ctx.finish()
+            # The X pass's output becomes the Y pass's input texture (copied on the device).
+            t_x = ctx.texture((W, H), 1, dtype="f4")
+            res.append(t_x)
+            t_x.write(out)
+            import moderngl
+
+            t_x.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            t_x.use(0)
+            _set(prog, "u_mode", 1)
+        else:
+            t_ao.use(0)
+            _set(prog, "u_mode", 2)
+        prog.run(*groups)
+        ctx.finish()
+        return np.frombuffer(out.read(), dtype=np.float32).reshape(H, W).copy()
+    finally:
+        for r in res:
+            r.release()

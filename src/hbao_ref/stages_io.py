@@ -1,0 +1,350 @@
+"""Stage dump directories: one EXR per stage plus a ``stages.json`` index.
+
+Written by ``hbao-ref ao --dump-stages DIR`` and ``scripts/make_golden.py``;
+read back by :func:`read_stages` and by :func:`hbao_ref.compare.load_image`.
+The layout of every stage (name, shape, dtype, meaning, algorithm step) is
+documented in ``docs/stages.md``; the file layout is:
+
+* ``(H, W)`` stages: channel ``Y``;
+* ``(H, W, 3)`` vector stages (``positions``, ``normals``, ``normals_half``):
+  channels ``X``, ``Y``, ``Z``;
+* ``(H, W, N)`` per-direction stages (``sin_h``, ``sin_t``, ``a_max``,
+  ``wao``): channels ``k00``, ``k01``, ... (direction ``k`` of ``N``, two
+  digits, three from ``N > 100``).
+
+Those channels hold the value rounded to float32 (round to nearest even):
+what a viewer shows and what a float32 port compares against. A float64 stage
+also carries two residual layers, ``lo1.<ch>`` and ``lo2.<ch>`` (float32),
+such that ``float64(<ch>) + float64(lo1.<ch>) + float64(lo2.<ch>)``, added in
+that order in float64, is the float64 value **exactly** (a three-term float32
+expansion: 24 + 24 + 5 bits cover float64's 53). That holds for every finite
+value with ``2**-97 <= |v| < 3.4e38`` (and for 0, NaN and +-inf, whose
+residuals are 0); :func:`write_stages` checks it pixel by pixel and records
+``"exact"`` per stage in the index (a stage with values outside that range is
+still written, rounded, with ``"exact": false`` and its largest error). Two
+float32 terms alone would keep only about 48 bits.
+
+``stages.json``::
+
+    {"format": "hbao-ref stage dump", "version": 1,
+     "stages": {"<name>": {"file": "<name>.exr", "layout": "scalar|vector|per_direction",
+                           "shape": [H, W(, C)], "dtype": "float64|float32|int64",
+                           "channels": [...], "exact": true, "max_error": 0.0,
+                           "meaning": "...", "step": "..."}, ...},
+     "meta": {...}}
+
+The index is written last (and every file atomically), so a directory with a
+``stages.json`` holds a complete dump.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from .estimator import STAGES
+from .io import InputError, _atomic_write, read_exr, write_exr
+
+__all__ = [
+    "STAGE_DOCS",
+    "INDEX_NAME",
+    "write_stages",
+    "read_stages",
+    "read_stage",
+    "split_float64",
+    "join_float64",
+    "stage_channels",
+    "decode_channels",
+]
+
+INDEX_NAME = "stages.json"
+FORMAT = "hbao-ref stage dump"
+VERSION = 1
+
+#: name -> (layout, meaning, algorithm step). The estimator's stages (``hbao_ref.STAGES``) and the
+#: pipeline's (``render(..., return_stages=True)``). See docs/stages.md.
+STAGE_DOCS: dict[str, tuple[str, str, str]] = {
+    "positions": ("vector", STAGES["positions"][1], "1"),
+    "normals": ("vector", STAGES["normals"][1], "2"),
+    "radius_px": ("scalar", STAGES["radius_px"][1], "3"),
+    "steps": ("scalar", STAGES["steps"][1], "3"),
+    "rotation": ("scalar", STAGES["rotation"][1], "4"),
+    "jitter": ("scalar", STAGES["jitter"][1], "4"),
+    "sin_h": ("per_direction", STAGES["sin_h"][1], "6"),
+    "sin_t": ("per_direction", STAGES["sin_t"][1], "5"),
+    "a_max": ("per_direction", STAGES["a_max"][1], "6"),
+    "wao": ("per_direction", STAGES["wao"][1], "6"),
+    "ao": ("scalar", STAGES["ao"][1], "8"),
+    "depth_half": ("scalar", "half-resolution linear depth the estimator ran on (render, resolution='half'); "
+                   "+inf at background", "pipeline: downsample_depth"),
+    "normals_half": ("vector", "half-resolution normals given to the estimator (render, resolution='half', "
+                     "given normals only)", "pipeline: downsample_depth"),
+    "raw_ao": ("scalar", "the estimator's accessibility at its own resolution (= ao)", "8"),
+    "blurred_ao": ("scalar", "final accessibility after the cross bilateral blur (or joint bilateral "
+                   "upsampling at half resolution); = raw_ao at full resolution without blur", "pipeline: blur"),
+}
+
+_VEC = ("X", "Y", "Z")
+_LO = ("lo1", "lo2")
+
+
+# ---------------------------------------------------------------------------------------------
+# float64 <-> three float32 terms
+# ---------------------------------------------------------------------------------------------
+
+
+def split_float64(a) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, float]:
+    """Split float64 values into float32 ``(hi, lo1, lo2)`` with ``hi + lo1 + lo2 == a`` (in float64).
+
+    Returns ``(hi, lo1, lo2, exact, max_error)``. Non-finite values go to
+    ``hi`` with zero residuals. ``exact`` is False when some finite value
+    lies outside ``[2**-97, 3.4e38)`` in magnitude (float32 cannot carry all
+    its bits); ``max_error`` is then the largest absolute reconstruction error.
+    """
+    x = np.asarray(a, dtype=np.float64)
+    with np.errstate(over="ignore", invalid="ignore"):
+        hi = x.astype(np.float32)
+        fin = np.isfinite(x) & np.isfinite(hi)
+        r1 = np.where(fin, x - hi.astype(np.float64), 0.0)
+        lo1 = r1.astype(np.float32)
+        r2 = r1 - lo1.astype(np.float64)
+        lo2 = r2.astype(np.float32)
+    back = join_float64(hi, lo1, lo2)
+    same = (back == x) | (np.isnan(back) & np.isnan(x))
+    exact = bool(np.all(same))
+    if exact:
+        err = 0.0
+    else:
+        with np.errstate(invalid="ignore"):
+            d = np.abs(back - x)
+        d = d[~same]
+        err = float(np.max(np.where(np.isfinite(d), d, np.inf))) if d.size else 0.0
+    return hi, lo1, lo2, exact, err
+
+
+def join_float64(hi, lo1=None, lo2=None) -> np.ndarray:
+    """``hi + lo1 + lo2`` in float64 (the inverse of :func:`split_float64`); missing terms are 0."""
+    out = np.asarray(hi, dtype=np.float64).copy()
+    with np.errstate(invalid="ignore"):
+        for t in (lo1, lo2):
+            if t is not None:
+                t = np.asarray(t, dtype=np.float64)
+                add = np.isfinite(out) & (t != 0)  # adding +0 would turn -0.0 into +0.0
+                out[add] = out[add] + t[add]
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Layouts
+# ---------------------------------------------------------------------------------------------
+
+
+def _layout_of(name: str, a: np.ndarray) -> str:
+    if a.ndim == 2:
+        return "scalar"
+    if a.ndim != 3:
+        raise InputError(f"stage {name!r}: expected an (H, W) or (H, W, C) array, got shape {a.shape}")
+    known = STAGE_DOCS.get(name)
+    if known is not None and known[0] != "scalar":
+        return known[0]
+    return "vector" if a.shape[2] == 3 else "per_direction"
+
+
+def stage_channels(layout: str, n: int = 1) -> list[str]:
+    """Channel names of a stage: ``["Y"]``, ``["X", "Y", "Z"]`` or ``["k00", ..., "k<N-1>"]``."""
+    if layout == "scalar":
+        return ["Y"]
+    if layout == "vector":
+        return list(_VEC)
+    if layout == "per_direction":
+        width = max(2, len(str(n - 1)))
+        return [f"k{k:0{width}d}" for k in range(n)]
+    raise InputError(f"unknown stage layout {layout!r}")
+
+
+def decode_channels(chans: Mapping[str, np.ndarray], names: list[str], where: str = "file") -> np.ndarray:
+    """Stack the named channels (with their ``lo1.``/``lo2.`` residuals when present) into float64.
+
+    ``(H, W)`` for one name, ``(H, W, C)`` otherwise.
+    """
+    out = []
+    for c in names:
+        if c not in chans:
+            raise InputError(f"{where}: missing channel {c!r} (has {', '.join(sorted(chans))})")
+        terms = [chans.get(f"{lo}.{c}") for lo in _LO]
+        out.append(join_float64(chans[c], *terms))
+    shapes = {a.shape for a in out}
+    if len(shapes) != 1:
+        raise InputError(f"{where}: channels have different sizes")
+    return out[0] if len(out) == 1 else np.stack(out, axis=-1)
+
+
+# ---------------------------------------------------------------------------------------------
+# Writing and reading a dump directory
+# ---------------------------------------------------------------------------------------------
+
+
+def _jsonable(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return "inf" if v > 0 else ("-inf" if v < 0 else "nan")
+    if isinstance(v, dict):
+        return {k: _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    return v
+
+
+def write_stages(directory, stages: Mapping[str, np.ndarray | None], *, meta: Mapping | None = None) -> Path:
+    """Write a stage dump: one EXR per stage and the ``stages.json`` index (layout: module docstring).
+
+    Parameters
+    ----------
+    directory : str or os.PathLike
+        Created if missing (its parent must exist). Existing files of the same
+        names are replaced, each atomically; the index is written last.
+    stages : mapping of str to ndarray or None
+        As ``hbao(..., return_stages=True)`` or ``render(..., return_stages=True)``
+        return them (``None`` entries, e.g. ``normals_half`` without given
+        normals, are listed in the index as ``null`` and get no file).
+        float64 stages keep their exact value (``lo1``/``lo2`` residual
+        layers); float32 stages are stored as they are; integer stages as
+        float32 (exact below ``2**24``; checked).
+    meta : mapping, optional
+        JSON-able data stored under ``"meta"`` in the index (parameters,
+        camera, package version...).
+
+    Returns
+    -------
+    Path of the index file.
+    """
+    d = Path(os.fspath(directory))
+    if not isinstance(stages, Mapping) or not stages:
+        raise InputError(f"cannot write stage dump '{d}': expected a non-empty mapping of stage names to arrays")
+    if d.exists() and not d.is_dir():
+        raise InputError(f"cannot write stage dump '{d}': it exists and is not a directory")
+    parent = d.parent if str(d.parent) else Path(".")
+    if not parent.is_dir():
+        raise InputError(f"cannot write stage dump '{d}': directory '{parent}' does not exist")
+    # Validate everything before writing anything.
+    plan = []
+    for name, a in stages.items():
+        if not isinstance(name, str) or not name or "/" in name or name.startswith(".") or name == "stages":
+            raise InputError(f"cannot write stage dump '{d}': bad stage name {name!r}")
+        if a is None:
+            plan.append((name, None))
+            continue
+        arr = np.asarray(a)
+        if arr.dtype == bool:
+            arr = arr.astype(np.int64)
+        if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+            raise InputError(f"cannot write stage dump '{d}': stage {name!r} has dtype {arr.dtype}")
+        if arr.ndim not in (2, 3) or 0 in arr.shape:
+            raise InputError(f"cannot write stage dump '{d}': stage {name!r} must be (H, W) or (H, W, C), got {arr.shape}")
+        if np.issubdtype(arr.dtype, np.integer) and arr.size and np.max(np.abs(arr)) >= 2**24:
+            raise InputError(f"cannot write stage dump '{d}': integer stage {name!r} has values beyond 2**24")
+        plan.append((name, arr))
+    d.mkdir(exist_ok=True)
+    index = {}
+    for name, arr in plan:
+        if arr is None:
+            index[name] = None
+            continue
+        layout = _layout_of(name, arr)
+        n = 1 if arr.ndim == 2 else arr.shape[2]
+        names = stage_channels(layout, n)
+        planes = [arr] if arr.ndim == 2 else [arr[..., c] for c in range(n)]
+        chans = {}
+        exact, err = True, 0.0
+        for cname, p in zip(names, planes):
+            if p.dtype == np.float64:
+                hi, lo1, lo2, ok, e = split_float64(p)
+                chans[cname] = hi
+                chans[f"lo1.{cname}"] = lo1
+                chans[f"lo2.{cname}"] = lo2
+                exact &= ok
+                err = max(err, e)
+            else:
+                chans[cname] = p.astype(np.float32)
+        write_exr(d / f"{name}.exr", chans)
+        doc = STAGE_DOCS.get(name, (layout, "", ""))
+        index[name] = {
+            "file": f"{name}.exr",
+            "layout": layout,
+            "shape": list(arr.shape),
+            "dtype": str(arr.dtype),
+            "channels": names,
+            "exact": exact,
+            "max_error": err,
+            "meaning": doc[1],
+            "step": doc[2],
+        }
+    out = {"format": FORMAT, "version": VERSION, "stages": index}
+    if meta is not None:
+        out["meta"] = _jsonable(dict(meta))
+    text = json.dumps(out, indent=2) + "\n"
+
+    def write(tmp):
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+
+    return _atomic_write(d / INDEX_NAME, write, "stage index")
+
+
+def _load_index(directory) -> tuple[Path, dict]:
+    d = Path(os.fspath(directory))
+    p = d / INDEX_NAME
+    if not d.is_dir():
+        raise InputError(f"stage dump '{d}': no such directory")
+    if not p.is_file():
+        raise InputError(f"stage dump '{d}': no {INDEX_NAME} (not a stage dump, or an incomplete one)")
+    try:
+        idx = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise InputError(f"stage dump '{d}': cannot read {INDEX_NAME}: {e}") from None
+    if not isinstance(idx, dict) or idx.get("format") != FORMAT or not isinstance(idx.get("stages"), dict):
+        raise InputError(f"stage dump '{d}': {INDEX_NAME} is not a {FORMAT!r} index")
+    if idx.get("version") != VERSION:
+        raise InputError(f"stage dump '{d}': unsupported version {idx.get('version')!r} (expected {VERSION})")
+    return d, idx
+
+
+def read_stage(directory, name: str) -> np.ndarray | None:
+    """One stage of a dump, in its recorded dtype and shape (float64 stages exact)."""
+    d, idx = _load_index(directory)
+    if name not in idx["stages"]:
+        raise InputError(f"stage dump '{d}': no stage {name!r} (has {', '.join(idx['stages'])})")
+    return _read_entry(d, name, idx["stages"][name])
+
+
+def _read_entry(d: Path, name: str, e):
+    if e is None:
+        return None
+    path = d / e["file"]
+    chans = read_exr(path)
+    a = decode_channels(chans, list(e["channels"]), where=f"stage {name!r} in '{path}'")
+    shape = tuple(e["shape"])
+    if a.shape != shape:
+        raise InputError(f"stage {name!r} in '{path}': shape {a.shape} differs from the index's {shape}")
+    dt = np.dtype(e["dtype"])
+    if np.issubdtype(dt, np.integer):
+        return a.astype(dt)
+    return a.astype(dt)
+
+
+def read_stages(directory, *, with_meta: bool = False):
+    """Read a stage dump written by :func:`write_stages`.
+
+    Returns
+    -------
+    dict of str to ndarray or None
+        In the index's order, each in its recorded dtype and shape (float64
+        stages bit-exact). With ``with_meta``, ``(stages, meta)``.
+    """
+    d, idx = _load_index(directory)
+    out = {name: _read_entry(d, name, e) for name, e in idx["stages"].items()}
+    return (out, idx.get("meta", {})) if with_meta else out

@@ -1,0 +1,158 @@
+"""The hbao-ref command line on the bundled scenes, and every bad-input case (exit 2, no file left)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import OpenEXR
+import pytest
+
+from hbao_ref.cli import main
+
+DATA = Path(__file__).resolve().parent.parent / "data"
+
+
+def read_y(path):
+    with OpenEXR.File(str(path), separate_channels=True) as f:
+        ch = f.parts[0].channels
+        assert list(ch) == ["Y"]
+        return np.asarray(ch["Y"].pixels)
+
+
+def read_png(path):
+    import imageio.v3 as iio
+
+    return iio.imread(path, plugin="pillow")
+
+
+@pytest.mark.parametrize("scene", ["bunny", "dragon", "armadillo"])
+def test_ao_on_bundled_scene(tmp_path, scene):
+    d = DATA / scene
+    out, png = tmp_path / "ao.exr", tmp_path / "ao.png"
+    rc = main(["ao", "--depth", str(d / "depth.exr"), "--normals", str(d / "normals.exr"), "--camera",
+               str(d / "camera.json"), "--radius", "0.25", "-o", str(out), "--png", str(png), "--quiet"])
+    assert rc == 0
+    ao = read_y(out)
+    assert ao.shape == (240, 320) and ao.dtype == np.float32
+    assert np.all((ao >= 0) & (ao <= 1)) and ao.min() < 0.8
+    p = read_png(png)
+    assert p.shape == (240, 320) and p.dtype == np.uint8
+    np.testing.assert_allclose(p / 255.0, ao, atol=0.5 / 255 + 1e-6)
+
+
+def test_blender_multilayer_finds_its_own_normals(tmp_path):
+    d = DATA / "blender"
+    out = tmp_path / "ao.exr"
+    rc = main(["ao", "--depth", str(d / "render.exr"), "--camera", str(d / "camera.json"), "--radius", "0.25",
+               "-o", str(out), "--quiet", "--dump-stages", str(tmp_path / "st")])
+    assert rc == 0
+    ao = read_y(out)
+    # Same as reading the normals explicitly as world-space normals.
+    out2 = tmp_path / "ao2.exr"
+    assert main(["ao", "--depth", str(d / "render.exr") + ":ViewLayer.Depth.Z", "--normals",
+                 str(d / "render.exr") + ":ViewLayer.Normal", "--normal-encoding", "world", "--camera",
+                 str(d / "camera.json"), "--radius", "0.25", "-o", str(out2), "--quiet"]) == 0
+    np.testing.assert_array_equal(read_y(out2), ao)
+    # And different from ignoring them (reconstructed normals).
+    out3 = tmp_path / "ao3.exr"
+    assert main(["ao", "--depth", str(d / "render.exr"), "--camera", str(d / "camera.json"), "--radius", "0.25",
+                 "--no-normals", "-o", str(out3), "--quiet"]) == 0
+    assert not np.array_equal(read_y(out3), ao)
+    assert (tmp_path / "st").is_dir()
+
+
+def test_demo_writes_exr_and_png(tmp_path):
+    rc = main(["demo", "--scene", "bunny", "-o", str(tmp_path / "o"), "--quiet"])
+    assert rc == 0
+    assert read_y(tmp_path / "o" / "bunny_ao.exr").shape == (240, 320)
+    assert read_png(tmp_path / "o" / "bunny_ao.png").shape == (240, 320)
+    assert main(["demo", "--scene", "synthetic", "-o", str(tmp_path / "s"), "--quiet", "--resolution", "half"]) == 0
+    assert read_y(tmp_path / "s" / "synthetic_ao.exr").shape == (480, 640)
+
+
+def test_python_m_and_help_of_every_subcommand():
+    env = dict(os.environ)
+    r = subprocess.run([sys.executable, "-m", "hbao_ref", "--help"], capture_output=True, text=True, env=env)
+    assert r.returncode == 0 and "ao" in r.stdout and "demo" in r.stdout and "compare" in r.stdout
+    for sub, words in [("ao", ["--depth", "--camera", "--radius", "--bias", "--blur-radius", "--resolution",
+                               "--png", "--dump-stages", "--quiet"]),
+                       ("demo", ["--scene", "--outdir"]), ("compare", ["--tolerance"])]:
+        r = subprocess.run([sys.executable, "-m", "hbao_ref", sub, "--help"], capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        for w in words:
+            assert w in r.stdout, (sub, w)
+
+
+def _bad(tmp_path, capsys, argv, expect):
+    out = tmp_path / "out.exr"
+    png = tmp_path / "out.png"
+    rc = main(argv + ["-o", str(out), "--png", str(png), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert len(err.strip().splitlines()) == 1, err
+    assert "Traceback" not in err
+    for e in expect:
+        assert e in err, (e, err)
+    assert not out.exists() and not png.exists()
+    # nothing else was written: no output, no temporary file
+    assert {p.name for p in tmp_path.iterdir()} <= BAD_INPUTS
+
+
+BAD_INPUTS = {"trunc.exr", "empty.exr", "small.exr", "nocam.json", "noexr.exr", "nochan.exr"}
+
+
+def test_bad_inputs_exit_2_and_leave_nothing(tmp_path, capsys):
+    d = DATA / "bunny"
+    cam = str(d / "camera.json")
+    depth = str(d / "depth.exr")
+    # missing file
+    _bad(tmp_path, capsys, ["ao", "--depth", str(tmp_path / "missing.exr"), "--camera", cam], ["missing.exr"])
+    # truncated EXR
+    raw = (d / "depth.exr").read_bytes()
+    (tmp_path / "trunc.exr").write_bytes(raw[: len(raw) // 2])
+    _bad(tmp_path, capsys, ["ao", "--depth", str(tmp_path / "trunc.exr"), "--camera", cam], ["trunc.exr"])
+    # empty file, non-EXR file
+    (tmp_path / "empty.exr").write_bytes(b"")
+    _bad(tmp_path, capsys, ["ao", "--depth", str(tmp_path / "empty.exr"), "--camera", cam], ["empty.exr"])
+    (tmp_path / "noexr.exr").write_text("hello")
+    _bad(tmp_path, capsys, ["ao", "--depth", str(tmp_path / "noexr.exr"), "--camera", cam], ["noexr.exr"])
+    # missing channel
+    _bad(tmp_path, capsys, ["ao", "--depth", depth + ":ViewLayer.Depth.Z", "--camera", cam], ["ViewLayer.Depth.Z"])
+    # an EXR with no usable channel
+    def hdr():  # OpenEXR.File fills in the header it is given: a new one per file
+        return {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+
+    OpenEXR.File(hdr(), {"foo": np.ones((4, 4), np.float32)}).write(str(tmp_path / "nochan.exr"))
+    _bad(tmp_path, capsys, ["ao", "--depth", str(tmp_path / "nochan.exr"), "--fovy", "50"], ["nochan.exr"])
+    # depth and normals of different sizes
+    OpenEXR.File(hdr(), {"N.X": np.zeros((10, 12), np.float32), "N.Y": np.zeros((10, 12), np.float32),
+                       "N.Z": np.ones((10, 12), np.float32)}).write(str(tmp_path / "small.exr"))
+    _bad(tmp_path, capsys, ["ao", "--depth", depth, "--normals", str(tmp_path / "small.exr"), "--camera", cam],
+         ["small.exr"])
+    # camera file missing a field
+    (tmp_path / "nocam.json").write_text(json.dumps({"width": 320, "fovy_deg": 50}))
+    _bad(tmp_path, capsys, ["ao", "--depth", depth, "--camera", str(tmp_path / "nocam.json")], ["height"])
+    # camera size differs from the image
+    c = json.loads(Path(cam).read_text())
+    c.update(width=300)
+    c.pop("projection", None)
+    (tmp_path / "nocam.json").write_text(json.dumps(c))
+    _bad(tmp_path, capsys, ["ao", "--depth", depth, "--camera", str(tmp_path / "nocam.json")], ["300"])
+    # nonsense parameters
+    _bad(tmp_path, capsys, ["ao", "--depth", depth, "--camera", cam, "--radius", "-1"], ["radius"])
+    _bad(tmp_path, capsys, ["ao", "--depth", depth, "--camera", cam, "--bias", "95"], ["angle_bias_deg"])
+    _bad(tmp_path, capsys, ["ao", "--depth", depth, "--camera", cam, "--directions", "0"], ["directions"])
+    _bad(tmp_path, capsys, ["ao", "--depth", depth, "--camera", cam, "--sigma-range", "0"], ["sigma_range"])
+    _bad(tmp_path, capsys, ["ao", "--depth", depth, "--fovy", "0"], ["fovy"])
+
+
+def test_output_directory_must_exist(tmp_path, capsys):
+    d = DATA / "bunny"
+    rc = main(["ao", "--depth", str(d / "depth.exr"), "--camera", str(d / "camera.json"), "-o",
+               str(tmp_path / "no" / "such" / "dir.exr"), "--quiet"])
+    assert rc == 2 and "directory" in capsys.readouterr().err
