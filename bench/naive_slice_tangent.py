@@ -17,7 +17,7 @@ cam = Camera.perspective(60.0, 64, 48)
 orig = rl.sample_term
 def naive_factory():
     state = {}
-    def term(P, n, S, R, bias):
+    def term(P, n, V, S, R, bias):
         D = rl._sub(S, P); d2 = rl._dot(D, D)
         if d2 == 0: return None
         r = math.sqrt(d2)/R

@@ -111,10 +111,12 @@ def projected_radius(cam, R, d, max_radius_px=None):
     return r
 
 
-def sample_term(P, n, S, R, bias_rad):
+def sample_term(P, n, V, S, R, bias_rad):
     """The seed's AO(S) = sin(phi) - sin(t + bias) for one sample, or None if it does not count.
 
-    Also returns r = |S - P| / R.
+    Also returns r = |S - P| / R. The tangent T is the line where the tangent
+    plane cuts the sample's slice, the plane through P spanned by the view
+    vector V and D = S - P: T = (n.V) D - (n.D) V.
     """
     D = _sub(S, P)
     d2 = _dot(D, D)
@@ -124,16 +126,11 @@ def sample_term(P, n, S, R, bias_rad):
     if not r < 1:
         return None
     sin_phi = D[2] / math.sqrt(d2)
-    # The tangent plane cut by the vertical slice through D: T = (D.xy, tz), n . T = 0.
-    dxy = math.hypot(D[0], D[1])
-    ndot = n[0] * D[0] + n[1] * D[1]
-    if dxy == 0 or (n[2] == 0 and ndot == 0):
+    nV, nD = _dot(n, V), _dot(n, D)
+    T = (nV * D[0] - nD * V[0], nV * D[1] - nD * V[1], nV * D[2] - nD * V[2])
+    if _dot(T, T) == 0:
         return None
-    if n[2] != 0:
-        tz = -ndot / n[2]
-        t = math.atan2(tz, dxy)  # T.xy points along D.xy
-    else:
-        t = math.copysign(math.pi / 2, -ndot)
+    t = math.atan2(T[2], math.hypot(T[0], T[1]))
     tb = min(t + bias_rad, math.pi / 2)
     return sin_phi - math.sin(tb), r
 
@@ -147,6 +144,7 @@ def hbao_pixel(depth, cam, params, i, j, normals=None, noise=None):
         return 1.0
     P = _unproject(cam, i, j, d)  # step 1
     n = used_normal(depth, cam, i, j, normals, bgd)  # step 2
+    V = _view(cam, P)
     R_px = projected_radius(cam, params.radius, d, params.max_radius_px)  # step 3
     if R_px < 1:
         return 1.0
@@ -174,7 +172,7 @@ def hbao_pixel(depth, cam, params, i, j, normals=None, noise=None):
             S = _pos(depth, cam, row, col, bgd)
             if S is None:
                 continue
-            term = sample_term(P, n, S, params.radius, bias)
+            term = sample_term(P, n, V, S, params.radius, bias)
             if term is None:
                 continue
             a, r = term

@@ -350,3 +350,21 @@ def test_result_independent_of_workers_and_tiles(monkeypatch):
         assert hbao(depth, cam, p, workers=w).tobytes() == ref.tobytes()
     with pytest.raises(ValueError, match="workers"):
         hbao(depth, cam, p, workers=0)
+
+
+@pytest.mark.parametrize("normal", [(1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.6, -0.8, 0.0), (1.0, 0.0, 1e-7)])
+@pytest.mark.parametrize("given", [False, True])
+def test_wall_parallel_to_view_axis_has_no_false_occlusion(normal, given):
+    # A corridor wall (n.z = 0) seen in perspective: every sample on it lies in the wall, so every
+    # vertical slice through a sample is the wall itself. The tangent must come from the slice
+    # through the view vector, which is never degenerate for a visible surface.
+    cam = Camera.perspective(70.0, 64, 48)
+    n = np.array(normal) / np.linalg.norm(normal)
+    depth = plane_depth(cam, n, -1.5 * n + [0, 0, -4.0])
+    depth[~(depth > 0) | (depth > 1e3)] = np.inf
+    assert np.mean(np.isfinite(depth)) > 0.2
+    normals = np.broadcast_to(n, depth.shape + (3,)) if given else None
+    for dt, tol in [(np.float64, 1e-6), (np.float32, 1e-4)]:
+        A = hbao(depth, cam, HBAOParams(radius=0.5, angle_bias_deg=0.0, directions=8, steps=8), normals=normals,
+                 dtype=dt)
+        assert np.min(A) >= 1 - tol, (dt, np.min(A))

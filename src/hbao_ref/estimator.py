@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .camera import Camera
-from .geometry import background_mask, check_depth, eye_positions, prepare_normals
+from .geometry import background_mask, check_depth, eye_positions, prepare_normals, view_vectors
 from .noise import check_noise, noise_texture, tile_noise
 from .params import HBAOParams
 
@@ -48,20 +48,30 @@ TILE = 1 << 16
 class Prepared:
     """Per-pixel set-up shared by :func:`hbao` and :func:`converged_hbao` (steps 1-3).
 
-    Positions are stored divided by the eye-space radius ``R`` (``P' = P / R``),
-    so that ``|D'| = r`` directly and the march is invariant to the scale of
-    depth; background texels hold NaN, so every comparison involving them is
-    false and they never occlude.
+    The march reads one buffer: the linear depth divided by the eye-space
+    radius, ``d' = d / R``, in the working dtype. A sample's offset
+    ``D' = (S - P) / R`` is rebuilt from its integer texel offset and the depth
+    difference (see :meth:`_Slice.update`), so ``|D'| = r`` directly, the
+    march is invariant to the scale of depth, and float32 loses nothing to the
+    cancellation of two large positions. Background texels hold ``far``, a
+    depth so large that every offset to them is outside the radius: they never
+    occlude.
     """
 
     camera: Camera
     background: np.ndarray  # (H, W) bool
     positions: np.ndarray  # (H, W, 3) float64 eye space (NaN background)
     normals: np.ndarray  # (H, W, 3) float64 unit normals used (NaN background)
+    view: np.ndarray  # (H, W, 3) float64 unit view vectors V (toward the camera)
     radius_px: np.ndarray  # (H, W) float64 projected radius (0 at background)
-    px: np.ndarray  # flat arrays of P' = P / R in the working dtype, (H*W,)
-    py: np.ndarray
-    pz: np.ndarray
+    radius: float  # R
+    depth_r: np.ndarray  # (H*W,) d / R in the working dtype; ``far`` at background
+    far: float  # the bound of depth_r
+
+
+#: Bound of |X'|, |Y'|, |Z'| (eye-space coordinates in units of R) in the march:
+#: sums of three squared differences stay below 3 * (2 * 3e18)^2 < 3.4e38, the float32 limit.
+COORD_BOUND = 1e18
 
 
 def prepare(depth, camera: Camera, *, radius: float, normals=None, background_depth: float = math.inf,
@@ -69,6 +79,8 @@ def prepare(depth, camera: Camera, *, radius: float, normals=None, background_de
     """Steps 1-3: validate, unproject, choose normals, project the radius. See :func:`hbao`."""
     if not isinstance(camera, Camera):
         raise ValueError(f"camera must be a hbao_ref.Camera, got {type(camera).__name__}")
+    if camera.height * camera.width >= 2**31:
+        raise ValueError(f"depth has {camera.height * camera.width} pixels; at most 2**31 - 1 are supported")
     d = check_depth(depth, camera)
     bg = background_mask(d, background_depth)
     P = eye_positions(d, camera, bg)
@@ -83,15 +95,14 @@ def prepare(depth, camera: Camera, *, radius: float, normals=None, background_de
     if max_radius_px is not None:
         rpx = np.minimum(rpx, max_radius_px)
     rpx[bg] = 0.0
-    # P' = P / R, bounded by 1e18 so that |D'|^2 < 1.2e37 never overflows, even in float32;
-    # a coordinate that large is far outside the radius of any pixel that is marched.
-    if camera.height * camera.width >= 2**31:
-        raise ValueError(f"depth has {camera.height * camera.width} pixels; at most 2**31 - 1 are supported")
+    # d' = d / R, bounded so that no coordinate X' = (x - cx)(ax d' + bx / R) exceeds COORD_BOUND.
+    # A depth that large is far outside the radius of any pixel that is marched (those have d' <= fy).
+    ax, _, ay, _ = camera.unproject_coefficients()
+    spread = max(abs(camera.cx), abs(camera.width - camera.cx)) * ax + max(abs(camera.cy), abs(camera.height - camera.cy)) * ay
+    far = COORD_BOUND / (1.0 + spread)
     with np.errstate(over="ignore"):
-        Pn = np.clip(P / radius, -1e18, 1e18).astype(dtype)
-    flat = Pn.reshape(-1, 3)
-    return Prepared(camera, bg, P, n, rpx, np.ascontiguousarray(flat[:, 0]),
-                    np.ascontiguousarray(flat[:, 1]), np.ascontiguousarray(flat[:, 2]))
+        dr = np.where(bg, far, np.minimum(d / radius, far))
+    return Prepared(camera, bg, P, n, view_vectors(P, camera), rpx, float(radius), dr.reshape(-1).astype(dtype), far)
 
 
 class _Slice:
@@ -99,22 +110,29 @@ class _Slice:
 
     def __init__(self, prep: Prepared, idx: np.ndarray, dtype, bias_deg: float, falloff: str, offscreen: str):
         cam = prep.camera
+        R = prep.radius
         self.W, self.H = cam.width, cam.height
         self.dtype = dtype
         self.idx = idx
-        self.xc = (idx % self.W).astype(dtype) + dtype(0.5)
-        self.yc = (idx // self.W).astype(dtype) + dtype(0.5)
-        self.Px = prep.px[idx]
-        self.Py = prep.py[idx]
-        self.Pz = prep.pz[idx]
+        col = (idx % self.W).astype(dtype)
+        row = (idx // self.W).astype(dtype)
+        self.col, self.row = col, row
+        self.xc = col + dtype(0.5)
+        self.yc = row + dtype(0.5)
+        # Unprojection in units of R: X' = (x - cx)(ax d' + bx'), Y' = -(y - cy)(ay d' + by').
+        ax, bx, ay, by = cam.unproject_coefficients()
+        self.ortho = cam.ortho
+        self.ax, self.ay = dtype(ax), dtype(ay)
+        self.bx, self.by = dtype(bx / R), dtype(by / R)
+        self.dp = prep.depth_r[idx]
+        self.kx = ((col.astype(np.float64) + 0.5 - cam.cx) * ax).astype(dtype)
+        self.ky = ((row.astype(np.float64) + 0.5 - cam.cy) * ay).astype(dtype)
         nrm = prep.normals.reshape(-1, 3)[idx]
-        nz = nrm[:, 2]
-        sgn = np.where(nz < 0, -1.0, 1.0)
-        # The sign of the slice tangent is folded into (mx, my) = -sgn(nz) (nx, ny).
-        self.mx = (-sgn * nrm[:, 0]).astype(dtype)
-        self.my = (-sgn * nrm[:, 1]).astype(dtype)
-        self.nz2 = (nz * nz).astype(dtype)
-        self.abs_nz = np.abs(nz).astype(dtype)
+        V = prep.view.reshape(-1, 3)[idx]
+        self.nx, self.ny, self.nz = (nrm[:, k].astype(dtype) for k in range(3))
+        self.vx, self.vy, self.vz = (V[:, k].astype(dtype) for k in range(3))
+        c = np.sum(nrm * V, axis=-1)  # n . V >= 0 (normals face the camera)
+        self.c = c.astype(dtype)
         b = math.radians(bias_deg)
         self.cos_b = dtype(math.cos(b))
         self.sin_b = dtype(math.sin(b))
@@ -122,64 +140,81 @@ class _Slice:
         self.quadratic = falloff == "quadratic"
         self.clamp = offscreen == "clamp"
         self.tiny = dtype(np.finfo(dtype).tiny)
-        self.sx, self.sy, self.sz = prep.px, prep.py, prep.pz
+        self.depth_r = prep.depth_r
 
     def update(self, n: int, x: np.ndarray, y: np.ndarray, a_max: np.ndarray, wao: np.ndarray, record=None):
         """Evaluate one sample for the first ``n`` pixels at continuous pixel position ``(x, y)``.
 
-        Updates ``a_max`` and ``wao`` (length ``n`` views) in place. A sample
-        that does not count gets ``a = NaN``; ``np.fmax`` ignores NaN, so it
-        then changes neither the horizon nor ``WAO``.
+        Updates ``a_max`` and ``wao`` (length ``n`` views) in place.
         """
         W, H = self.W, self.H
-        # Snap to the texel containing (x, y): floor, here truncation of the
-        # coordinate clamped to [0, W - 1] (the same texel for x in [0, W)).
-        valid = None
+        ok = None
         if not self.clamp:
-            valid = (x >= 0) & (x < W) & (y >= 0) & (y < H)
-        col = np.clip(x, 0, W - 1).astype(np.int32)
-        row = np.clip(y, 0, H - 1).astype(np.int32)
-        row *= W
-        row += col
-        s = row
-        # D' = (S - P) / R; background texels are NaN, so everything derived from them is NaN.
-        Dx = np.take(self.sx, s)
-        Dx -= self.Px[:n]
-        Dy = np.take(self.sy, s)
-        Dy -= self.Py[:n]
-        Dz = np.take(self.sz, s)
-        Dz -= self.Pz[:n]
-        dxy2 = Dx * Dx + Dy * Dy
-        r2 = dxy2 + Dz * Dz
-        # sin(phi) = D.z / |D|
-        sin_phi = Dz / np.sqrt(np.maximum(r2, self.tiny))
-        # Tangent in the vertical slice through D: T = (|nz| D.xy, -sgn(nz) n.xy . D.xy)
-        ndot = self.mx[:n] * Dx + self.my[:n] * Dy
-        den2 = self.nz2[:n] * dxy2 + ndot * ndot
-        inv_den = 1 / np.sqrt(np.maximum(den2, self.tiny))
-        sin_t = ndot * inv_den
+            ok = (x >= 0) & (x < W) & (y >= 0) & (y < H)
+        # Snap to the texel containing (x, y), clamped to the image.
+        colf = np.floor(np.clip(x, 0, W - 1))
+        rowf = np.floor(np.clip(y, 0, H - 1))
+        s = (rowf * W + colf).astype(np.int32)
+        dcol = colf - self.col[:n]
+        drow = rowf - self.row[:n]
+        g = np.take(self.depth_r, s)  # the sample's d' (background: far)
+        # D' = (S - P) / R from the texel offset and the depth difference:
+        #   D'x = dcol (ax g + bx') - kx D'z,  D'y = -drow (ay g + by') + ky D'z,  D'z = d'_P - g
+        Dz = self.dp[:n] - g
+        if self.ortho:
+            Dx = dcol * self.bx
+            Dy = drow * -self.by
+        else:
+            Dx = dcol * (self.ax * g)
+            Dx -= self.kx[:n] * Dz
+            Dy = drow * (-self.ay * g)
+            Dy += self.ky[:n] * Dz
+        r2 = Dx * Dx
+        r2 += Dy * Dy
+        r2 += Dz * Dz
+        # sin(phi) = D.z / |D|   (+ tiny: no division by zero; it changes no r2 above 1e-30)
+        sin_phi = Dz / np.sqrt(r2 + self.tiny)
+        # The tangent in the sample's slice (the plane through P spanned by its view vector V and D):
+        #   T = (n.V) D - (n.D) V,   sin t = T.z / |T|
+        nD = self.nx[:n] * Dx
+        nD += self.ny[:n] * Dy
+        nD += self.nz[:n] * Dz
+        c = self.c[:n]
+        Tx = c * Dx
+        Tx -= nD * self.vx[:n]
+        Ty = c * Dy
+        Ty -= nD * self.vy[:n]
+        Tz = c * Dz
+        Tz -= nD * self.vz[:n]
+        Txy2 = Tx * Tx
+        Txy2 += Ty * Ty
+        T2 = Tz * Tz
+        T2 += Txy2
+        inv_T = 1 / np.sqrt(T2 + self.tiny)
+        sin_t = Tz * inv_T
+        # Counts only inside the radius (r < 1), with a defined tangent (|T| > 0), and
+        # (bias) while t + bias < 90 deg: beyond, sin(t + bias) is clamped to 1 and a <= 0.
+        valid = (r2 < 1) & (T2 > 0)
+        if ok is not None:
+            valid &= ok
         if self.biased:
-            # sin(min(t + b, 90 deg)) = sin t cos b + cos t sin b, or 1 once t > 90 deg - b.
-            cos_t = self.abs_nz[:n] * np.sqrt(dxy2) * inv_den
-            sin_tb = sin_t * self.cos_b + cos_t * self.sin_b
-            np.copyto(sin_tb, 1, where=sin_t > self.cos_b)
+            valid &= sin_t <= self.cos_b
+            cos_t = np.sqrt(Txy2) * inv_T  # cos t = |T.xy| / |T| >= 0 (t in [-90, 90] deg)
+            sin_tb = sin_t * self.cos_b
+            sin_tb += cos_t * self.sin_b  # sin(t + b) = sin t cos b + cos t sin b
         else:
             sin_tb = sin_t
-        a = sin_phi - sin_tb
-        # Counts only inside the radius (r < 1) and with a defined slice (|T| > 0).
-        ok = (r2 < 1) & (den2 > 0)
-        if valid is not None:
-            ok &= valid
-        np.copyto(a, np.nan, where=~ok)
-        # if a > a_max: WAO += W(r) (a - a_max); a_max = a.   (W > 0 inside the radius)
-        delta = a - a_max
+        # if a > a_max: WAO += W(r) (a - a_max); a_max = a
+        delta = sin_phi - sin_tb  # a
+        delta -= a_max
+        rises = valid & (delta > 0)
+        delta *= rises
+        if record is not None:
+            record(n, rises, sin_phi, sin_tb)
+        a_max += delta
         if self.quadratic:
             delta *= 1 - r2
-        np.fmax(delta, 0, out=delta)
         wao += delta
-        if record is not None:
-            record(n, s, a, a_max, sin_phi, sin_tb)
-        np.fmax(a_max, a, out=a_max)
 
 
 def _tiles(order: np.ndarray, tile: int):
@@ -377,8 +412,7 @@ def _hbao_prepared(prep: Prepared, params: HBAOParams, noise_tile, dt, sel=None,
 def _horizon_recorder(stages, idx, k):
     """A callback for :meth:`_Slice.update` that keeps the sines of the sample that set the horizon."""
 
-    def record(n, s, a, a_max, sin_phi, sin_tb):
-        rises = a > a_max  # the samples that raise the horizon (NaN: no)
+    def record(n, rises, sin_phi, sin_tb):
         where = idx[:n][rises]
         stages["sin_h"][where, k] = sin_phi[rises]
         stages["sin_t"][where, k] = sin_tb[rises]
