@@ -183,9 +183,7 @@ void main() {
     vec3 P = unproject(p, dp);
     vec3 V = view_vector(P);
     vec3 n = used_normal(p, dp, V);
-    float abs_nz = abs(n.z);
-    float sgn_nz = n.z < 0.0 ? -1.0 : 1.0;
-    float nz2 = n.z * n.z;
+    float nV = dot(n, V);
 
     // Step 4: rotation and jitter.
     ivec2 ns = textureSize(u_noise, 0);
@@ -213,17 +211,16 @@ void main() {
             // |D'.z| >= 1 means r >= 1: skip before anything can overflow.
             if (!(abs(dq - dp) * inv_r < 1.0)) continue;
             vec3 D = eye_diff(p, dp, q - p, dq) * inv_r;   // D' = (S - P) / R
-            float dxy2 = D.x * D.x + D.y * D.y;
-            float r2 = dxy2 + D.z * D.z;
+            float r2 = dot(D, D);
             if (!(r2 < 1.0) || !(r2 > TINY)) continue;
             float sin_phi = D.z / sqrt(r2);
-            // Step 5: tangent in the vertical slice through D, bias added to the angle.
-            float ndot = n.x * D.x + n.y * D.y;
-            float den2 = nz2 * dxy2 + ndot * ndot;
-            if (!(den2 > TINY)) continue;
-            float inv_den = 1.0 / sqrt(den2);
-            float sin_t = -sgn_nz * ndot * inv_den;
-            float cos_t = abs_nz * sqrt(dxy2) * inv_den;
+            // Step 5: tangent in the sample's slice span(V, D): T = (n.V) D - (n.D) V; bias added to the angle.
+            vec3 T = nV * D - dot(n, D) * V;
+            float T2 = dot(T, T);
+            if (!(T2 > 0.0)) continue;
+            float inv_T = 1.0 / sqrt(T2);
+            float sin_t = T.z * inv_T;
+            float cos_t = length(T.xy) * inv_T;
             float sin_tb = sin_t > u_cos_bias ? 1.0 : sin_t * u_cos_bias + cos_t * u_sin_bias;
             float a = sin_phi - sin_tb;
             // Step 6.4: per-sample attenuation recurrence.
