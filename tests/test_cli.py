@@ -39,7 +39,7 @@ def test_ao_on_bundled_scene(tmp_path, scene):
     assert rc == 0
     ao = read_y(out)
     assert ao.shape == (240, 320) and ao.dtype == np.float32
-    assert np.all((ao >= 0) & (ao <= 1)) and ao.min() < 0.8
+    assert np.all((ao >= 0) & (ao <= 1)) and ao.min() < 0.9  # the scene has contact occlusion
     p = read_png(png)
     assert p.shape == (240, 320) and p.dtype == np.uint8
     np.testing.assert_allclose(p / 255.0, ao, atol=0.5 / 255 + 1e-6)

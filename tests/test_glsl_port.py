@@ -130,7 +130,7 @@ def decision_margins(depth, cam, p: HBAOParams, normals=None, noise=None) -> dic
     out = {}
     # floor(R_px) (and R_px < 1) only matters while R_px < steps + 1.
     near = np.abs(rpx - np.round(rpx))
-    out["rpx"] = np.where(~prep.background & (rpx < p.steps + 1), near, np.inf)
+    out["rpx"] = np.where(~prep.background.reshape(rpx.shape) & (rpx < p.steps + 1), near, np.inf)
     if noise is not None:
         tile = np.asarray(noise, dtype=np.float64)
     elif p.noise == "none":
@@ -143,7 +143,8 @@ def decision_margins(depth, cam, p: HBAOParams, normals=None, noise=None) -> dic
     step = rpx / (ns + 1)
     snap = np.full((H, W), np.inf)
     r2m = np.full((H, W), np.inf)
-    Pn = prep.positions / p.radius
+    positions = prep.geometry_at(np.arange(depth.size))[0].reshape(depth.shape + (3,))
+    Pn = positions / p.radius
     for k in range(p.directions):
         th = 2 * math.pi * (k + u) / p.directions
         c, sn = np.cos(th), -np.sin(th)
@@ -164,7 +165,7 @@ def decision_margins(depth, cam, p: HBAOParams, normals=None, noise=None) -> dic
     out["r2"] = r2m
     md = np.full((H, W), np.inf)
     if normals is None:
-        Pp = np.pad(prep.positions, ((1, 1), (1, 1), (0, 0)), constant_values=np.nan)
+        Pp = np.pad(positions, ((1, 1), (1, 1), (0, 0)), constant_values=np.nan)
         C = Pp[1:-1, 1:-1]
         for (ai, aj), (bi, bj) in (((1, 2), (1, 0)), ((0, 1), (2, 1))):  # (right, left), (up, down)
             fa = Pp[ai:ai + H, aj:aj + W] - C
@@ -276,7 +277,7 @@ def terrain_cases():
                 # Given normals: the reference's own reconstruction, perturbed, with a few bad ones
                 # (NaN, zero, tiny, reversed, huge) that the cleaning rule must handle.
                 rng = np.random.default_rng(7 + ortho)
-                normals = prepare(d, cam, radius=1.0).normals + 0.05 * rng.standard_normal(d.shape + (3,))
+                normals = prepare(d, cam, radius=1.0).geometry_at(np.arange(d.size))[2].reshape(d.shape + (3,)) + 0.05 * rng.standard_normal(d.shape + (3,))
                 normals[5, 5] = np.nan
                 normals[6, 6] = 0.0
                 normals[7, 7] = (1e-8, 0, 0)

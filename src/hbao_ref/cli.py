@@ -133,12 +133,9 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_ = sub.add_parser("compare", help="compare a port's AO with the reference", description=(
         "Compare a candidate AO EXR with a reference EXR (or with the reference recomputed from inputs). "
         "Exit 0 within tolerance, 1 beyond, 2 on bad input. Tolerances: docs/tolerances.md."))
-    try:
-        from .compare import add_compare_arguments
-    except ImportError:  # pragma: no cover - compare not installed
-        add_compare_arguments = None
-    if add_compare_arguments is not None:
-        add_compare_arguments(cmp_)
+    from .comparison import add_compare_arguments
+
+    add_compare_arguments(cmp_)
     return p
 
 
@@ -349,7 +346,7 @@ def cmd_demo(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    from .compare import run_compare
+    from .comparison import run_compare
 
     return run_compare(args)
 

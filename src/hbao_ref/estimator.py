@@ -32,7 +32,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .camera import Camera
-from .geometry import background_mask, check_depth, eye_positions, prepare_normals, view_vectors
+from .geometry import background_mask, check_depth
+from .pixels import normals_at, positions_at, view_at
 from .noise import check_noise, noise_texture, tile_noise
 from .params import HBAOParams
 
@@ -48,6 +49,10 @@ TILE = 1 << 16
 class Prepared:
     """Per-pixel set-up shared by :func:`hbao` and :func:`converged_hbao` (steps 1-3).
 
+    Only per-pixel scalars are stored for the whole image; positions, view
+    vectors and normals are computed tile by tile for the pixels that are
+    marched (:mod:`hbao_ref.pixels`), so memory stays bounded.
+
     The march reads one buffer: the linear depth divided by the eye-space
     radius, ``d' = d / R``, in the working dtype. A sample's offset
     ``D' = (S - P) / R`` is rebuilt from its integer texel offset and the depth
@@ -59,14 +64,21 @@ class Prepared:
     """
 
     camera: Camera
-    background: np.ndarray  # (H, W) bool
-    positions: np.ndarray  # (H, W, 3) float64 eye space (NaN background)
-    normals: np.ndarray  # (H, W, 3) float64 unit normals used (NaN background)
-    view: np.ndarray  # (H, W, 3) float64 unit view vectors V (toward the camera)
+    depth: np.ndarray  # (H*W,) float64 linear depth (validated copy)
+    background: np.ndarray  # (H*W,) bool
+    given_normals: np.ndarray | None  # the caller's (H, W, 3) normals, validated, or None
     radius_px: np.ndarray  # (H, W) float64 projected radius (0 at background)
     radius: float  # R
     depth_r: np.ndarray  # (H*W,) d / R in the working dtype; ``far`` at background
     far: float  # the bound of depth_r
+
+    def geometry_at(self, idx):
+        """Positions, view vectors and normals used at flat pixels ``idx`` (each ``(K, 3)`` float64)."""
+        rows, cols = np.divmod(idx, self.camera.width)
+        P = positions_at(self.depth, self.background, self.camera, rows, cols)
+        V = view_at(P, self.camera)
+        n = normals_at(self.depth, self.background, self.camera, idx, self.given_normals, P, V)
+        return P, V, n
 
 
 #: Bound of |X'|, |Y'|, |Z'| (eye-space coordinates in units of R) in the march:
@@ -74,17 +86,27 @@ class Prepared:
 COORD_BOUND = 1e18
 
 
+def _check_normals(normals, shape):
+    if normals is None:
+        return None
+    a = np.asarray(normals)
+    if a.dtype == np.bool_ or not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):
+        raise ValueError(f"normals must be a real-valued (H, W, 3) array, got dtype {a.dtype}")
+    if a.shape != shape + (3,):
+        raise ValueError(f"normals must have shape {shape + (3,)} (H, W, 3) to match depth, got {a.shape}")
+    return a
+
+
 def prepare(depth, camera: Camera, *, radius: float, normals=None, background_depth: float = math.inf,
             max_radius_px: float | None = None, dtype=np.float64) -> Prepared:
-    """Steps 1-3: validate, unproject, choose normals, project the radius. See :func:`hbao`."""
+    """Steps 1-3: validate, find the background, project the radius. See :func:`hbao`."""
     if not isinstance(camera, Camera):
         raise ValueError(f"camera must be a hbao_ref.Camera, got {type(camera).__name__}")
     if camera.height * camera.width >= 2**31:
         raise ValueError(f"depth has {camera.height * camera.width} pixels; at most 2**31 - 1 are supported")
     d = check_depth(depth, camera)
+    given = _check_normals(normals, d.shape)
     bg = background_mask(d, background_depth)
-    P = eye_positions(d, camera, bg)
-    n = prepare_normals(normals, P, camera)
     # R_px = R * fy / d (perspective) or R * fy (orthographic), computed without overflow.
     if camera.ortho:
         rpx = np.full(d.shape, radius * camera.fy)
@@ -102,7 +124,8 @@ def prepare(depth, camera: Camera, *, radius: float, normals=None, background_de
     far = COORD_BOUND / (1.0 + spread)
     with np.errstate(over="ignore"):
         dr = np.where(bg, far, np.minimum(d / radius, far))
-    return Prepared(camera, bg, P, n, view_vectors(P, camera), rpx, float(radius), dr.reshape(-1).astype(dtype), far)
+    return Prepared(camera, d.reshape(-1), bg.reshape(-1), given, rpx, float(radius), dr.reshape(-1).astype(dtype),
+                    far)
 
 
 class _Slice:
@@ -127,8 +150,7 @@ class _Slice:
         self.dp = prep.depth_r[idx]
         self.kx = ((col.astype(np.float64) + 0.5 - cam.cx) * ax).astype(dtype)
         self.ky = ((row.astype(np.float64) + 0.5 - cam.cy) * ay).astype(dtype)
-        nrm = prep.normals.reshape(-1, 3)[idx]
-        V = prep.view.reshape(-1, 3)[idx]
+        _, V, nrm = prep.geometry_at(idx)
         self.nx, self.ny, self.nz = (nrm[:, k].astype(dtype) for k in range(3))
         self.vx, self.vy, self.vz = (V[:, k].astype(dtype) for k in range(3))
         c = np.sum(nrm * V, axis=-1)  # n . V >= 0 (normals face the camera)
@@ -326,8 +348,9 @@ def _new_stages(prep: Prepared, params: HBAOParams, noise_tile, dt):
         "a_max": np.zeros((n, N), dt),
         "wao": np.zeros((n, N), dt),
     }
-    st["positions"] = prep.positions.copy()
-    st["normals"] = prep.normals.copy()
+    P, _, nrm = prep.geometry_at(np.arange(n))
+    st["positions"] = P.reshape(H, W, 3)
+    st["normals"] = nrm.reshape(H, W, 3)
     st["radius_px"] = prep.radius_px.copy()
     st["steps"] = np.minimum(params.steps, np.floor(prep.radius_px)).astype(np.int64)
     if noise_tile is None:

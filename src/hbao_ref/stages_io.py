@@ -1,7 +1,7 @@
 """Stage dump directories: one EXR per stage plus a ``stages.json`` index.
 
 Written by ``hbao-ref ao --dump-stages DIR`` and ``scripts/make_golden.py``;
-read back by :func:`read_stages` and by :func:`hbao_ref.compare.load_image`.
+read back by :func:`read_stages` and by :func:`hbao_ref.comparison.load_image`.
 The layout of every stage (name, shape, dtype, meaning, algorithm step) is
 documented in ``docs/stages.md``; the file layout is:
 
@@ -60,26 +60,32 @@ __all__ = [
     "join_float64",
     "stage_channels",
     "decode_channels",
+    "content_sha256",
 ]
 
 INDEX_NAME = "stages.json"
 FORMAT = "hbao-ref stage dump"
 VERSION = 1
 
-#: name -> (layout, meaning, algorithm step). The estimator's stages (``hbao_ref.STAGES``) and the
+
+
+def _from_estimator() -> dict[str, tuple[str, str, str]]:
+    """``(layout, meaning, step)`` of the estimator's stages, read off :data:`hbao_ref.STAGES`."""
+    import re
+
+    out = {}
+    for name, (shape, meaning) in STAGES.items():
+        last = shape.replace(" ", "").rstrip(")").split(",")[-1]
+        layout = "per_direction" if last == "N" else ("vector" if last == "3" else "scalar")
+        m = re.search(r"\(step (\d+)\)", meaning)
+        out[name] = (layout, meaning, m.group(1) if m else "")
+    return out
+
+
+#: name -> (layout, meaning, algorithm step): the estimator's stages (from ``hbao_ref.STAGES``) and the
 #: pipeline's (``render(..., return_stages=True)``). See docs/stages.md.
 STAGE_DOCS: dict[str, tuple[str, str, str]] = {
-    "positions": ("vector", STAGES["positions"][1], "1"),
-    "normals": ("vector", STAGES["normals"][1], "2"),
-    "radius_px": ("scalar", STAGES["radius_px"][1], "3"),
-    "steps": ("scalar", STAGES["steps"][1], "3"),
-    "rotation": ("scalar", STAGES["rotation"][1], "4"),
-    "jitter": ("scalar", STAGES["jitter"][1], "4"),
-    "sin_h": ("per_direction", STAGES["sin_h"][1], "6"),
-    "sin_t": ("per_direction", STAGES["sin_t"][1], "5"),
-    "a_max": ("per_direction", STAGES["a_max"][1], "6"),
-    "wao": ("per_direction", STAGES["wao"][1], "6"),
-    "ao": ("scalar", STAGES["ao"][1], "8"),
+    **_from_estimator(),
     "depth_half": ("scalar", "half-resolution linear depth the estimator ran on (render, resolution='half'); "
                    "+inf at background", "pipeline: downsample_depth"),
     "normals_half": ("vector", "half-resolution normals given to the estimator (render, resolution='half', "
@@ -330,10 +336,7 @@ def _read_entry(d: Path, name: str, e):
     shape = tuple(e["shape"])
     if a.shape != shape:
         raise InputError(f"stage {name!r} in '{path}': shape {a.shape} differs from the index's {shape}")
-    dt = np.dtype(e["dtype"])
-    if np.issubdtype(dt, np.integer):
-        return a.astype(dt)
-    return a.astype(dt)
+    return a.astype(np.dtype(e["dtype"]))
 
 
 def read_stages(directory, *, with_meta: bool = False):
@@ -348,3 +351,37 @@ def read_stages(directory, *, with_meta: bool = False):
     d, idx = _load_index(directory)
     out = {name: _read_entry(d, name, e) for name, e in idx["stages"].items()}
     return (out, idx.get("meta", {})) if with_meta else out
+
+
+def content_sha256(path) -> str:
+    """SHA-256 of a file's *content*, independent of how its bytes happen to be encoded.
+
+    * ``.exr``: the decoded pixels. For each channel in sorted name order:
+      the name, NUL, the dtype (little-endian numpy code, e.g. ``<f4``), NUL,
+      the shape as ``"H,W"``, NUL, then the raw little-endian pixel bytes.
+      EXR bytes depend on the zlib/libdeflate build that compressed them, so
+      two identical images may differ byte-wise; their pixels do not.
+    * ``.json``: the parsed value re-serialised canonically
+      (``json.dumps(v, sort_keys=True, separators=(",", ":"))``, UTF-8), so line
+      endings and indentation do not matter.
+    * anything else: the file's bytes.
+    """
+    import hashlib
+
+    path = Path(os.fspath(path))
+    h = hashlib.sha256()
+    suffix = path.suffix.lower()
+    if suffix == ".exr":
+        chans = read_exr(path)
+        for name in sorted(chans):
+            a = np.ascontiguousarray(chans[name])
+            a = a.astype(a.dtype.newbyteorder("<"), copy=False)
+            h.update(name.encode() + b"\0" + a.dtype.str.encode() + b"\0")
+            h.update(",".join(map(str, a.shape)).encode() + b"\0")
+            h.update(a.tobytes())
+    elif suffix == ".json":
+        v = json.loads(path.read_text(encoding="utf-8"))
+        h.update(json.dumps(v, sort_keys=True, separators=(",", ":")).encode())
+    else:
+        h.update(path.read_bytes())
+    return h.hexdigest()
