@@ -67,7 +67,7 @@ def test_reconstructed_normals_equal_slow_loop():
     for ortho in (False, True):
         depth, cam = random_scene(rng, ortho=ortho)
         n = hbao_ref.estimator.prepare(depth, cam, radius=1.0).geometry_at(np.arange(depth.size))[2]
-        n = n.reshape(depth.shape + (3,))
+        n = np.stack(n, axis=-1).reshape(depth.shape + (3,))
         bg = hbao_ref.geometry.background_mask(depth)
         np.testing.assert_array_equal(  # the whole-image function computes the same
             np.nan_to_num(n, nan=7.0),

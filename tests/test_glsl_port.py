@@ -143,7 +143,7 @@ def decision_margins(depth, cam, p: HBAOParams, normals=None, noise=None) -> dic
     step = rpx / (ns + 1)
     snap = np.full((H, W), np.inf)
     r2m = np.full((H, W), np.inf)
-    positions = prep.geometry_at(np.arange(depth.size))[0].reshape(depth.shape + (3,))
+    positions = np.stack(prep.geometry_at(np.arange(depth.size))[0], axis=-1).reshape(depth.shape + (3,))
     Pn = positions / p.radius
     for k in range(p.directions):
         th = 2 * math.pi * (k + u) / p.directions
@@ -277,7 +277,8 @@ def terrain_cases():
                 # Given normals: the reference's own reconstruction, perturbed, with a few bad ones
                 # (NaN, zero, tiny, reversed, huge) that the cleaning rule must handle.
                 rng = np.random.default_rng(7 + ortho)
-                normals = prepare(d, cam, radius=1.0).geometry_at(np.arange(d.size))[2].reshape(d.shape + (3,)) + 0.05 * rng.standard_normal(d.shape + (3,))
+                normals = np.stack(prepare(d, cam, radius=1.0).geometry_at(np.arange(d.size))[2], axis=-1).reshape(
+                    d.shape + (3,)) + 0.05 * rng.standard_normal(d.shape + (3,))
                 normals[5, 5] = np.nan
                 normals[6, 6] = 0.0
                 normals[7, 7] = (1e-8, 0, 0)

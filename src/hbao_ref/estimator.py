@@ -41,8 +41,15 @@ __all__ = ["hbao", "converged_hbao", "prepare", "Prepared"]
 
 #: Projected radii are capped here (pixels) so that no coordinate overflows; no image is this large.
 MAX_RADIUS_PX = 1e15
-#: Pixels per tile; bounds the working memory (about 40 arrays of this length).
-TILE = 1 << 16
+#: Bytes of one working array of a tile: 128 KiB (32768 float32 or 16384 float64 pixels). About
+#: 40 such arrays are live, so a tile's working set stays near the 1 MiB L2 cache of this machine
+#: class; measured in docs/performance.md. Tests may override TILE (pixels) to force many tiles.
+TILE_BYTES = 1 << 17
+TILE = None
+
+
+def _tile_pixels(dt) -> int:
+    return TILE if TILE is not None else TILE_BYTES // np.dtype(dt).itemsize
 
 
 @dataclass
@@ -73,7 +80,7 @@ class Prepared:
     far: float  # the bound of depth_r
 
     def geometry_at(self, idx):
-        """Positions, view vectors and normals used at flat pixels ``idx`` (each ``(K, 3)`` float64)."""
+        """Positions, view vectors and normals used at flat pixels ``idx``: column triples of ``(K,)`` float64."""
         rows, cols = np.divmod(idx, self.camera.width)
         P = positions_at(self.depth, self.background, self.camera, rows, cols)
         V = view_at(P, self.camera)
@@ -151,9 +158,9 @@ class _Slice:
         self.kx = ((col.astype(np.float64) + 0.5 - cam.cx) * ax).astype(dtype)
         self.ky = ((row.astype(np.float64) + 0.5 - cam.cy) * ay).astype(dtype)
         _, V, nrm = prep.geometry_at(idx)
-        self.nx, self.ny, self.nz = (nrm[:, k].astype(dtype) for k in range(3))
-        self.vx, self.vy, self.vz = (V[:, k].astype(dtype) for k in range(3))
-        c = np.sum(nrm * V, axis=-1)  # n . V >= 0 (normals face the camera)
+        self.nx, self.ny, self.nz = (c.astype(dtype) for c in nrm)
+        self.vx, self.vy, self.vz = (c.astype(dtype) for c in V)
+        c = nrm[0] * V[0] + nrm[1] * V[1] + nrm[2] * V[2]  # n . V >= 0 (normals face the camera)
         self.c = c.astype(dtype)
         b = math.radians(bias_deg)
         self.cos_b = dtype(math.cos(b))
@@ -349,8 +356,8 @@ def _new_stages(prep: Prepared, params: HBAOParams, noise_tile, dt):
         "wao": np.zeros((n, N), dt),
     }
     P, _, nrm = prep.geometry_at(np.arange(n))
-    st["positions"] = P.reshape(H, W, 3)
-    st["normals"] = nrm.reshape(H, W, 3)
+    st["positions"] = np.stack(P, axis=-1).reshape(H, W, 3)
+    st["normals"] = np.stack(nrm, axis=-1).reshape(H, W, 3)
     st["radius_px"] = prep.radius_px.copy()
     st["steps"] = np.minimum(params.steps, np.floor(prep.radius_px)).astype(np.int64)
     if noise_tile is None:
@@ -428,7 +435,7 @@ def _hbao_prepared(prep: Prepared, params: HBAOParams, noise_tile, dt, sel=None,
             total += wao
         out[pos] = np.clip(1 - total / dt(N), 0, 1)
 
-    _run_tiles(tile, list(_tiles(live, TILE)), workers, progress)
+    _run_tiles(tile, list(_tiles(live, _tile_pixels(dt))), workers, progress)
     return out
 
 
@@ -535,8 +542,9 @@ def converged_hbao(depth, camera: Camera, *, radius: float, angle_bias_deg: floa
     # Sort by radius (descending): along any direction, the pixels still marching are a prefix.
     live = live[np.argsort(-rpx[sel][live], kind="stable")]
     N = p.directions
-    bar = _progress_bar(progress, N * max(1, -(-live.size // TILE)), "converged_hbao")
-    for pos in _tiles(live, TILE):
+    T = _tile_pixels(dt)
+    bar = _progress_bar(progress, N * max(1, -(-live.size // T)), "converged_hbao")
+    for pos in _tiles(live, T):
         idx = sel[pos]
         sl = _Slice(prep, idx, dt, p.angle_bias_deg, p.falloff, p.offscreen)
         r = rpx[idx]

@@ -93,6 +93,37 @@ _TIFF_MAGICS = (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+")
 _MIN_NORMAL_LENGTH = 1e-6
 
 
+#: The core's hard limit on the number of pixels of one image (``hbao_ref.estimator.prepare``).
+MAX_PIXELS = 2**31 - 1
+#: Peak working memory of ``render`` per pixel, rounded up: measured 427 bytes/pixel with
+#: tracemalloc on the 320 x 240 bundled scenes (``docs/stability.md``, "Files"). An image whose
+#: ``pixels * BYTES_PER_PIXEL`` exceeds the machine's physical memory is rejected before its pixels
+#: are read, instead of failing later with a MemoryError (or being killed) half-way through.
+BYTES_PER_PIXEL = 512
+
+
+def _physical_memory() -> int | None:
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, OSError, ValueError):  # pragma: no cover - not POSIX
+        return None
+
+
+def _check_image_size(rows: int, cols: int, what: str, where: str) -> None:
+    """InputError if an image of ``rows x cols`` pixels is too large to process (see MAX_PIXELS)."""
+    n = int(rows) * int(cols)
+    if n > MAX_PIXELS:
+        raise InputError(
+            f"{what} {where}: image is {cols}x{rows} (W x H) = {n} pixels, too large: at most {MAX_PIXELS} are supported"
+        )
+    mem = _physical_memory()
+    if mem is not None and n * BYTES_PER_PIXEL > mem:
+        raise InputError(
+            f"{what} {where}: image is {cols}x{rows} (W x H) = {n} pixels, too large to process in memory "
+            f"(needs about {n * BYTES_PER_PIXEL / 2**30:.1f} GiB, this machine has {mem / 2**30:.1f} GiB)"
+        )
+
+
 class InputError(ValueError):
     """A file or parameter that hbao-ref cannot use.
 
@@ -665,7 +696,18 @@ def _read_pillow(path: Path, what: str) -> np.ndarray:
     import imageio.v3 as iio
 
     try:
+        # The size is in the header: checked before decoding (docs/stability.md, "Files").
+        from PIL import Image
+
+        with Image.open(path) as im:
+            cols, rows = im.size
+    except Exception as e:
+        raise InputError(f"{what} {_where(path)}: cannot be read (truncated or corrupt?): {e}") from e
+    _check_image_size(rows, cols, what, _where(path))
+    try:
         a = np.asarray(iio.imread(path, plugin="pillow", index=0))
+    except MemoryError:
+        raise InputError(f"{what} {_where(path)}: too large to read into memory") from None
     except Exception as e:
         raise InputError(f"{what} {_where(path)}: cannot be read (truncated or corrupt?): {e}") from e
     if a.ndim not in (2, 3) or 0 in a.shape:
@@ -713,7 +755,15 @@ def read_image(spec, *, kind: str = "depth") -> tuple[np.ndarray, str, bool]:
     path = _check_file(path, what)
     fmt = _sniff(path, what)
     if fmt == "exr":
-        chans = _exr_channels(path)
+        # Robustness (docs/stability.md, "Files"): the size is checked from the header before any
+        # pixel is read, and a MemoryError while reading becomes an InputError naming the file.
+        for c in _exr_channels(path, header_only=True).values():
+            (x0, y0), (x1, y1) = c.data_window
+            _check_image_size(y1 - y0 + 1, x1 - x0 + 1, what, _where(path))
+        try:
+            chans = _exr_channels(path)
+        except MemoryError:
+            raise InputError(f"{what} {_where(path)}: too large to read into memory") from None
         if kind == "depth":
             name = _lookup(chans, choice, path, "depth channel").name if choice else find_depth_channel(chans, source=str(path))
             names = (name,)

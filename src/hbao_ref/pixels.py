@@ -4,9 +4,17 @@ The estimator works on tiles of flat pixel indices (only the pixels it marches:
 never the background, never a pixel whose radius is under a pixel), so it
 needs the set-up of those pixels only, and no full-image ``(H, W, 3)`` array:
 that is what keeps the memory of a 4K image bounded. These functions compute,
-for flat indices ``idx``, exactly what :mod:`hbao_ref.geometry` computes for
-whole images (``tests/test_geometry_pixels.py`` holds them equal, and both
-equal the slow loop of ``tests/reference_loop.py``).
+for flat indices ``idx``, what :mod:`hbao_ref.geometry` computes for whole
+images (``tests/test_estimator.py`` holds them equal, and both equal the slow
+loop of ``tests/reference_loop.py``).
+
+Vectors are handled as three 1-D coordinate arrays (a "column" triple): on a
+``(K, 3)`` array every reduction over the last axis of length 3 is several
+times slower than the same arithmetic on columns (measured: docs/performance.md).
+
+Robustness: for positions near float64's range (``|coordinate| > 1e150`` or
+subnormal stencils), the exact power-of-two scaling of :mod:`hbao_ref.geometry`
+is applied first; it changes no result for ordinary values, bit for bit.
 
 Conventions: ``docs/conventions.md``; algorithm: ``docs/algorithm.md`` steps 1-2.
 """
@@ -16,18 +24,65 @@ from __future__ import annotations
 import numpy as np
 
 from .camera import Camera
-from .geometry import MIN_NORMAL_LENGTH, _exponent, _normalise, _scaled
+from .geometry import MIN_NORMAL_LENGTH, _exponent
 
 __all__ = ["positions_at", "view_at", "reconstructed_normals_at", "normals_at"]
 
-# (row offset, col offset) of the four neighbours: right, left, up, down.
-_NEIGHBOURS = ((0, 1), (0, -1), (-1, 0), (1, 0))
+# Coordinates whose squares and cross products stay far inside float64 without scaling.
+_SAFE_HI = 1e150
+_SAFE_LO = 1e-140
 
 
-def positions_at(depth: np.ndarray, background: np.ndarray, camera: Camera, rows, cols) -> np.ndarray:
-    """``(K, 3)`` float64 eye-space positions of pixels ``(rows, cols)``; NaN where background or outside.
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
-    ``depth`` and ``background`` are the flat ``(H*W,)`` float64 depth and mask.
+
+def _sub(a, b):
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _where(mask, a, b):
+    return tuple(np.where(mask, u, v) for u, v in zip(a, b))
+
+
+def _normalise(v):
+    """Unit vector and a mask of where it exists (finite, non-zero); 0 elsewhere."""
+    length = np.sqrt(_dot(v, v))
+    ok = np.isfinite(length) & (length > 0)
+    safe = np.where(ok, length, 1.0)
+    return tuple(np.where(ok, c / safe, 0.0) for c in v), ok
+
+
+def _absmax(*vs):
+    """Largest |coordinate| of several column triples, NaN ignored (fmax)."""
+    m = None
+    for v in vs:
+        for c in v:
+            a = np.abs(c)
+            m = a if m is None else np.fmax(m, a)
+    return m
+
+
+def _needs_scaling(m) -> bool:
+    fin = m[np.isfinite(m) & (m > 0)]
+    return bool(fin.size) and bool(fin.max() > _SAFE_HI or fin.min() < _SAFE_LO)
+
+
+def _scale(vs, m):
+    """Divide every triple by 2**e, e from m (per pixel; exact)."""
+    e = _exponent(m)
+    return [tuple(np.ldexp(c, -e) for c in v) for v in vs]
+
+
+def positions_at(depth: np.ndarray, background: np.ndarray, camera: Camera, rows, cols):
+    """Eye-space positions ``(X, Y, Z)`` (three ``(K,)`` float64 arrays) of pixels ``(rows, cols)``.
+
+    NaN where the pixel is background or outside the image. ``depth`` and
+    ``background`` are the flat ``(H*W,)`` float64 depth and mask.
     """
     W, H = camera.width, camera.height
     rows = np.asarray(rows)
@@ -35,107 +90,119 @@ def positions_at(depth: np.ndarray, background: np.ndarray, camera: Camera, rows
     inside = (rows >= 0) & (rows < H) & (cols >= 0) & (cols < W)
     j = np.where(inside, rows * W + cols, 0)
     ok = inside & ~background[j]
-    d = np.where(ok, depth[j], 1.0)
+    d = np.where(ok, depth[j], np.nan)
     ax, bx, ay, by = camera.unproject_coefficients()
-    P = np.empty(rows.shape + (3,))
     # Saturating, as geometry.eye_positions: a finite depth near DBL_MAX gives +/-DBL_MAX, not inf.
     with np.errstate(over="ignore", invalid="ignore"):
-        P[..., 0] = (cols + 0.5 - camera.cx) * (ax * d + bx)
-        P[..., 1] = -(rows + 0.5 - camera.cy) * (ay * d + by)
-    P[..., 2] = -d
-    if not np.isfinite(P).all():
+        X = (cols + 0.5 - camera.cx) * (ax * d + bx)
+        Y = -(rows + 0.5 - camera.cy) * (ay * d + by)
+    Z = -d
+    if not (np.isfinite(X[ok]).all() and np.isfinite(Y[ok]).all()):
         big = np.finfo(np.float64).max
-        np.nan_to_num(P, copy=False, nan=0.0, posinf=big, neginf=-big)
-    P[~ok] = np.nan
-    return P
+        X = np.where(ok, np.nan_to_num(X, nan=0.0, posinf=big, neginf=-big), np.nan)
+        Y = np.where(ok, np.nan_to_num(Y, nan=0.0, posinf=big, neginf=-big), np.nan)
+    return (X, Y, Z)
 
 
-def view_at(P: np.ndarray, camera: Camera) -> np.ndarray:
-    """Unit view vectors (toward the camera) of positions ``P`` (``(K, 3)``), as geometry.view_vectors."""
+def view_at(P, camera: Camera):
+    """Unit view vectors (toward the camera) of positions ``P`` (a column triple), as geometry.view_vectors."""
+    X = P[0]
     if camera.ortho:
-        V = np.zeros_like(P)
-        V[..., 2] = 1.0
-        return V
-    Q = _scaled(P, _exponent(np.max(np.abs(P), axis=-1)))
-    length = np.sqrt(np.sum(Q * Q, axis=-1, keepdims=True))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        V = -Q / length
-    bad = ~np.isfinite(V).all(axis=-1)
-    V[bad] = (0.0, 0.0, 1.0)
-    return V
+        return (np.zeros_like(X), np.zeros_like(X), np.ones_like(X))
+    Q = P
+    m = _absmax(P)
+    if _needs_scaling(m):
+        (Q,) = _scale([P], m)
+    length = np.sqrt(_dot(Q, Q))
+    ok = np.isfinite(length) & (length > 0)
+    safe = np.where(ok, length, 1.0)
+    return (np.where(ok, -Q[0] / safe, 0.0), np.where(ok, -Q[1] / safe, 0.0), np.where(ok, -Q[2] / safe, 1.0))
 
 
 def _min_diff(Q, Qa, Qb):
-    """SDK min_diff on scaled stencil points: V1 = Qa - Q, V2 = Q - Qb, the shorter (V1 only if strictly)."""
-    fwd = Qa - Q
-    bwd = Q - Qb
-    l_f = np.sum(fwd * fwd, axis=-1)
-    l_b = np.sum(bwd * bwd, axis=-1)
+    """SDK min_diff: V1 = Qa - Q, V2 = Q - Qb, the shorter (V1 only if strictly shorter); NaN sides unused."""
+    fwd = _sub(Qa, Q)
+    bwd = _sub(Q, Qb)
+    l_f = _dot(fwd, fwd)
+    l_b = _dot(bwd, bwd)
     ok_f = np.isfinite(l_f)
     ok_b = np.isfinite(l_b)
     use_f = ok_f & (~ok_b | (l_f < np.where(ok_b, l_b, np.inf)))
-    out = np.where(use_f[..., None], fwd, bwd)
     ok = ok_f | ok_b
-    out[~ok] = 0.0
-    return out, ok
+    out = _where(use_f, fwd, bwd)
+    return tuple(np.where(ok, c, 0.0) for c in out), ok
 
 
-def reconstructed_normals_at(depth, background, camera: Camera, idx, P=None, V=None) -> np.ndarray:
-    """Face normals (SDK ``min_diff``) of flat pixels ``idx``: geometry.reconstruct_normals at those pixels."""
-    W = camera.width
-    rows, cols = np.divmod(np.asarray(idx), W)
+def reconstructed_normals_at(depth, background, camera: Camera, idx, P=None, V=None):
+    """Face normals (SDK ``min_diff``) of flat pixels ``idx`` — geometry.reconstruct_normals at those pixels.
+
+    Returns a column triple; NaN at background pixels.
+    """
+    rows, cols = np.divmod(np.asarray(idx), camera.width)
     if P is None:
         P = positions_at(depth, background, camera, rows, cols)
     if V is None:
         V = view_at(P, camera)
-    nb = [positions_at(depth, background, camera, rows + dr, cols + dc) for dr, dc in _NEIGHBOURS]
-    # One power-of-two scale per pixel for its whole 5-point stencil (exact; see geometry._min_diff).
-    m = np.max(np.abs(P), axis=-1)
-    for q in nb:
-        m = np.fmax(m, np.max(np.abs(q), axis=-1))
-    e = _exponent(m)
-    Q = _scaled(P, e)
-    right, left, up, down = (_scaled(q, e) for q in nb)
+    stencil = [P] + [positions_at(depth, background, camera, rows + dr, cols + dc)
+                     for dr, dc in ((0, 1), (0, -1), (-1, 0), (1, 0))]  # P, right, left, up, down
+    m = _absmax(*stencil)
+    if _needs_scaling(m):
+        stencil = _scale(stencil, m)
+    Q, right, left, up, down = stencil
     tu, ok_u = _min_diff(Q, right, left)
     tv, ok_v = _min_diff(Q, up, down)
-    n, ok_n = _normalise(np.cross(tu, tv))
+    n, ok_n = _normalise(_cross(tu, tv))
     both = ok_u & ok_v & ok_n
-    t, ok_t = _normalise(np.where(ok_u[..., None], tu, tv))
-    mv = V - np.sum(V * t, axis=-1, keepdims=True) * t
-    mv, ok_m = _normalise(mv)
-    n = np.where(both[..., None], n, np.where((ok_t & ok_m)[..., None], mv, V))
-    flip = np.sum(n * V, axis=-1) < 0
-    n[flip] = -n[flip]
-    n[~np.isfinite(P).all(axis=-1)] = np.nan
-    return n
+    if not both.all():
+        # One axis only (or collinear tangents): the normal nearest V perpendicular to the tangent.
+        t, ok_t = _normalise(_where(ok_u, tu, tv))
+        vt = _dot(V, t)
+        mv, ok_m = _normalise(tuple(v - vt * c for v, c in zip(V, t)))
+        n = _where(both, n, _where(ok_t & ok_m, mv, V))
+    return _face_camera(n, V, P)
 
 
-def normals_at(depth, background, camera: Camera, idx, normals=None, P=None, V=None) -> np.ndarray:
+def _face_camera(n, V, P):
+    flip = _dot(n, V) < 0
+    sign = np.where(flip, -1.0, 1.0)
+    bg = ~np.isfinite(P[2])
+    return tuple(np.where(bg, np.nan, c * sign) for c in n)
+
+
+def normals_at(depth, background, camera: Camera, idx, normals=None, P=None, V=None):
     """The normals the estimator uses at flat pixels ``idx`` (geometry.prepare_normals at those pixels).
 
-    ``normals`` is the caller's ``(H, W, 3)`` array (validated by the caller) or None.
+    ``normals`` is the caller's ``(H, W, 3)`` array (validated by the caller)
+    or None. Returns a column triple; NaN at background pixels.
     """
-    W = camera.width
     idx = np.asarray(idx)
     if P is None:
-        rows, cols = np.divmod(idx, W)
+        rows, cols = np.divmod(idx, camera.width)
         P = positions_at(depth, background, camera, rows, cols)
     if V is None:
         V = view_at(P, camera)
     if normals is None:
         return reconstructed_normals_at(depth, background, camera, idx, P, V)
-    a = np.asarray(normals).reshape(-1, 3)[idx].astype(np.float64)
-    finite = np.isfinite(a).all(axis=-1)
-    m = np.max(np.abs(np.where(finite[..., None], a, 0.0)), axis=-1)
-    e = _exponent(m)
-    q = _scaled(np.where(finite[..., None], a, 0.0), e)
-    qlen = np.sqrt(np.sum(q * q, axis=-1))
+    flat = np.asarray(normals).reshape(-1, 3)
+    a = tuple(flat[idx, k].astype(np.float64) for k in range(3))
+    finite = np.isfinite(a[0]) & np.isfinite(a[1]) & np.isfinite(a[2])
+    a = tuple(np.where(finite, c, 0.0) for c in a)
+    m = _absmax(a)
+    q = a
+    e = np.zeros(idx.shape, dtype=np.int64)
+    if _needs_scaling(m):
+        e = _exponent(m)
+        q = tuple(np.ldexp(c, -e) for c in a)
+    qlen = np.sqrt(_dot(q, q))
+    # |n| = 2**e |q| >= MIN_NORMAL_LENGTH, tested without overflow
     good = finite & (m > 0) & (np.ldexp(qlen, np.minimum(e, 0)) >= MIN_NORMAL_LENGTH)
-    n = q / np.where(good, qlen, 1.0)[..., None]
+    safe = np.where(good, qlen, 1.0)
+    n = tuple(c / safe for c in q)
     if not good.all():
         bad = ~good
-        n[bad] = reconstructed_normals_at(depth, background, camera, idx[bad], P[bad], V[bad])
-    flip = np.sum(n * V, axis=-1) < 0
-    n[flip] = -n[flip]
-    n[~np.isfinite(P).all(axis=-1)] = np.nan
-    return n
+        sub = reconstructed_normals_at(depth, background, camera, idx[bad], tuple(c[bad] for c in P),
+                                       tuple(c[bad] for c in V))
+        n = tuple(np.where(bad, 0.0, c) for c in n)
+        for c, s in zip(n, sub):
+            c[bad] = s
+    return _face_camera(n, V, P)
