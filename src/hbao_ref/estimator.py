@@ -26,7 +26,6 @@ still marching at step ``j`` are a prefix of the tile.
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,6 +34,7 @@ from .camera import Camera
 from .geometry import background_mask, check_depth
 from .pixels import normals_at, positions_at, view_at
 from .noise import check_noise, noise_texture, tile_noise
+from .parallel import resolve_workers, run_parallel
 from .params import HBAOParams
 
 __all__ = ["hbao", "converged_hbao", "prepare", "Prepared"]
@@ -315,7 +315,7 @@ def hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=Non
     noise_tile = _resolve_noise(params, noise)
     prep = prepare(depth, camera, radius=params.radius, normals=normals, background_depth=params.background_depth,
                    max_radius_px=params.max_radius_px, dtype=dt)
-    workers = _check_workers(workers)
+    workers = resolve_workers(workers)
     if return_stages:
         if pixels is not None:
             raise ValueError("return_stages needs the whole image: pass pixels=None")
@@ -450,7 +450,7 @@ def _horizon_recorder(stages, idx, k):
     return record
 
 
-def _progress_bar(progress, total, desc):
+def _progress_bar(progress, total, desc, unit="tile"):
     """A tqdm bar when ``progress`` is true and standard error is a terminal (or ``progress="always"``)."""
     if not progress:
         return None
@@ -460,46 +460,23 @@ def _progress_bar(progress, total, desc):
         return None
     from tqdm.auto import tqdm
 
-    return tqdm(total=total, desc=desc, unit="tile", leave=False)
+    return tqdm(total=total, desc=desc, unit=unit, leave=False)
 
 
 def _run_tiles(fn, tiles, workers, progress=False):
-    """Run ``fn`` over tiles, in a thread pool when ``workers > 1`` (NumPy releases the GIL in its kernels).
-
-    Tiles write disjoint parts of the output and do not depend on each other,
-    so the result is the same, bit for bit, for any number of workers.
-    """
+    """Run ``fn`` over independent tiles in a thread pool (:mod:`hbao_ref.parallel`), with a progress bar."""
     bar = _progress_bar(progress, len(tiles), "hbao")
     try:
-        if workers <= 1 or len(tiles) <= 1:
-            for t in tiles:
-                fn(t)
-                if bar is not None:
-                    bar.update(1)
-            return
-        from concurrent.futures import ThreadPoolExecutor
-
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            for f in [pool.submit(fn, t) for t in tiles]:
-                f.result()
-                if bar is not None:
-                    bar.update(1)
+        run_parallel(fn, tiles, workers, None if bar is None else (lambda: bar.update(1)))
     finally:
         if bar is not None:
             bar.close()
 
 
-def _check_workers(workers):
-    if workers is None:
-        return max(1, min(os.cpu_count() or 1, 8))
-    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
-        raise ValueError(f"workers must be a positive integer or None, got {workers!r}")
-    return int(workers)
-
-
 def converged_hbao(depth, camera: Camera, *, radius: float, angle_bias_deg: float = 0.0, falloff: str = "quadratic",
                    directions: int = 256, normals=None, offscreen: str = "clamp", background_depth: float = math.inf,
-                   max_radius_px: float | None = None, pixels=None, dtype=np.float64, progress: bool = False):
+                   max_radius_px: float | None = None, pixels=None, dtype=np.float64, progress: bool = False,
+                   workers: int | None = None):
     """The continuous limit of :func:`hbao`: no noise, a sample at every texel, many directions.
 
     Direction ``k`` of ``N`` is at angle ``2 pi k / N`` (no rotation); along it
@@ -522,7 +499,9 @@ def converged_hbao(depth, camera: Camera, *, radius: float, angle_bias_deg: floa
         ``(row, col)`` of the pixels to evaluate; returns a ``(K,)`` array.
         Default: every pixel, an ``(H, W)`` array.
     progress : bool
-        Show a progress bar over directions.
+        Show a progress bar over directions (when standard error is a terminal).
+    workers : int, optional
+        Threads over tiles (default: the number of CPUs); the result does not depend on it.
 
     Returns
     -------
@@ -543,8 +522,10 @@ def converged_hbao(depth, camera: Camera, *, radius: float, angle_bias_deg: floa
     live = live[np.argsort(-rpx[sel][live], kind="stable")]
     N = p.directions
     T = _tile_pixels(dt)
-    bar = _progress_bar(progress, N * max(1, -(-live.size // T)), "converged_hbao")
-    for pos in _tiles(live, T):
+    tiles = list(_tiles(live, T))
+    bar = _progress_bar(progress, N * len(tiles), "converged_hbao", unit="dir")
+
+    def tile(pos):
         idx = sel[pos]
         sl = _Slice(prep, idx, dt, p.angle_bias_deg, p.falloff, p.offscreen)
         r = rpx[idx]
@@ -567,6 +548,10 @@ def converged_hbao(depth, camera: Camera, *, radius: float, angle_bias_deg: floa
             if bar is not None:
                 bar.update(1)
         out[pos] = np.clip(1 - total / dt(N), 0, 1)
-    if bar is not None:
-        bar.close()
+
+    try:
+        _run_tiles(tile, tiles, resolve_workers(workers))
+    finally:
+        if bar is not None:
+            bar.close()
     return out.reshape(H, W) if pixels is None else out

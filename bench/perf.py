@@ -1,0 +1,182 @@
+"""Performance benchmark of the estimator and the pipeline (issue 7; results in docs/performance.md).
+
+Run:  python bench/perf.py [--quick] [--out bench/results/perf.json]
+
+Scene: hbao_ref.synthetic.sphere_scene (floor, wall, spheres, boxes: geometry
+over the whole frame), perspective, 6 directions x 6 steps, the seed-default
+15x15 cross bilateral blur. Every timing is the median of 5 runs after a
+warm-up (3 with --quick), wall clock and process CPU time; the machine, the
+versions, the commit and the load average are recorded with the numbers.
+Peak memory is measured in a fresh subprocess (ru_maxrss).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "src"))
+
+import hbao_ref  # noqa: E402
+from hbao_ref import BlurParams, HBAOParams, render  # noqa: E402
+from hbao_ref.synthetic import sphere_scene  # noqa: E402
+
+RADIUS = 0.5
+
+
+def machine() -> dict:
+    cpu = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+                                    capture_output=True, text=True).stdout.strip())
+    except OSError:
+        commit, dirty = "unknown", False
+    import scipy
+
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
+            "scipy": scipy.__version__, "hbao_ref": hbao_ref.__version__, "commit": commit + ("+dirty" if dirty else ""),
+            "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
+
+
+def timed(fn, runs):
+    fn()  # warm-up
+    wall, cpu = [], []
+    load0 = os.getloadavg()[0]
+    for _ in range(runs):
+        t, c = time.perf_counter(), time.process_time()
+        fn()
+        wall.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    return {"wall_s": float(np.median(wall)), "cpu_s": float(np.median(cpu)), "wall_all": wall,
+            "load_before": load0, "load_after": os.getloadavg()[0]}
+
+
+def case(name, rows, runs, fn, **info):
+    r = timed(fn, runs)
+    r.update(name=name, **info)
+    rows.append(r)
+    print(f"{name:<58s} wall {r['wall_s']:7.3f} s  cpu {r['cpu_s']:7.3f} s  (load {r['load_before']:.2f})", flush=True)
+    return r
+
+
+PEAK_SCRIPT = """
+import sys, numpy as np
+def hwm():  # peak resident set of this process image, MiB (VmHWM is reset by exec, unlike ru_maxrss)
+    for line in open("/proc/self/status"):
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
+sys.path.insert(0, {src!r})
+from hbao_ref import HBAOParams, render
+d = np.load({depth!r}, mmap_mode="r")
+n = np.load({normals!r}, mmap_mode="r")
+from hbao_ref import Camera
+cam = Camera.perspective(60.0, d.shape[1], d.shape[0])
+base = hwm()
+render(d, cam, HBAOParams(radius={radius}), normals=n, dtype=np.float32)
+print(base, hwm())
+"""
+
+
+def peak_memory(width, height, tmp: Path):
+    d, cam, n = sphere_scene(width, height)
+    np.save(tmp / "d.npy", d)
+    np.save(tmp / "n.npy", n.astype(np.float32))
+    del d, n
+    code = PEAK_SCRIPT.format(src=str(ROOT / "src"), depth=str(tmp / "d.npy"), normals=str(tmp / "n.npy"),
+                              radius=RADIUS)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    base, peak = (float(v) for v in out)
+    return {"width": width, "height": height, "peak_rss_mib": peak, "rss_before_render_mib": base,
+            "note": "VmHWM of a fresh process; depth float64 and normals float32 memory-mapped from .npy"}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer sizes and runs (about a minute)")
+    ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "perf.json"))
+    args = ap.parse_args(argv)
+    runs = 3 if args.quick else 5
+    rows = []
+    p = HBAOParams(radius=RADIUS)
+    blur = BlurParams()
+    info = machine()
+    print(json.dumps(info))
+
+    d, cam, n = sphere_scene(1600, 1200)
+    for dt in (np.float32, np.float64):
+        tag = np.dtype(dt).name
+        case(f"1600x1200 full AO + blur, {tag}", rows, runs,
+             lambda dt=dt: render(d, cam, p, normals=n, blur=blur, dtype=dt), dtype=tag, size=[1600, 1200],
+             resolution="full", blur=True)
+        case(f"1600x1200 half AO + full-res blur, {tag}", rows, runs,
+             lambda dt=dt: render(d, cam, p, normals=n, blur=blur, resolution="half", dtype=dt), dtype=tag,
+             size=[1600, 1200], resolution="half", blur=True)
+        case(f"1600x1200 AO only (no blur), {tag}", rows, runs,
+             lambda dt=dt: hbao_ref.hbao(d, cam, p, normals=n, dtype=dt), dtype=tag, size=[1600, 1200],
+             resolution="full", blur=False)
+        ao = hbao_ref.hbao(d, cam, p, normals=n, dtype=dt)
+        case(f"1600x1200 blur only, 15x15 separable, {tag}", rows, runs,
+             lambda dt=dt, ao=ao: hbao_ref.cross_bilateral_blur(ao, d, params=blur, dtype=dt), dtype=tag,
+             size=[1600, 1200], stage="blur")
+    for w in (1, 2):
+        case(f"1600x1200 AO only, float32, workers={w}", rows, runs,
+             lambda w=w: hbao_ref.hbao(d, cam, p, normals=n, dtype=np.float32, workers=w), dtype="float32",
+             workers=w, size=[1600, 1200], stage="ao")
+    # Cost per sample: time grows linearly with directions x steps.
+    for nd, ns in ([(2, 2), (4, 4), (6, 6), (8, 8)] if args.quick else [(2, 2), (4, 4), (6, 6), (8, 8), (16, 8), (16, 16)]):
+        q = p.replace(directions=nd, steps=ns)
+        case(f"1600x1200 AO only, float32, {nd} dirs x {ns} steps", rows, runs,
+             lambda q=q: hbao_ref.hbao(d, cam, q, normals=n, dtype=np.float32), dtype="float32", size=[1600, 1200],
+             directions=nd, steps=ns, stage="ao")
+    # Sky: a frame that is 70% background.
+    ds, cams, ns_ = sphere_scene(1600, 1200, sky_fraction=0.7)
+    case("1600x1200 full AO + blur, float32, 70% sky", rows, runs,
+         lambda: render(ds, cams, p, normals=ns_, blur=blur, dtype=np.float32), dtype="float32", size=[1600, 1200],
+         sky=float(np.mean(~np.isfinite(ds))))
+    # Linearity in pixel count.
+    sizes = [(640, 480), (1600, 1200)] if args.quick else [(640, 480), (1280, 960), (1600, 1200), (1920, 1080),
+                                                            (3840, 2160)]
+    for W, H in sizes:
+        dd, cc, nn = sphere_scene(W, H)
+        case(f"{W}x{H} full AO + blur, float32", rows, max(3, runs - 2) if W * H > 4e6 else runs,
+             lambda dd=dd, cc=cc, nn=nn: render(dd, cc, p, normals=nn, blur=blur, dtype=np.float32), dtype="float32",
+             size=[W, H], stage="scaling")
+    # converged_hbao of a 640x480 scene with 256 directions
+    if not args.quick:
+        dd, cc, nn = sphere_scene(640, 480)
+        case("640x480 converged_hbao, 256 directions, float64", rows, 1,
+             lambda: hbao_ref.converged_hbao(dd, cc, radius=RADIUS, normals=nn), stage="converged")
+    mem = []
+    if not args.quick:
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as tmp:
+            mem.append(peak_memory(3840, 2160, Path(tmp)))
+        print(f"3840x2160 full pipeline peak RSS {mem[-1]['peak_rss_mib']:.0f} MiB")
+    out = {"machine": info, "radius": RADIUS, "params": p.to_dict(), "blur": blur.to_dict(), "rows": rows,
+           "memory": mem, "maxrss_this_process_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(out, indent=1))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
