@@ -156,3 +156,29 @@ def test_output_directory_must_exist(tmp_path, capsys):
     rc = main(["ao", "--depth", str(d / "depth.exr"), "--camera", str(d / "camera.json"), "-o",
                str(tmp_path / "no" / "such" / "dir.exr"), "--quiet"])
     assert rc == 2 and "directory" in capsys.readouterr().err
+
+
+def test_world_space_normals_give_the_same_ao_as_eye_space(tmp_path):
+    from hbao_ref.io import load_camera, read_normals, write_exr
+
+    d = DATA / "bunny"
+    cf = load_camera(d / "camera.json")
+    assert cf.camera_to_world is not None
+    depth_spec = str(d / "depth.exr")
+    from hbao_ref.io import read_depth
+
+    depth = read_depth(depth_spec, camera=cf.camera)
+    n_eye = read_normals(d / "normals.exr", depth=depth, camera=cf.camera)
+    R = np.asarray(cf.camera_to_world)[:3, :3]
+    n_world = n_eye @ R.T  # world = R eye (column vectors)
+    write_exr(tmp_path / "nw.exr", {"N.X": n_world[..., 0], "N.Y": n_world[..., 1], "N.Z": n_world[..., 2]})
+    common = ["--depth", depth_spec, "--camera", str(d / "camera.json"), "--radius", "0.25", "--quiet"]
+    assert main(["ao", *common, "--normals", str(d / "normals.exr"), "-o", str(tmp_path / "eye.exr")]) == 0
+    assert main(["ao", *common, "--normals", str(tmp_path / "nw.exr"), "--normal-encoding", "world",
+                 "-o", str(tmp_path / "world.exr")]) == 0
+    a, b = read_y(tmp_path / "eye.exr"), read_y(tmp_path / "world.exr")
+    # float32 storage of the rotated normals changes them by ~1e-7; AO moves by far less than 1e-4
+    assert np.max(np.abs(a - b)) < 1e-4
+    # and treating the world-space normals as eye-space ones is visibly wrong
+    assert main(["ao", *common, "--normals", str(tmp_path / "nw.exr"), "-o", str(tmp_path / "wrong.exr")]) == 0
+    assert np.max(np.abs(read_y(tmp_path / "wrong.exr") - a)) > 0.05
