@@ -147,8 +147,6 @@ class _Slice:
         col = (idx % self.W).astype(dtype)
         row = (idx // self.W).astype(dtype)
         self.col, self.row = col, row
-        self.xc = col + dtype(0.5)
-        self.yc = row + dtype(0.5)
         # Unprojection in units of R: X' = (x - cx)(ax d' + bx'), Y' = -(y - cy)(ay d' + by').
         ax, bx, ay, by = cam.unproject_coefficients()
         self.ortho = cam.ortho
@@ -171,18 +169,23 @@ class _Slice:
         self.tiny = dtype(np.finfo(dtype).tiny)
         self.depth_r = prep.depth_r
 
-    def update(self, n: int, x: np.ndarray, y: np.ndarray, a_max: np.ndarray, wao: np.ndarray, record=None):
-        """Evaluate one sample for the first ``n`` pixels at continuous pixel position ``(x, y)``.
+    def update(self, n: int, ox: np.ndarray, oy: np.ndarray, a_max: np.ndarray, wao: np.ndarray, record=None):
+        """Evaluate one sample for the first ``n`` pixels at offset ``(ox, oy)`` pixels from their centres.
 
         Updates ``a_max`` and ``wao`` (length ``n`` views) in place.
         """
         W, H = self.W, self.H
+        # Snap to the texel containing (j + 0.5 + ox, i + 0.5 + oy): floor(j + 0.5 + ox) = j + floor(0.5 + ox)
+        # exactly, and the right-hand side never rounds the absolute coordinate (float32: fewer texel flips).
+        colf = np.floor(ox + 0.5)
+        colf += self.col[:n]
+        rowf = np.floor(oy + 0.5)
+        rowf += self.row[:n]
         ok = None
         if not self.clamp:
-            ok = (x >= 0) & (x < W) & (y >= 0) & (y < H)
-        # Snap to the texel containing (x, y), clamped to the image.
-        colf = np.floor(np.clip(x, 0, W - 1))
-        rowf = np.floor(np.clip(y, 0, H - 1))
+            ok = (colf >= 0) & (colf < W) & (rowf >= 0) & (rowf < H)
+        np.clip(colf, 0, W - 1, out=colf)  # clamped to the image (offscreen="clamp"; "skip" masks them)
+        np.clip(rowf, 0, H - 1, out=rowf)
         s = (rowf * W + colf).astype(np.int32)
         dcol = colf - self.col[:n]
         drow = rowf - self.row[:n]
@@ -428,7 +431,7 @@ def _hbao_prepared(prep: Prepared, params: HBAOParams, noise_tile, dt, sel=None,
                 if n == 0:
                     break
                 m = dt(j + 1) + jit[:n]  # sample j at (j + 1 + s) * step_px
-                sl.update(n, sl.xc[:n] + m * dx[:n], sl.yc[:n] + m * dy[:n], a_max[:n], wao[:n], record)
+                sl.update(n, m * dx[:n], m * dy[:n], a_max[:n], wao[:n], record)
             if stages is not None:
                 stages["wao"][idx, k] = wao
                 stages["a_max"][idx, k] = a_max
@@ -543,7 +546,8 @@ def converged_hbao(depth, camera: Camera, *, radius: float, angle_bias_deg: floa
                 if n == 0:
                     break
                 dist = dt(m * unit)
-                sl.update(n, sl.xc[:n] + dist * dt(c), sl.yc[:n] + dist * dt(s), a_max[:n], wao[:n])
+                ox = np.full(n, dist * dt(c), dtype=dt)
+                sl.update(n, ox, np.full(n, dist * dt(s), dtype=dt), a_max[:n], wao[:n])
             total += wao
             if bar is not None:
                 bar.update(1)
