@@ -2,7 +2,7 @@
 
 The slow per-pixel loop versions below follow the docstrings of ``hbao_ref.blur`` literally (one
 pixel, one tap at a time, Python floats and ``math.exp``); the vectorised functions are held equal
-to them to 1e-12 in float64. Conventions: ``docs/conventions.md``; numbers: ``docs/_blur_notes.md``.
+to them to 1e-12 in float64. Conventions: ``docs/conventions.md``; numbers: ``docs/blur.md``.
 """
 
 from __future__ import annotations

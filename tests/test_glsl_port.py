@@ -4,7 +4,7 @@ The port computes every stage itself in float32 (unprojection from an R32F depth
 normals or cleaned given normals, projected radius, noise from an RG32F texture, march, tangent,
 bias, recurrence, clamp/skip); the oracle is ``hbao_ref.hbao(..., dtype=np.float64)``.
 
-How the thresholds are derived (measured numbers: docs/_glsl_notes.md)
+How the thresholds are derived (measured numbers: docs/glsl_port.md)
 ---------------------------------------------------------------------
 The estimator is a continuous function of its float inputs except at four kinds of decisions:
 snapping ``floor(x)``/``floor(y)`` of a sample position, the step count ``floor(R_px)``, the radius
@@ -31,7 +31,7 @@ case must be <= 1e-4 (the issue's target) and the ambiguous fraction <= ``MAX_AM
 
 Inputs: depth is rounded to float32 before both see it (the port's input *is* an R32F texture, so
 this compares arithmetic, not input quantisation; the effect of quantising float64 depth is measured
-separately in docs/_glsl_notes.md).
+separately in docs/glsl_port.md).
 
 Negative controls: the same comparison must reject a port run with a wrong angle bias, a wrong
 falloff, pixel centres at integers (cx shifted half a pixel) and a transposed noise tile.
@@ -476,7 +476,7 @@ def test_bad_input():
         run_glsl_blur(np.ones((3, 3)), np.ones((3, 3)), radius_px=-1)
 
 
-# ----------------------------------------------------------------------------- measurement (docs/_glsl_notes.md)
+# ----------------------------------------------------------------------------- measurement (docs/glsl_port.md)
 
 
 def _measure():  # pragma: no cover - run by hand: python tests/test_glsl_port.py

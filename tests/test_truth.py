@@ -2,7 +2,7 @@
 
 Every closed form is derived in a comment (or in ``wall_accessibility``'s
 docstring) and was checked by an independent i.i.d. NumPy Monte-Carlo with
-4M directions and analytic ray-plane intersection (see docs/_truth_notes.md).
+4M directions and analytic ray-plane intersection (see docs/truth.md).
 """
 
 import sys

@@ -22,7 +22,7 @@ with ``|x_q - x_p|`` in full-resolution pixels, ``z`` linear eye depth,
 or ``sigma_range`` (``"absolute"``, depth units), and the weights normalised to
 sum 1 over the taps. ``sigma_range = inf`` switches the range term off (a plain
 Gaussian). Pixel, depth and background conventions: ``docs/conventions.md``.
-Design notes and measured numbers: ``docs/_blur_notes.md``.
+Design notes and measured numbers: ``docs/blur.md``.
 
 Implementation: vectorised NumPy; Python loops run over kernel offsets only
 (``2 r + 1`` per separable pass, ``(2 r + 1)^2`` for the exact filter), never
@@ -116,7 +116,7 @@ def sigma_spatial_from_blur_falloff(blur_falloff) -> float:
     ``exp2(-r^2 f) = exp(-r^2 / (2 sigma^2))`` with ``sigma = 1 / sqrt(2 f ln 2) = sigma_b / sqrt(ln 2)``,
     their kernel is ``1 / sqrt(ln 2) = 1.2011`` times wider than a natural Gaussian with the same
     ``sigma_b``. (``BlurParams``' default ``(radius_px + 1) / 2`` is HBAO+'s ``sigma_b`` used in a
-    natural Gaussian, i.e. a slightly narrower kernel than HBAO+'s; see ``docs/_blur_notes.md``.)
+    natural Gaussian, i.e. a slightly narrower kernel than HBAO+'s; see ``docs/blur.md``.)
 
     Parameters
     ----------
@@ -298,7 +298,7 @@ def _rows(x, r0, r1):
 
 # Output elements per block of rows (all taps of a block run before the next block): the working
 # set stays cache-resident while the Python overhead per block stays small. 2^16 measured fastest of
-# 2^12..2^21 on the development machine, 1.1-1.5x faster than whole-image passes (docs/_blur_notes.md).
+# 2^12..2^21 on the development machine, 1.1-1.5x faster than whole-image passes (docs/blur.md).
 _BLOCK = 1 << 16
 
 
@@ -485,7 +485,7 @@ def cross_bilateral_blur(
     the separable form the same holds for each pass (the Y pass's centre is again ``p``, whose
     X-pass value is finite because its own X-pass sum is ``>= 1``).
 
-    Conventions: ``docs/conventions.md``; design notes and timings: ``docs/_blur_notes.md``.
+    Conventions: ``docs/conventions.md``; design notes and timings: ``docs/blur.md``.
 
     References
     ----------
@@ -631,7 +631,7 @@ def bilateral_upsample_blur(
     block containing ``p``, nearest-neighbour upsampling). On the 2:1 grid this footprint cannot be
     symmetric about ``p`` (``r = 7``, even row: centres at ``-7.5, -5.5, ..., 6.5`` px), a mean shift
     of the normalised spatial weights of ``-0.112`` px (``+0.112`` for odd rows/columns) with the
-    default sigma; see ``docs/_blur_notes.md``.
+    default sigma; see ``docs/blur.md``.
 
     Separable form (``separable=True``, the seed's blur X then blur Y at full resolution): the X
     pass, for every full-res pixel ``p``, filters the half-res row ``i // 2`` along x with the
@@ -681,7 +681,7 @@ def bilateral_upsample_blur(
     footprint holds no valid tap at all the output is 1 (no information: treated as unoccluded,
     like background). Both forms use this rule. No 0/0 is ever evaluated.
 
-    Conventions: ``docs/conventions.md``; design notes and measurements: ``docs/_blur_notes.md``.
+    Conventions: ``docs/conventions.md``; design notes and measurements: ``docs/blur.md``.
 
     References
     ----------

@@ -18,7 +18,7 @@ and the noise tile:
 Nothing computed by the NumPy reference is uploaded. The tests
 (``tests/test_glsl_port.py``) compare the output with
 ``hbao_ref.hbao(..., dtype=np.float64)``; measured agreement and the reason for
-the residual differences are in ``docs/_glsl_notes.md``.
+the residual differences are in ``docs/glsl_port.md``.
 
 Requires ``moderngl`` (the ``gl`` extra) and an EGL driver able to give an
 OpenGL 4.3 core context; on a machine without a GPU Mesa's llvmpipe does

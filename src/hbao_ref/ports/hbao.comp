@@ -11,7 +11,7 @@
 // Output
 //   ao[row * W + col]         ambient accessibility A in [0, 1] (SSBO, binding 0).
 //
-// Design notes (see docs/_glsl_notes.md): every difference of eye-space points is formed from the
+// Design notes (see docs/glsl_port.md): every difference of eye-space points is formed from the
 // depth difference and the integer texel offset, never by subtracting two unprojected positions,
 // so that float32 keeps ~1e-7 relative accuracy in D = S - P and in the min_diff tangents; the
 // sample position is split into the pixel's integer index plus floor(0.5 + offset), which is
