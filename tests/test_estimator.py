@@ -373,3 +373,20 @@ def test_wall_parallel_to_view_axis_has_no_false_occlusion(normal, given):
         A = hbao(depth, cam, HBAOParams(radius=0.5, angle_bias_deg=0.0, directions=8, steps=8), normals=normals,
                  dtype=dt)
         assert np.min(A) >= 1 - tol, (dt, np.min(A))
+
+
+def test_skipping_changes_nothing(monkeypatch):
+    # Pixels whose radius is under a pixel, and pixels that ran out of steps, are skipped by
+    # compaction; marching them all with masks must give the same bits.
+    rng = np.random.default_rng(23)
+    depth, cam = random_scene(rng, H=30, W=40)
+    depth[:, :8] *= 40.0  # far away: R_px < 1, nothing to march
+    for p in [HBAOParams(radius=1.5, steps=12), HBAOParams(radius=1.5, offscreen="skip", angle_bias_deg=0.0),
+              HBAOParams(radius=0.4, falloff="none", steps=3)]:
+        fast = hbao(depth, cam, p)
+        monkeypatch.setattr(hbao_ref.estimator, "COMPACT", False)
+        full = hbao(depth, cam, p)
+        monkeypatch.setattr(hbao_ref.estimator, "COMPACT", True)
+        assert fast.tobytes() == full.tobytes()
+        steps = np.minimum(p.steps, np.floor(p.radius * cam.fy / np.where(depth > 0, depth, np.inf)))
+        assert np.any(steps[np.isfinite(depth) & (depth > 0)] < 1) and np.any(steps > 1)

@@ -46,6 +46,10 @@ MAX_RADIUS_PX = 1e15
 #: class; measured in docs/performance.md. Tests may override TILE (pixels) to force many tiles.
 TILE_BYTES = 1 << 17
 TILE = None
+#: Skip pixels with nothing to march and compact the tile as step counts run out (the default).
+#: False marches every foreground pixel with masks instead: the same result, bit for bit, slower;
+#: tests/test_estimator.py holds the two equal.
+COMPACT = True
 
 
 def _tile_pixels(dt) -> int:
@@ -169,10 +173,12 @@ class _Slice:
         self.tiny = dtype(np.finfo(dtype).tiny)
         self.depth_r = prep.depth_r
 
-    def update(self, n: int, ox: np.ndarray, oy: np.ndarray, a_max: np.ndarray, wao: np.ndarray, record=None):
+    def update(self, n: int, ox: np.ndarray, oy: np.ndarray, a_max: np.ndarray, wao: np.ndarray, record=None,
+               active=None):
         """Evaluate one sample for the first ``n`` pixels at offset ``(ox, oy)`` pixels from their centres.
 
-        Updates ``a_max`` and ``wao`` (length ``n`` views) in place.
+        Updates ``a_max`` and ``wao`` (length ``n`` views) in place. ``active``
+        (optional mask) excludes pixels that do not take this sample.
         """
         W, H = self.W, self.H
         # Snap to the texel containing (j + 0.5 + ox, i + 0.5 + oy): floor(j + 0.5 + ox) = j + floor(0.5 + ox)
@@ -229,6 +235,8 @@ class _Slice:
         valid = (r2 < 1) & (T2 > 0)
         if ok is not None:
             valid &= ok
+        if active is not None:
+            valid &= active
         if self.biased:
             valid &= sin_t <= self.cos_b
             cos_t = np.sqrt(Txy2) * inv_T  # cos t = |T.xy| / |T| >= 0 (t in [-90, 90] deg)
@@ -401,15 +409,19 @@ def _hbao_prepared(prep: Prepared, params: HBAOParams, noise_tile, dt, sel=None,
     nsteps = np.minimum(steps, np.floor(rpx)).astype(np.int64)
     sel = np.arange(H * W) if sel is None else sel
     out = np.ones(sel.size, dtype=dt)
-    live = np.flatnonzero(nsteps[sel] >= 1)
-    # Sort by step count (descending, stable) so the pixels marching at step j are a prefix.
-    live = live[np.argsort(-nsteps[sel][live], kind="stable")]
+    if COMPACT:
+        # Skip the pixels with nothing to march, and sort the rest by step count (descending,
+        # stable) so the pixels still marching at step j are a prefix of their tile.
+        live = np.flatnonzero(nsteps[sel] >= 1)
+        live = live[np.argsort(-nsteps[sel][live], kind="stable")]
+    else:  # every foreground pixel, in image order, each step masked to the pixels that take it
+        live = np.flatnonzero(~prep.background[sel])
 
     def tile(pos):
         idx = sel[pos]
         sl = _Slice(prep, idx, dt, params.angle_bias_deg, params.falloff, params.offscreen)
         ns = nsteps[idx]
-        counts = [int(np.count_nonzero(ns > j)) for j in range(steps)]
+        counts = [int(np.count_nonzero(ns > j)) if COMPACT else idx.size for j in range(steps)]
         step_px = (rpx[idx] / (ns + 1)).astype(dt)
         if noise_tile is None:
             rot = np.zeros(idx.size, dt)
@@ -431,7 +443,7 @@ def _hbao_prepared(prep: Prepared, params: HBAOParams, noise_tile, dt, sel=None,
                 if n == 0:
                     break
                 m = dt(j + 1) + jit[:n]  # sample j at (j + 1 + s) * step_px
-                sl.update(n, m * dx[:n], m * dy[:n], a_max[:n], wao[:n], record)
+                sl.update(n, m * dx[:n], m * dy[:n], a_max[:n], wao[:n], record, None if COMPACT else ns > j)
             if stages is not None:
                 stages["wao"][idx, k] = wao
                 stages["a_max"][idx, k] = a_max
