@@ -192,7 +192,7 @@ class _Slice:
             ok = (colf >= 0) & (colf < W) & (rowf >= 0) & (rowf < H)
         np.clip(colf, 0, W - 1, out=colf)  # clamped to the image (offscreen="clamp"; "skip" masks them)
         np.clip(rowf, 0, H - 1, out=rowf)
-        s = (rowf * W + colf).astype(np.int32)
+        s = (rowf * W + colf).astype(np.intp)  # np.take's native index type
         dcol = colf - self.col[:n]
         drow = rowf - self.row[:n]
         g = np.take(self.depth_r, s)  # the sample's d' (background: far)
