@@ -16,7 +16,7 @@ from scipy import ndimage
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "src"))
 import hbao_ref  # noqa: E402
 from hbao_ref import BlurParams, HBAOParams  # noqa: E402
-from hbao_ref.cli import load_scene  # noqa: E402
+from hbao_ref.scenes import load_scene  # noqa: E402
 
 
 def edge_band(depth, width=3, rel=0.05):

@@ -24,10 +24,13 @@ import numpy as np
 
 from . import __version__
 from .params import BORDERS, FALLOFFS, NOISE, OFFSCREEN, BlurParams, HBAOParams
+from .scenes import SCENES, data_dir, load_scene  # noqa: F401  (re-exported: hbao_ref.cli.load_scene)
 
 EXIT_OK, EXIT_BEYOND, EXIT_BAD_INPUT = 0, 1, 2
 
-SCENES = ("bunny", "dragon", "armadillo", "blender", "synthetic")
+
+#: AO radius of ``hbao-ref demo`` unless given: the bundled scenes are about 2 eye-space units deep.
+DEMO_RADIUS = 0.5
 
 
 class CLIError(ValueError):
@@ -123,7 +126,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     demo = sub.add_parser("demo", help="run the whole pipeline on a bundled scene", description=(
         "Run estimator + blur on a bundled scene (data/) and write OUTDIR/<scene>_ao.exr and .png. "
-        "'synthetic' is generated and needs no files."))
+        f"'synthetic' is generated and needs no files. The radius defaults to {DEMO_RADIUS} (the bundled "
+        "scenes are about 2 units deep)."))
     demo.add_argument("--scene", choices=SCENES, default="bunny", help="bundled scene (default bunny)")
     demo.add_argument("-o", "--outdir", default="out", help="output directory (default ./out)")
     _add_estimator_args(demo)
@@ -292,50 +296,13 @@ def cmd_ao(args) -> int:
     return EXIT_OK
 
 
-def data_dir() -> Path | None:
-    """The bundled scenes: ``$HBAO_REF_DATA``, else the repository's ``data/`` beside ``src/``."""
-    env = os.environ.get("HBAO_REF_DATA")
-    if env:
-        return Path(env)
-    here = Path(__file__).resolve().parent
-    for cand in (here.parent.parent / "data", here / "data"):
-        if (cand / "bunny").is_dir():
-            return cand
-    return None
-
-
-def load_scene(name: str):
-    """``(depth, camera, normals)`` of a bundled scene (``data/<name>/``) or the generated ``synthetic`` one."""
-    from .io import load_camera, read_depth, read_normals
-
-    if name == "synthetic":
-        from .synthetic import sphere_scene
-
-        return sphere_scene(640, 480)
-    root = data_dir()
-    if root is None:
-        raise CLIError(f"bundled scene {name!r} not found: set HBAO_REF_DATA to the repository's data/ directory, "
-                       "or use --scene synthetic")
-    d = root / name
-    cf = load_camera(d / "camera.json")
-    if name == "blender":
-        f = d / "render.exr"
-        depth = read_depth(str(f) + ":ViewLayer.Depth.Z", camera=cf.camera)
-        normals = read_normals(str(f) + ":ViewLayer.Normal", depth=depth, camera=cf.camera, encoding="world",
-                               camera_to_world=cf.camera_to_world)
-    else:
-        depth = read_depth(d / "depth.exr", camera=cf.camera)
-        normals = read_normals(d / "normals.exr", depth=depth, camera=cf.camera)
-    return depth, cf.camera, normals
-
-
 def cmd_demo(args) -> int:
     out = Path(args.outdir)
     if out.exists() and not out.is_dir():
         raise CLIError(f"--outdir: not a directory: {out}")
     params = _params_from_args(args)
     if args.radius is None and not getattr(args, "params", None):
-        params = params.replace(radius=0.25)  # the bundled scenes are about 2 units deep
+        params = params.replace(radius=DEMO_RADIUS)
     blur = _blur_from_args(args)
     depth, cam, normals = load_scene(args.scene)
     out.mkdir(parents=True, exist_ok=True)
