@@ -121,9 +121,14 @@ def prepare(depth, camera: Camera, *, radius: float, normals=None, background_de
     # R_px = R * fy / d (perspective) or R * fy (orthographic), computed without overflow.
     if camera.ortho:
         rpx = np.full(d.shape, radius * camera.fy)
-    else:
+    elif math.isfinite(radius * camera.fy):
         safe_d = np.where(bg, 1.0, np.maximum(d, radius * camera.fy / MAX_RADIUS_PX))
         rpx = radius * camera.fy / safe_d
+    else:
+        # R * fy overflows (R near DBL_MAX): the same ratio as fy * (R / d); an overflow there
+        # means R_px > DBL_MAX, which the cap below turns into MAX_RADIUS_PX.
+        with np.errstate(over="ignore"):
+            rpx = camera.fy * (radius / np.where(bg, 1.0, d))
     rpx = np.minimum(rpx, MAX_RADIUS_PX)
     if max_radius_px is not None:
         rpx = np.minimum(rpx, max_radius_px)
@@ -550,6 +555,16 @@ def converged_hbao(depth, camera: Camera, *, radius: float, angle_bias_deg: floa
             c, s = math.cos(theta), -math.sin(theta)
             unit = 1.0 / max(abs(c), abs(s))  # pixels per step: one texel along the major axis
             m_max = int(math.floor(r[0] / unit)) if r.size else 0
+            # Past the distance at which every coordinate that moves has left the image, each sample
+            # is the same clamped texel (offscreen="clamp") or is ignored ("skip"), so it changes
+            # nothing: stop there. (A coordinate that moves less than 1/4 texel over the whole
+            # radius never leaves its texel.) Without this a radius larger than the image marches
+            # R_px samples per direction, up to MAX_RADIUS_PX = 1e15.
+            reach = 0.0
+            for v, size in ((c, W), (s, H)):
+                if r.size and abs(v) * r[0] >= 0.25:
+                    reach = max(reach, size / abs(v))
+            m_max = min(m_max, int(math.floor(reach / unit)) + 1)
             counts = np.searchsorted(-r, -(np.arange(1, m_max + 1) * unit), side="right")
             a_max = np.zeros(idx.size, dt)
             wao = np.zeros(idx.size, dt)
