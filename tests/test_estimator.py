@@ -68,10 +68,8 @@ def test_reconstructed_normals_equal_slow_loop():
         depth, cam = random_scene(rng, ortho=ortho)
         n = hbao_ref.estimator.prepare(depth, cam, radius=1.0).geometry_at(np.arange(depth.size))[2]
         n = np.stack(n, axis=-1).reshape(depth.shape + (3,))
-        bg = hbao_ref.geometry.background_mask(depth)
         np.testing.assert_array_equal(  # the whole-image function computes the same
-            np.nan_to_num(n, nan=7.0),
-            np.nan_to_num(hbao_ref.reconstruct_normals(hbao_ref.geometry.eye_positions(depth, cam, bg), cam), nan=7.0))
+            np.nan_to_num(n, nan=7.0), np.nan_to_num(hbao_ref.reconstruct_normals(depth, cam), nan=7.0))
         for i in range(depth.shape[0]):
             for j in range(depth.shape[1]):
                 d = depth[i, j]

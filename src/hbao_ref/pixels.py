@@ -13,8 +13,8 @@ Vectors are handled as three 1-D coordinate arrays (a "column" triple): on a
 times slower than the same arithmetic on columns (measured: docs/performance.md).
 
 Robustness: for positions near float64's range (``|coordinate| > 1e150`` or
-subnormal stencils), the exact power-of-two scaling of :mod:`hbao_ref.geometry`
-is applied first; it changes no result for ordinary values, bit for bit.
+subnormal stencils), an exact power-of-two scaling
+(:func:`_exponent`) is applied first; it changes no result for ordinary values, bit for bit.
 
 Conventions: ``docs/conventions.md``; algorithm: ``docs/algorithm.md`` steps 1-2.
 """
@@ -24,9 +24,24 @@ from __future__ import annotations
 import numpy as np
 
 from .camera import Camera
-from .geometry import MIN_NORMAL_LENGTH, _exponent
 
 __all__ = ["positions_at", "view_at", "reconstructed_normals_at", "normals_at"]
+
+#: Given normals shorter than this are degenerate and replaced by reconstructed ones.
+MIN_NORMAL_LENGTH = 1e-6
+
+
+def _exponent(m: np.ndarray) -> np.ndarray:
+    """Integer ``e`` with ``m * 2**-e`` in ``[0.5, 1)``; 0 where ``m`` is 0, NaN or infinite.
+
+    Robustness helper (docs/stability.md): vectors are divided by ``2**e`` (their largest component's
+    binade) before squaring, which is exact, so lengths neither overflow (components up to
+    DBL_MAX) nor underflow (subnormal components), and for ordinary values every result is the
+    same, bit for bit, as without the scaling.
+    """
+    m = np.where(np.isfinite(m) & (m > 0), m, 1.0)
+    return np.frexp(m)[1]
+
 
 # Coordinates whose squares and cross products stay far inside float64 without scaling.
 _SAFE_HI = 1e150
@@ -170,7 +185,7 @@ def _face_camera(n, V, P):
 
 
 def normals_at(depth, background, camera: Camera, idx, normals=None, P=None, V=None):
-    """The normals the estimator uses at flat pixels ``idx`` (geometry.prepare_normals at those pixels).
+    """The normals the estimator uses at flat pixels ``idx`` (geometry.reconstruct_normals over those pixels).
 
     ``normals`` is the caller's ``(H, W, 3)`` array (validated by the caller)
     or None. Returns a column triple; NaN at background pixels.
