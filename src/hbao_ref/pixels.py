@@ -3,10 +3,10 @@
 The estimator works on tiles of flat pixel indices (only the pixels it marches:
 never the background, never a pixel whose radius is under a pixel), so it
 needs the set-up of those pixels only, and no full-image ``(H, W, 3)`` array:
-that is what keeps the memory of a 4K image bounded. These functions compute,
-for flat indices ``idx``, what :mod:`hbao_ref.geometry` computes for whole
-images (``tests/test_estimator.py`` holds them equal, and both equal the slow
-loop of ``tests/reference_loop.py``).
+that is what keeps the memory of a 4K image bounded. These functions compute
+the set-up at flat indices ``idx``; :func:`hbao_ref.reconstruct_normals` runs
+them over a whole image. ``tests/test_estimator.py`` holds them equal to the
+slow loop of ``tests/reference_loop.py``.
 
 Vectors are handled as three 1-D coordinate arrays (a "column" triple): on a
 ``(K, 3)`` array every reduction over the last axis of length 3 is several
