@@ -43,6 +43,7 @@ import math
 
 import numpy as np
 
+from .parallel import resolve_workers, run_parallel
 from .params import BlurParams, _number
 
 __all__ = [
@@ -315,12 +316,13 @@ def _accumulate(taps, zc, rng, shape, work):
     num = np.zeros(shape, dtype=work)
     den = np.zeros(shape, dtype=work)
     step = max(1, _BLOCK // w_)
-    wbuf = np.empty((min(step, h), w_), dtype=work)
-    tbuf = np.empty_like(wbuf)
-    for r0 in range(0, h, step):
+
+    def block(r0):
+        # Blocks of rows are independent (they write disjoint rows of num and den), so they run in
+        # threads (hbao_ref.parallel) and the result does not depend on the number of workers.
         r1 = min(r0 + step, h)
-        w = wbuf[: r1 - r0]
-        tmp = tbuf[: r1 - r0]
+        w = np.empty((r1 - r0, w_), dtype=work)
+        tmp = np.empty_like(w)
         nu, de = num[r0:r1], den[r0:r1]
         zcb = _rows(zc, r0, r1)
         if rng is not None:
@@ -343,6 +345,8 @@ def _accumulate(taps, zc, rng, shape, work):
             nu += tmp
             np.multiply(w, b_q[r0:r1], out=tmp)
             de += tmp
+
+    run_parallel(block, range(0, h, step), resolve_workers(None))
     return num, den
 
 
