@@ -333,21 +333,25 @@ def _snapped_texels(depth, cam, params, normals, dtype):
     orig = estimator._Slice.update
     calls = {}
 
-    def update(self, n, x, y, *args, **kwargs):
+    def update(self, n, ox, oy, *args, **kwargs):
+        # The texel the estimator snaps to: (i, j) + floor(0.5 + offset), clamped (docs/algorithm.md).
         W, H = self.W, self.H
-        col = np.floor(np.clip(x, 0, W - 1)).astype(np.int64)
-        row = np.floor(np.clip(y, 0, H - 1)).astype(np.int64)
+        col = np.clip(self.col[:n] + np.floor(ox + 0.5), 0, W - 1).astype(np.int64)
+        row = np.clip(self.row[:n] + np.floor(oy + 0.5), 0, H - 1).astype(np.int64)
         key = int(self.idx[0])
         c = calls.get(key, 0)
         calls[key] = c + 1
         got[(key, c)] = (self.idx[:n].copy(), row * W + col)
-        return orig(self, n, x, y, *args, **kwargs)
+        return orig(self, n, ox, oy, *args, **kwargs)
 
     estimator._Slice.update = update
+    tile = estimator.TILE
+    estimator.TILE = 16384  # the same tiles in both precisions, so calls pair up
     try:
         hbao_ref.hbao(depth, cam, params, normals=normals, dtype=dtype, workers=1)
     finally:
         estimator._Slice.update = orig
+        estimator.TILE = tile
     return got
 
 
