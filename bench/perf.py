@@ -112,7 +112,11 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer sizes and runs (about a minute)")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "perf.json"))
+    ap.add_argument("--report", metavar="JSON", help="only print the Markdown summary of an earlier run")
     args = ap.parse_args(argv)
+    if args.report:
+        print(report(args.report))
+        return
     runs = 3 if args.quick else 5
     rows = []
     p = HBAOParams(radius=RADIUS)
@@ -176,6 +180,49 @@ def main(argv=None):
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1))
     print(f"wrote {args.out}")
+    print(report(args.out))
+
+
+def report(path) -> str:
+    """Markdown summary of a perf.json (pasted into docs/performance.md)."""
+    res = json.loads(Path(path).read_text())
+    rows = {r["name"]: r for r in res["rows"]}
+    m = res["machine"]
+    out = [f"Machine: {m['cpu']}, {m['cores']} cores; Python {m['python']}, NumPy {m['numpy']}, SciPy {m['scipy']}; "
+           f"commit {m['commit']}; {m['date']}. Medians of 5 runs after a warm-up (wall clock; CPU time of the "
+           "process beside it); load average before each measurement in the last column.", "",
+           "| measurement | wall (s) | CPU (s) | load |", "|---|---|---|---|"]
+    for r in res["rows"]:
+        out.append(f"| {r['name']} | {r['wall_s']:.3f} | {r['cpu_s']:.3f} | {r['load_before']:.2f} |")
+    out.append("")
+    g = lambda n: rows[n]["wall_s"]  # noqa: E731
+    try:
+        f32, f64 = g("1600x1200 full AO + blur, float32"), g("1600x1200 full AO + blur, float64")
+        out.append(f"- float64 / float32, full pipeline: {f64 / f32:.2f}x; half: "
+                   f"{g('1600x1200 half AO + full-res blur, float64') / g('1600x1200 half AO + full-res blur, float32'):.2f}x")
+        out.append(f"- 70% sky / full frame (float32 pipeline): "
+                   f"{g('1600x1200 full AO + blur, float32, 70% sky') / f32:.2f}")
+        sweep = [r for r in res["rows"] if "dirs x" in r["name"]]
+        x = np.array([1600 * 1200 * r["directions"] * r["steps"] for r in sweep], dtype=float)
+        y = np.array([r["wall_s"] for r in sweep])
+        slope, icpt = np.polyfit(x, y, 1)
+        out.append(f"- cost per sample (linear fit over {len(sweep)} directions x steps, float32, 1600x1200): "
+                   f"{slope * 1e9:.2f} ns wall per sample, {icpt:.3f} s fixed; fit residuals "
+                   f"{np.max(np.abs(np.polyval([slope, icpt], x) - y) / y) * 100:.1f} % at most")
+        out.append(f"- blur, 15x15 separable: {g('1600x1200 blur only, 15x15 separable, float32') / 1.92e6 * 1e9:.1f} ns "
+                   f"per pixel (float32), {g('1600x1200 blur only, 15x15 separable, float64') / 1.92e6 * 1e9:.1f} ns (float64)")
+        w1, w2 = g("1600x1200 AO only, float32, workers=1"), g("1600x1200 AO only, float32, workers=2")
+        out.append(f"- threads: 1 worker {w1:.3f} s, 2 workers {w2:.3f} s ({w1 / w2:.2f}x)")
+        scal = [r for r in res["rows"] if r.get("stage") == "scaling"]
+        base = scal[0]["wall_s"] / (scal[0]["size"][0] * scal[0]["size"][1])
+        out.append("- time per pixel relative to 640x480: " + ", ".join(
+            f"{r['size'][0]}x{r['size'][1]} {r['wall_s'] / (r['size'][0] * r['size'][1]) / base:.2f}" for r in scal))
+    except (KeyError, ValueError, IndexError) as e:  # a --quick run lacks some rows
+        out.append(f"- (summary incomplete: {e})")
+    for mm in res.get("memory", []):
+        out.append(f"- {mm['width']}x{mm['height']} full pipeline, float32: peak resident memory "
+                   f"{mm['peak_rss_mib']:.0f} MiB ({mm['note']})")
+    return "\n".join(out)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,320 @@
+"""Helpers of the benchmark (``bench/run_bench.py``): provenance, scenes, truths, pixel regions, metrics, timing.
+
+Nothing here is part of the hbao_ref package; it only calls its public API.
+"""
+
+from __future__ import annotations
+
+import datetime
+import hashlib
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+DATA = ROOT / "data"
+RESULTS = ROOT / "bench" / "results"
+SCENES = ("bunny", "dragon", "armadillo", "blender")
+
+#: A pixel is on a depth edge when a 4-neighbour is background or its depth differs by more than this fraction.
+EDGE_REL_DEPTH = 0.1
+#: Pixels within this many pixels (Euclidean) of a depth edge form the edge band.
+EDGE_BAND_PX = 4.0
+#: Error threshold of the "fraction of pixels off by more than" metric.
+BAD_PIXEL = 0.05
+
+
+# ---------------------------------------------------------------------------
+# provenance
+# ---------------------------------------------------------------------------
+
+
+def _git(*args) -> str | None:
+    try:
+        # rstrip only: `git status --porcelain` lines start with a space that is part of the format
+        return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, check=True).stdout.rstrip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
+def source_files() -> list[Path]:
+    """The files a benchmark result depends on: the package and the benchmark itself."""
+    return (sorted((ROOT / "src" / "hbao_ref").rglob("*.py"))
+            + [ROOT / "bench" / "run_bench.py", ROOT / "bench" / "common.py"])
+
+
+def source_digest() -> str:
+    """SHA-256 over :func:`source_files` (names and bytes), to match a result to a commit later::
+
+        python -c "import sys; sys.path.insert(0, 'bench'); import common; print(common.source_digest())"
+    """
+    h = hashlib.sha256()
+    for f in source_files():
+        h.update(str(f.relative_to(ROOT)).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def import_everything() -> str:
+    """Import every module of hbao_ref now and return the source digest of what was imported.
+
+    A running Python process keeps the code it imported, whatever happens to
+    the files later; importing everything up front (instead of lazily, minutes
+    into the run) makes the whole run use one version of the code, the one
+    the digest names.  The digest is taken before and after the imports; if
+    the files changed in between, the imports are repeated until they agree.
+    """
+    import importlib
+    import pkgutil
+
+    for _ in range(5):
+        before = source_digest()
+        import hbao_ref
+
+        for m in pkgutil.walk_packages(hbao_ref.__path__, "hbao_ref."):
+            if m.name.rsplit(".", 1)[-1] == "__main__":  # runs the CLI when imported
+                continue
+            try:
+                importlib.import_module(m.name)
+            except ImportError:  # optional extras (moderngl for the GLSL port)
+                pass
+        if source_digest() == before:
+            return before
+        for name in [n for n in sys.modules if n == "hbao_ref" or n.startswith("hbao_ref.")]:
+            del sys.modules[name]
+    raise SystemExit("the source files keep changing: cannot pin the code of this run")
+
+
+def provenance(imported_digest: str | None = None) -> dict:
+    """Machine, versions, commit (with a dirty flag) and time of a run."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    versions = {"python": platform.python_version()}
+    for pkg in ("numpy", "scipy", "embreex", "OpenEXR", "matplotlib", "hbao-ref"):
+        try:
+            versions[pkg] = version(pkg)
+        except PackageNotFoundError:
+            versions[pkg] = None
+    cpu = platform.processor() or ""
+    mem = None
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemTotal"):
+                mem = round(int(line.split()[1]) / 2**20, 1)
+                break
+    except OSError:
+        pass
+    status = _git("status", "--porcelain", "--untracked-files=all", "--", "src", "bench/run_bench.py",
+                  "bench/common.py", "scripts/make_truth.py", "data")
+    dirty = [ln[3:] for ln in (status or "").splitlines() if ln.strip()]
+    try:
+        affinity = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover
+        affinity = None
+    return {
+        "date_utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M:%S"),
+        "command": " ".join([Path(sys.executable).name, *sys.argv]),
+        "machine": {"cpu": cpu, "cpu_count": os.cpu_count(), "affinity": affinity, "memory_gib": mem,
+                    "platform": platform.platform(), "node": platform.node()},
+        "versions": versions,
+        "git": {"commit": _git("rev-parse", "HEAD"), "dirty": bool(dirty), "dirty_files": dirty[:40],
+                "source_sha256": imported_digest or source_digest(),
+                "source_files": "src/hbao_ref/**/*.py, bench/run_bench.py, bench/common.py"},
+        "threads_env": {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")},
+        "loadavg_start": [round(x, 2) for x in os.getloadavg()],
+    }
+
+
+# ---------------------------------------------------------------------------
+# scenes and truths
+# ---------------------------------------------------------------------------
+
+
+@dataclass
+class Scene:
+    name: str
+    depth: np.ndarray
+    camera: object
+    normals: np.ndarray
+    fg: np.ndarray
+    triangles: np.ndarray
+    truths: dict  # stem -> (A, stderr or None, meta)
+    regions: dict  # name -> bool mask (subsets of fg)
+    labels: np.ndarray  # per pixel: 0 floor, 1 wall, 2 object, 255 background
+    edge_distance: np.ndarray  # px to the nearest depth-edge pixel
+
+    @property
+    def radius(self) -> float:
+        return float(self.truths["truth_uniform"][2]["radius"])
+
+    def points(self) -> np.ndarray:
+        return self.camera.eye_positions(self.depth)[self.fg]
+
+
+def read_truth(path: Path):
+    """``(A, stderr or None, meta)`` of a truth EXR and its JSON."""
+    import OpenEXR
+
+    meta = json.loads(path.with_suffix(".json").read_text(encoding="utf-8"))
+    f = OpenEXR.File(str(path), separate_channels=True)
+    ch = f.parts[0].channels
+    A = np.asarray(ch["Y"].pixels, dtype=np.float64)
+    se = np.asarray(ch["stderr"].pixels, dtype=np.float64) if "stderr" in ch else None
+    return A, se, meta
+
+
+TRUTH_STEMS = ("truth_uniform", "converged_b30", "converged_b0")
+
+
+def load_scene(name: str) -> Scene:
+    os.environ.setdefault("HBAO_REF_DATA", str(DATA))
+    try:
+        from hbao_ref.scenes import load_scene as _load
+    except ImportError:  # older trees: the CLI held it
+        from hbao_ref.cli import load_scene as _load
+
+    depth, cam, normals = _load(name)
+    fg = np.isfinite(depth) & (depth > 0)
+    tri = np.load(DATA / name / "scene.npz")
+    triangles, tri_labels = tri["triangles"], tri["labels"]
+    truths = {}
+    for stem in TRUTH_STEMS:
+        p = DATA / name / f"{stem}.exr"
+        if not p.exists():
+            raise SystemExit(f"{p.relative_to(ROOT)} is missing: run  python scripts/make_truth.py {name}")
+        truths[stem] = read_truth(p)
+    radii = {stem: t[2]["radius"] for stem, t in truths.items()}
+    if len(set(radii.values())) != 1:
+        raise SystemExit(f"{name}: the truths have different radii {radii}: rerun scripts/make_truth.py")
+    labels = pixel_labels(triangles, tri_labels, cam, fg)
+    edge_d = edge_distance(depth, fg)
+    regions = pixel_regions(depth, cam, fg, edge_d, radius=float(next(iter(radii.values()))))
+    return Scene(name, depth, cam, normals, fg, triangles, truths, regions, labels, edge_d)
+
+
+def pixel_labels(triangles, tri_labels, cam, fg) -> np.ndarray:
+    """Label (0 floor, 1 wall, 2 object) of the triangle seen through each pixel centre (primary ray cast)."""
+    from embreex import mesh_construction, rtcore_scene
+
+    H, W = cam.shape
+    ii, jj = np.nonzero(fg)
+    dirs = np.stack([(jj + 0.5 - cam.cx) / cam.fx, -(ii + 0.5 - cam.cy) / cam.fy, -np.ones(ii.size)], axis=-1)
+    sc = rtcore_scene.EmbreeScene()
+    mesh_construction.TriangleMesh(sc, np.ascontiguousarray(triangles, dtype=np.float32))
+    prim = sc.run(np.zeros_like(dirs, dtype=np.float32), dirs.astype(np.float32), query="INTERSECT")
+    out = np.full((H, W), 255, np.uint8)
+    out[ii, jj] = np.where(prim >= 0, tri_labels[np.maximum(prim, 0)], 255)
+    return out
+
+
+def edge_distance(depth, fg) -> np.ndarray:
+    """Euclidean distance (px) of each pixel to the nearest depth-edge pixel.
+
+    A foreground pixel is on a depth edge when one of its 4-neighbours is
+    background or differs in depth by more than ``EDGE_REL_DEPTH`` of the
+    nearer depth (silhouettes, object-over-wall, self-occlusion; creases,
+    where depth is continuous, are not edges).
+    """
+    from scipy import ndimage
+
+    d = np.where(fg, depth, np.inf)
+    edge = np.zeros(fg.shape, bool)
+    for axis in (0, 1):
+        a = np.take(d, range(d.shape[axis] - 1), axis=axis)
+        b = np.take(d, range(1, d.shape[axis]), axis=axis)
+        with np.errstate(invalid="ignore"):
+            jump = ~(np.abs(a - b) <= EDGE_REL_DEPTH * np.minimum(a, b))  # inf vs finite -> jump
+        sl_a = [slice(None)] * 2
+        sl_b = [slice(None)] * 2
+        sl_a[axis] = slice(0, -1)
+        sl_b[axis] = slice(1, None)
+        edge[tuple(sl_a)] |= jump
+        edge[tuple(sl_b)] |= jump
+    edge &= fg
+    if not edge.any():
+        return np.full(fg.shape, np.inf)
+    return ndimage.distance_transform_edt(~edge)
+
+
+def pixel_regions(depth, cam, fg, edge_d, *, radius) -> dict:
+    """Foreground, and its split into edge band, border band and interior.
+
+    * ``edge``: within ``EDGE_BAND_PX`` of a depth edge;
+    * ``border``: not ``edge``, and the pixel's sampling disc (radius
+      ``R_px = R fy / d``) crosses the image border, so off-screen geometry
+      matters;
+    * ``interior``: the rest.
+    """
+    H, W = fg.shape
+    ii, jj = np.mgrid[0:H, 0:W]
+    to_border = np.minimum.reduce([jj + 0.5, W - (jj + 0.5), ii + 0.5, H - (ii + 0.5)])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rpx = np.where(fg, radius * cam.fy / depth, 0.0)
+    edge = fg & (edge_d <= EDGE_BAND_PX)
+    border = fg & ~edge & (to_border < rpx)
+    interior = fg & ~edge & ~border
+    return {"fg": fg, "edge": edge, "border": border, "interior": interior}
+
+
+# ---------------------------------------------------------------------------
+# metrics
+# ---------------------------------------------------------------------------
+
+
+def error_metrics(a, truth, regions, *, prefix, truth_se=None) -> dict:
+    """Errors of ``a`` against ``truth`` over the foreground, plus RMSE per region.
+
+    ``mean`` is the signed mean error (estimate - truth; negative = too dark).
+    With ``truth_se`` (the truth's Monte-Carlo standard error) ``rmse_corr``
+    removes the truth's own noise: ``sqrt(max(0, MSE - mean(se^2)))``.
+    """
+    e = np.asarray(a, np.float64) - truth
+    fg = regions["fg"]
+    ef = e[fg]
+    ab = np.abs(ef)
+    out = {
+        f"{prefix}_rmse": float(np.sqrt(np.mean(ef ** 2))),
+        f"{prefix}_mae": float(ab.mean()),
+        f"{prefix}_p99": float(np.percentile(ab, 99)),
+        f"{prefix}_bad": float(np.mean(ab > BAD_PIXEL)),
+        f"{prefix}_mean": float(ef.mean()),
+    }
+    if truth_se is not None:
+        out[f"{prefix}_rmse_corr"] = float(np.sqrt(max(0.0, np.mean(ef ** 2) - np.mean(truth_se[fg] ** 2))))
+    for r in ("edge", "border", "interior"):
+        m = regions[r]
+        out[f"{prefix}_rmse_{r}"] = float(np.sqrt(np.mean(e[m] ** 2))) if m.any() else float("nan")
+    return out
+
+
+# ---------------------------------------------------------------------------
+# timing
+# ---------------------------------------------------------------------------
+
+
+class Stopwatch:
+    """Wall (perf_counter) and process CPU (process_time, all threads) seconds of a block."""
+
+    def __enter__(self):
+        self.w0, self.c0 = time.perf_counter(), time.process_time()
+        return self
+
+    def __exit__(self, *exc):
+        self.wall = time.perf_counter() - self.w0
+        self.cpu = time.process_time() - self.c0
+        return False
+
+
+def load1() -> float:
+    return round(os.getloadavg()[0], 2)
