@@ -113,6 +113,7 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="fewer sizes and runs (about a minute)")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "perf.json"))
     ap.add_argument("--report", metavar="JSON", help="only print the Markdown summary of an earlier run")
+    ap.add_argument("--only", choices=("scaling",), help="run only this part")
     args = ap.parse_args(argv)
     if args.report:
         print(report(args.report))
@@ -125,7 +126,7 @@ def main(argv=None):
     print(json.dumps(info))
 
     d, cam, n = sphere_scene(1600, 1200)
-    for dt in (np.float32, np.float64):
+    for dt in (() if args.only else (np.float32, np.float64)):
         tag = np.dtype(dt).name
         case(f"1600x1200 full AO + blur, {tag}", rows, runs,
              lambda dt=dt: render(d, cam, p, normals=n, blur=blur, dtype=dt), dtype=tag, size=[1600, 1200],
@@ -140,36 +141,38 @@ def main(argv=None):
         case(f"1600x1200 blur only, 15x15 separable, {tag}", rows, runs,
              lambda dt=dt, ao=ao: hbao_ref.cross_bilateral_blur(ao, d, params=blur, dtype=dt), dtype=tag,
              size=[1600, 1200], stage="blur")
-    for w in (1, 2):
+    for w in (() if args.only else (1, 2)):
         case(f"1600x1200 AO only, float32, workers={w}", rows, runs,
              lambda w=w: hbao_ref.hbao(d, cam, p, normals=n, dtype=np.float32, workers=w), dtype="float32",
              workers=w, size=[1600, 1200], stage="ao")
     # Cost per sample: time grows linearly with directions x steps.
-    for nd, ns in ([(2, 2), (4, 4), (6, 6), (8, 8)] if args.quick else [(2, 2), (4, 4), (6, 6), (8, 8), (16, 8), (16, 16)]):
+    sweep = [(2, 2), (4, 4), (6, 6), (8, 8)] if args.quick else [(2, 2), (4, 4), (6, 6), (8, 8), (16, 8), (16, 16)]
+    for nd, ns in ([] if args.only else sweep):
         q = p.replace(directions=nd, steps=ns)
         case(f"1600x1200 AO only, float32, {nd} dirs x {ns} steps", rows, runs,
              lambda q=q: hbao_ref.hbao(d, cam, q, normals=n, dtype=np.float32), dtype="float32", size=[1600, 1200],
              directions=nd, steps=ns, stage="ao")
     # Sky: a frame that is 70% background.
     ds, cams, ns_ = sphere_scene(1600, 1200, sky_fraction=0.7)
-    case("1600x1200 full AO + blur, float32, 70% sky", rows, runs,
+    args.only or case("1600x1200 full AO + blur, float32, 70% sky", rows, runs,
          lambda: render(ds, cams, p, normals=ns_, blur=blur, dtype=np.float32), dtype="float32", size=[1600, 1200],
          sky=float(np.mean(~np.isfinite(ds))))
     # Linearity in pixel count.
-    sizes = [(640, 480), (1600, 1200)] if args.quick else [(640, 480), (1280, 960), (1600, 1200), (1920, 1080),
-                                                            (3840, 2160)]
+    # Two families of one aspect ratio each, so that the scene's content per pixel is the same.
+    sizes = [(640, 480), (1600, 1200)] if args.quick else [(640, 480), (1280, 960), (1600, 1200), (2560, 1920),
+                                                            (640, 360), (1280, 720), (1920, 1080), (3840, 2160)]
     for W, H in sizes:
         dd, cc, nn = sphere_scene(W, H)
         case(f"{W}x{H} full AO + blur, float32", rows, max(3, runs - 2) if W * H > 4e6 else runs,
              lambda dd=dd, cc=cc, nn=nn: render(dd, cc, p, normals=nn, blur=blur, dtype=np.float32), dtype="float32",
              size=[W, H], stage="scaling")
     # converged_hbao of a 640x480 scene with 256 directions
-    if not args.quick:
+    if not args.quick and not args.only:
         dd, cc, nn = sphere_scene(640, 480)
         case("640x480 converged_hbao, 256 directions, float64", rows, 1,
              lambda: hbao_ref.converged_hbao(dd, cc, radius=RADIUS, normals=nn), stage="converged")
     mem = []
-    if not args.quick:
+    if not args.quick and not args.only:
         import tempfile
 
         with tempfile.TemporaryDirectory() as tmp:
@@ -196,29 +199,52 @@ def report(path) -> str:
         out.append(f"| {r['name']} | {r['wall_s']:.3f} | {r['cpu_s']:.3f} | {r['load_before']:.2f} |")
     out.append("")
     g = lambda n: rows[n]["wall_s"]  # noqa: E731
-    try:
+
+    def part(fn):
+        try:
+            out.extend(fn())
+        except (KeyError, ValueError, IndexError, TypeError):  # a partial run (--quick, --only) lacks rows
+            pass
+
+    def ratios():
         f32, f64 = g("1600x1200 full AO + blur, float32"), g("1600x1200 full AO + blur, float64")
-        out.append(f"- float64 / float32, full pipeline: {f64 / f32:.2f}x; half: "
-                   f"{g('1600x1200 half AO + full-res blur, float64') / g('1600x1200 half AO + full-res blur, float32'):.2f}x")
-        out.append(f"- 70% sky / full frame (float32 pipeline): "
-                   f"{g('1600x1200 full AO + blur, float32, 70% sky') / f32:.2f}")
+        h32, h64 = g("1600x1200 half AO + full-res blur, float32"), g("1600x1200 half AO + full-res blur, float64")
+        return [f"- float64 / float32, full pipeline: {f64 / f32:.2f}x; half: {h64 / h32:.2f}x",
+                f"- 70% sky / full frame (float32 pipeline): {g('1600x1200 full AO + blur, float32, 70% sky') / f32:.2f}"]
+
+    def per_sample():
         sweep = [r for r in res["rows"] if "dirs x" in r["name"]]
         x = np.array([1600 * 1200 * r["directions"] * r["steps"] for r in sweep], dtype=float)
         y = np.array([r["wall_s"] for r in sweep])
         slope, icpt = np.polyfit(x, y, 1)
-        out.append(f"- cost per sample (linear fit over {len(sweep)} directions x steps, float32, 1600x1200): "
-                   f"{slope * 1e9:.2f} ns wall per sample, {icpt:.3f} s fixed; fit residuals "
-                   f"{np.max(np.abs(np.polyval([slope, icpt], x) - y) / y) * 100:.1f} % at most")
-        out.append(f"- blur, 15x15 separable: {g('1600x1200 blur only, 15x15 separable, float32') / 1.92e6 * 1e9:.1f} ns "
-                   f"per pixel (float32), {g('1600x1200 blur only, 15x15 separable, float64') / 1.92e6 * 1e9:.1f} ns (float64)")
+        return [f"- cost per sample (linear fit over {len(sweep)} directions x steps, float32, 1600x1200): "
+                f"{slope * 1e9:.2f} ns wall per sample, {icpt:.3f} s fixed; fit residuals "
+                f"{np.max(np.abs(np.polyval([slope, icpt], x) - y) / y) * 100:.1f} % at most"]
+
+    def blur():
+        return [f"- blur, 15x15 separable: {g('1600x1200 blur only, 15x15 separable, float32') / 1.92e6 * 1e9:.1f} ns "
+                f"per pixel (float32), {g('1600x1200 blur only, 15x15 separable, float64') / 1.92e6 * 1e9:.1f} ns "
+                "(float64)"]
+
+    def threads():
         w1, w2 = g("1600x1200 AO only, float32, workers=1"), g("1600x1200 AO only, float32, workers=2")
-        out.append(f"- threads: 1 worker {w1:.3f} s, 2 workers {w2:.3f} s ({w1 / w2:.2f}x)")
+        return [f"- threads: 1 worker {w1:.3f} s, 2 workers {w2:.3f} s ({w1 / w2:.2f}x)"]
+
+    def scaling():
         scal = [r for r in res["rows"] if r.get("stage") == "scaling"]
-        base = scal[0]["wall_s"] / (scal[0]["size"][0] * scal[0]["size"][1])
-        out.append("- time per pixel relative to 640x480: " + ", ".join(
-            f"{r['size'][0]}x{r['size'][1]} {r['wall_s'] / (r['size'][0] * r['size'][1]) / base:.2f}" for r in scal))
-    except (KeyError, ValueError, IndexError) as e:  # a --quick run lacks some rows
-        out.append(f"- (summary incomplete: {e})")
+        lines = []
+        for aspect in sorted({round(r["size"][0] / r["size"][1], 3) for r in scal}):
+            fam = [r for r in scal if round(r["size"][0] / r["size"][1], 3) == aspect]
+            base = fam[0]["wall_s"] / (fam[0]["size"][0] * fam[0]["size"][1])
+            cbase = fam[0]["cpu_s"] / (fam[0]["size"][0] * fam[0]["size"][1])
+            lines.append(f"- time per pixel relative to {fam[0]['size'][0]}x{fam[0]['size'][1]} (same scene, aspect "
+                         f"{aspect}), wall / CPU: " + ", ".join(
+                             f"{r['size'][0]}x{r['size'][1]} {r['wall_s'] / (r['size'][0] * r['size'][1]) / base:.2f}"
+                             f" / {r['cpu_s'] / (r['size'][0] * r['size'][1]) / cbase:.2f}" for r in fam))
+        return lines
+
+    for fn in (ratios, per_sample, blur, threads, scaling):
+        part(fn)
     for mm in res.get("memory", []):
         out.append(f"- {mm['width']}x{mm['height']} full pipeline, float32: peak resident memory "
                    f"{mm['peak_rss_mib']:.0f} MiB ({mm['note']})")
