@@ -4,8 +4,8 @@
 Run from the repository root with a separate venv that has Blender as a module
 (never the project venv; the tests do not need this script)::
 
-    python3 -m venv /work/venvs/bpy && /work/venvs/bpy/bin/pip install bpy OpenEXR numpy
-    /work/venvs/bpy/bin/python scripts/make_blender_scene.py
+    python3 -m venv .venv-bpy && .venv-bpy/bin/pip install bpy OpenEXR numpy
+    .venv-bpy/bin/python scripts/make_blender_scene.py
 
 It builds the scene in bpy (Blender's own Suzanne, subdivided twice and flat
 shaded, resting on a floor in the corner of two walls (back and right) that are low enough
@@ -48,8 +48,8 @@ try:
 except ImportError:
     sys.exit(
         "make_blender_scene.py: error: bpy is not importable. Run it with Blender's Python module venv:\n"
-        "  python3 -m venv /work/venvs/bpy && /work/venvs/bpy/bin/pip install bpy OpenEXR numpy\n"
-        "  /work/venvs/bpy/bin/python scripts/make_blender_scene.py"
+        "  python3 -m venv .venv-bpy && .venv-bpy/bin/pip install bpy OpenEXR numpy\n"
+        "  .venv-bpy/bin/python scripts/make_blender_scene.py"
     )
 import OpenEXR  # noqa: E402
 

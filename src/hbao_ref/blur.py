@@ -1,6 +1,6 @@
 """Cross bilateral blur of an AO image and joint bilateral upsampling of half-resolution AO.
 
-The seed, "Filtering and resolution" (``/work/shared/SEED_DIGEST.md``):
+The seed, "Filtering and resolution" (docs/algorithm.md, "Blur"):
 
 * **Cross bilateral filter** [Petschnigg et al. 04, Eisemann & Durand 04]: the
   AO image is blurred with a Gaussian whose weights also depend on eye depth,
@@ -493,7 +493,7 @@ def cross_bilateral_blur(
 
     References
     ----------
-    Seed digest, "Filtering and resolution" (``/work/shared/SEED_DIGEST.md``); Petschnigg et al.
+    Seed digest, "Filtering and resolution" (docs/algorithm.md, "Blur"); Petschnigg et al.
     2004; Eisemann & Durand 2004.
     """
     p = _resolve_params(
@@ -689,7 +689,7 @@ def bilateral_upsample_blur(
 
     References
     ----------
-    Seed digest, "Filtering and resolution" (``/work/shared/SEED_DIGEST.md``); Kopf et al. 2007.
+    Seed digest, "Filtering and resolution" (docs/algorithm.md, "Blur"); Kopf et al. 2007.
     """
     p = _resolve_params(
         params,
