@@ -342,7 +342,10 @@ def _name(src, default):
 def compare(candidate, reference, *, tolerance: float = 1e-3, max_fraction: float = 0.0, mask=None,
             heatmap=None, worst: int = 10, candidate_name: str | None = None,
             reference_name: str | None = None) -> CompareReport:
-    """Compare a candidate image with a reference.
+    """Compare a candidate image with a reference (accessibility images: docs/conventions.md).
+
+    Tolerances, and what differs legitimately between a float32 port and the
+    float64 reference: docs/tolerances.md; procedure: docs/porting.md.
 
     Parameters
     ----------
