@@ -418,7 +418,10 @@ def _hbao_prepared(prep: Prepared, params: HBAOParams, noise_tile, dt, sel=None,
         # Skip the pixels with nothing to march, and sort the rest by step count (descending,
         # stable) so the pixels still marching at step j are a prefix of their tile.
         live = np.flatnonzero(nsteps[sel] >= 1)
-        live = live[np.argsort(-nsteps[sel][live], kind="stable")]
+        # As int16 (steps <= 32767) the stable sort is NumPy's radix sort, O(n): 0.07 s instead of
+        # 0.36 s for 3840x2160 (docs/performance.md); the order is the same.
+        key = -nsteps[sel][live]
+        live = live[np.argsort(key.astype(np.int16) if steps < 2**15 else key, kind="stable")]
     else:  # every foreground pixel, in image order, each step masked to the pixels that take it
         live = np.flatnonzero(~prep.background[sel])
 
