@@ -232,7 +232,7 @@ def _summary(args, ao, depth, outputs):
 
 def cmd_ao(args) -> int:
     from .camera import Camera
-    from .io import find_normal_channels, load_camera, parse_spec, read_depth, read_exr, read_image, read_normals
+    from .io import _exr_names_quiet, find_normal_channels, load_camera, parse_spec, read_depth, read_image, read_normals
 
     _check_output(args.output, "--output")
     if args.png:
@@ -273,8 +273,8 @@ def cmd_ao(args) -> int:
         if spec is None:
             # A multilayer file (Blender) given as --depth may hold normals too.
             path, _ = parse_spec(args.depth)
-            if str(path).lower().endswith(".exr"):
-                names = list(read_exr(path).keys())
+            names = _exr_names_quiet(str(path)) if str(path).lower().endswith(".exr") else None
+            if names:  # the channel names from the header alone, no pixels read
                 try:
                     find_normal_channels(names, source=str(path))
                     spec = str(path)
