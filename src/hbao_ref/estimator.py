@@ -41,10 +41,11 @@ __all__ = ["hbao", "converged_hbao", "prepare", "Prepared"]
 
 #: Projected radii are capped here (pixels) so that no coordinate overflows; no image is this large.
 MAX_RADIUS_PX = 1e15
-#: Bytes of one working array of a tile: 128 KiB (32768 float32 or 16384 float64 pixels). About
-#: 40 such arrays are live, so a tile's working set stays near the 1 MiB L2 cache of this machine
-#: class; measured in docs/performance.md. Tests may override TILE (pixels) to force many tiles.
-TILE_BYTES = 1 << 17
+#: Bytes of one working array of a tile: 256 KiB (65536 float32 or 32768 float64 pixels). Smaller
+#: tiles fit the cache better with one thread, but with two they spend more of their time holding
+#: the GIL between NumPy calls; measured in docs/performance.md ("Tiles and threads").
+#: Tests may override TILE (pixels) to force many tiles.
+TILE_BYTES = 1 << 18
 TILE = None
 #: Skip pixels with nothing to march and compact the tile as step counts run out (the default).
 #: False marches every foreground pixel with masks instead: the same result, bit for bit, slower;
