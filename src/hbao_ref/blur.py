@@ -153,6 +153,13 @@ def half_resolution_shape(shape) -> tuple[int, int]:
     return ((h + 1) // 2, (w + 1) // 2)
 
 
+def _options(params, radius_px, sigma_spatial, sigma_range, range_mode, separable, border, background_depth):
+    """The validated ``BlurParams`` (keywords merged with ``params``) and background depth of a call."""
+    p = _resolve_params(params, dict(radius_px=radius_px, sigma_spatial=sigma_spatial, sigma_range=sigma_range,
+                                     range_mode=range_mode, separable=separable, border=border))
+    return p, _number("background_depth", background_depth, lo=0.0, lo_open=True, allow_inf=True)
+
+
 def _differs(a, b) -> bool:
     if a is None or b is None:
         return (a is None) != (b is None)
@@ -496,18 +503,7 @@ def cross_bilateral_blur(
     Seed digest, "Filtering and resolution" (docs/algorithm.md, "Blur"); Petschnigg et al.
     2004; Eisemann & Durand 2004.
     """
-    p = _resolve_params(
-        params,
-        dict(
-            radius_px=radius_px,
-            sigma_spatial=sigma_spatial,
-            sigma_range=sigma_range,
-            range_mode=range_mode,
-            separable=separable,
-            border=border,
-        ),
-    )
-    bd = _number("background_depth", background_depth, lo=0.0, lo_open=True, allow_inf=True)
+    p, bd = _options(params, radius_px, sigma_spatial, sigma_range, range_mode, separable, border, background_depth)
     ao_arr = np.asarray(ao)
     work = _working_dtype(ao_arr.dtype, dtype)
     z, valid = _depth_image("depth", depth, work, bd)
@@ -691,18 +687,7 @@ def bilateral_upsample_blur(
     ----------
     Seed digest, "Filtering and resolution" (docs/algorithm.md, "Blur"); Kopf et al. 2007.
     """
-    p = _resolve_params(
-        params,
-        dict(
-            radius_px=radius_px,
-            sigma_spatial=sigma_spatial,
-            sigma_range=sigma_range,
-            range_mode=range_mode,
-            separable=separable,
-            border=border,
-        ),
-    )
-    bd = _number("background_depth", background_depth, lo=0.0, lo_open=True, allow_inf=True)
+    p, bd = _options(params, radius_px, sigma_spatial, sigma_range, range_mode, separable, border, background_depth)
     ao_arr = np.asarray(ao_half)
     work = _working_dtype(ao_arr.dtype, dtype)
     zf, vf = _depth_image("depth_full", depth_full, work, bd)
