@@ -42,6 +42,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scene_camera import look_at  # noqa: E402  (scripts/ is on sys.path when run as a script)
 
 try:
     import bpy
@@ -69,18 +70,6 @@ CAM_TARGET = (0.0, 0.05, 0.42)
 CAM_ORBIT = (1.75, -28.0, 18.0)  # distance, azimuth (0 = -Y side, + toward +X), elevation (deg)
 
 LABEL_NAMES = ("floor", "wall", "object")
-
-
-def look_at(pos, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
-    pos = np.asarray(pos, float)
-    z = pos - np.asarray(target, float)
-    z /= np.linalg.norm(z)
-    x = np.cross(np.asarray(up, float), z)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    m = np.eye(4)
-    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = x, y, z, pos
-    return m
 
 
 def add_box(name, lo, hi, label):

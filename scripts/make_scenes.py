@@ -47,6 +47,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scene_camera import look_at  # noqa: E402  (scripts/ is on sys.path when run as a script)
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = ROOT / "data"
@@ -267,17 +268,6 @@ def build_world(cfg) -> tuple[np.ndarray, np.ndarray, dict]:
 
 
 # --------------------------------------------------------------------------- camera
-def look_at(pos, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
-    """camera_to_world: columns = camera x, y, z axes and position (camera looks down its -z)."""
-    pos = np.asarray(pos, float)
-    z = pos - np.asarray(target, float)
-    z /= np.linalg.norm(z)
-    x = np.cross(np.asarray(up, float), z)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    m = np.eye(4)
-    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = x, y, z, pos
-    return m
 
 
 def intrinsics(fovy_deg: float, w: int, h: int):
