@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from .io import InputError, parse_spec, read_exr, read_image, write_png
+from .params import is_real_dtype
 from .stages_io import INDEX_NAME, decode_channels, read_stages, stage_channels
 
 __all__ = [
@@ -74,7 +75,7 @@ def _as_float_array(a, what: str) -> np.ndarray:
         arr = np.asarray(a)
     except Exception:
         raise InputError(f"{what}: not an array") from None
-    if arr.dtype == bool or not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+    if not is_real_dtype(arr.dtype):
         raise InputError(f"{what}: expected a real numeric array, got dtype {arr.dtype}")
     if arr.ndim not in (2, 3) or 0 in arr.shape:
         raise InputError(f"{what}: expected a non-empty (H, W) or (H, W, C) array, got shape {arr.shape}")

@@ -35,7 +35,7 @@ from .geometry import background_mask, check_depth
 from .pixels import normals_at, positions_at, view_at
 from .noise import check_noise, noise_texture, tile_noise
 from .parallel import resolve_workers, run_parallel
-from .params import HBAOParams
+from .params import HBAOParams, is_real_dtype
 
 __all__ = ["hbao", "converged_hbao", "prepare", "Prepared"]
 
@@ -102,7 +102,7 @@ def _check_normals(normals, shape):
     if normals is None:
         return None
     a = np.asarray(normals)
-    if a.dtype == np.bool_ or not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):
+    if not is_real_dtype(a.dtype):
         raise ValueError(f"normals must be a real-valued (H, W, 3) array, got dtype {a.dtype}")
     if a.shape != shape + (3,):
         raise ValueError(f"normals must have shape {shape + (3,)} (H, W, 3) to match depth, got {a.shape}")

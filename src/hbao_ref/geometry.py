@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from .camera import Camera
+from .params import is_real_dtype
 from .pixels import MIN_NORMAL_LENGTH, normals_at, view_at  # noqa: F401  (MIN_NORMAL_LENGTH re-exported)
 
 __all__ = ["background_mask", "eye_positions", "view_vectors", "reconstruct_normals", "check_depth"]
@@ -34,7 +35,7 @@ def check_depth(depth, camera: Camera | None = None, name: str = "depth") -> np.
     a = np.asarray(depth)
     if a.dtype == np.bool_:
         raise ValueError(f"{name} must be a real-valued array, got boolean")
-    if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):
+    if not is_real_dtype(a.dtype):
         raise ValueError(f"{name} must be a real-valued array, got dtype {a.dtype}")
     if a.ndim != 2:
         raise ValueError(f"{name} must be a 2-D (H, W) array, got shape {a.shape}")

@@ -36,6 +36,7 @@ import numpy as np
 
 from .camera import Camera
 from .geometry import view_vectors
+from .params import is_real_dtype
 
 __all__ = [
     "InputError",
@@ -489,7 +490,7 @@ def read_exr(path) -> dict[str, np.ndarray]:
 
 def _as_exr_array(name, a, path, dtype):
     arr = np.asarray(a)
-    if arr.dtype == bool or not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+    if not is_real_dtype(arr.dtype):
         raise InputError(f"cannot write EXR {_where(path, name)}: expected a real numeric array, got dtype {arr.dtype}")
     if arr.ndim != 2 or 0 in arr.shape:
         raise InputError(f"cannot write EXR {_where(path, name)}: expected a non-empty 2-D (rows, cols) array, got shape {arr.shape}")
@@ -1329,7 +1330,7 @@ def _unit_interval(name, img, path, *, tol=1e-6) -> np.ndarray:
         a = np.asarray(img)
     except Exception:
         raise InputError(f"cannot write {_where(path)}: {name} is not an array") from None
-    if a.dtype == bool or not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):
+    if not is_real_dtype(a.dtype):
         raise InputError(f"cannot write {_where(path)}: {name} must be a real numeric array, got dtype {a.dtype}")
     a = a.astype(np.float64)
     if not np.all(np.isfinite(a)):

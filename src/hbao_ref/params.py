@@ -24,6 +24,12 @@ NOISE = ("texture", "none")
 BORDERS = ("nearest", "skip")
 
 
+def is_real_dtype(dtype) -> bool:
+    """True for real floating or integer dtypes (not bool, complex, strings or objects): what every image input accepts."""
+    dtype = np.dtype(dtype)
+    return bool(np.issubdtype(dtype, np.floating) or np.issubdtype(dtype, np.integer))
+
+
 def _number(name, value, *, lo=None, hi=None, lo_open=False, hi_open=False, allow_inf=False) -> float:
     if isinstance(value, bool):
         raise ValueError(f"{name} must be a number, got {value!r}")

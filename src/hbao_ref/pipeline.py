@@ -18,7 +18,7 @@ from .blur import bilateral_upsample_blur, cross_bilateral_blur
 from .camera import Camera
 from .estimator import hbao
 from .geometry import check_depth
-from .params import BlurParams, HBAOParams
+from .params import BlurParams, HBAOParams, is_real_dtype
 from .resolution import downsample_depth, half_camera
 
 __all__ = ["render", "apply_ao", "RESOLUTIONS"]
@@ -43,7 +43,7 @@ def apply_ao(color, ao):
     """
     c = np.asarray(color)
     a = np.asarray(ao)
-    if c.dtype == np.bool_ or not (np.issubdtype(c.dtype, np.floating) or np.issubdtype(c.dtype, np.integer)):
+    if not is_real_dtype(c.dtype):
         raise ValueError(f"color must be a real-valued array, got dtype {c.dtype}")
     if c.shape[:2] != a.shape or c.ndim not in (2, 3):
         raise ValueError(f"color must have shape (H, W) or (H, W, C) with (H, W) = {a.shape}, got {c.shape}")

@@ -49,6 +49,7 @@ import numpy as np
 
 from .estimator import STAGES
 from .io import InputError, _atomic_write, read_exr, write_exr
+from .params import is_real_dtype
 
 __all__ = [
     "STAGE_DOCS",
@@ -247,7 +248,7 @@ def write_stages(directory, stages: Mapping[str, np.ndarray | None], *, meta: Ma
         arr = np.asarray(a)
         if arr.dtype == bool:
             arr = arr.astype(np.int64)
-        if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+        if not is_real_dtype(arr.dtype):
             raise InputError(f"cannot write stage dump '{d}': stage {name!r} has dtype {arr.dtype}")
         if arr.ndim not in (2, 3) or 0 in arr.shape:
             raise InputError(f"cannot write stage dump '{d}': stage {name!r} must be (H, W) or (H, W, C), got {arr.shape}")
