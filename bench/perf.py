@@ -29,6 +29,7 @@ sys.path.insert(0, str(ROOT / "src"))
 
 import hbao_ref  # noqa: E402
 from hbao_ref import BlurParams, HBAOParams, render  # noqa: E402
+from hbao_ref.estimator import prepare  # noqa: E402
 from hbao_ref.synthetic import sphere_scene  # noqa: E402
 
 RADIUS = 0.5
@@ -67,6 +68,56 @@ def timed(fn, runs):
         cpu.append(time.process_time() - c)
     return {"wall_s": float(np.median(wall)), "cpu_s": float(np.median(cpu)), "wall_all": wall,
             "load_before": load0, "load_after": os.getloadavg()[0]}
+
+
+def scaling_sweep(sizes, rounds, p, blur, target_px=4e6):
+    """Per-pixel time of the float32 pipeline over image sizes, interleaved and paired.
+
+    On a shared machine the speed drifts by tens of per cent over minutes, more than the effect
+    measured here. So every round times every size (each as the mean of enough calls to cover
+    ``target_px`` pixels), the order alternating between rounds, and each size's time per pixel
+    is divided by that of the smallest size of its aspect ratio *in the same round*: drifts slower
+    than a round cancel. Reported: the median over rounds (after a warm-up round) of the times and
+    of these ratios, with their range.
+    """
+    scenes = {s: sphere_scene(*s) for s in sizes}
+    fams = {}
+    for s in sizes:
+        fams.setdefault(round(s[0] / s[1], 3), []).append(s)
+    reps = {s: max(1, round(target_px / (s[0] * s[1]))) for s in sizes}
+
+    def run(s):
+        d, c, n = scenes[s]
+        return render(d, c, p, normals=n, blur=blur, dtype=np.float32)
+
+    wall = {s: [] for s in sizes}
+    cpu = {s: [] for s in sizes}
+    for r in range(rounds + 1):
+        for s in (sizes if r % 2 == 0 else sizes[::-1]):
+            t, c = time.perf_counter(), time.process_time()
+            for _ in range(reps[s]):
+                run(s)
+            if r:  # round 0 is the warm-up
+                wall[s].append((time.perf_counter() - t) / reps[s])
+                cpu[s].append((time.process_time() - c) / reps[s])
+    out = []
+    for s in sizes:
+        d, c, _ = scenes[s]
+        rpx = prepare(d, c, radius=p.radius).radius_px
+        steps = np.minimum(p.steps, np.floor(rpx))
+        base = next(f for f in fams.values() if s in f)[0]
+        px, bpx = s[0] * s[1], base[0] * base[1]
+        ratio = [(w / px) / (b / bpx) for w, b in zip(wall[s], wall[base])]
+        cratio = [(w / px) / (b / bpx) for w, b in zip(cpu[s], cpu[base])]
+        out.append({"name": f"{s[0]}x{s[1]} full AO + blur, float32", "stage": "scaling", "size": list(s),
+                    "dtype": "float32", "wall_s": float(np.median(wall[s])), "cpu_s": float(np.median(cpu[s])),
+                    "wall_all": wall[s], "cpu_all": cpu[s], "calls_per_round": reps[s], "base": list(base),
+                    "ratio_wall": ratio, "ratio_cpu": cratio, "samples_per_pixel": float(p.directions * steps.mean()),
+                    "load_before": os.getloadavg()[0]})
+        r = out[-1]
+        print(f"{r['name']:<58s} wall {r['wall_s']:7.3f} s  per pixel / {base[0]}x{base[1]}: wall "
+              f"{np.median(ratio):.3f} ({min(ratio):.3f}-{max(ratio):.3f}), cpu {np.median(cratio):.3f}", flush=True)
+    return out
 
 
 def case(name, rows, runs, fn, **info):
@@ -157,15 +208,10 @@ def main(argv=None):
     args.only or case("1600x1200 full AO + blur, float32, 70% sky", rows, runs,
          lambda: render(ds, cams, p, normals=ns_, blur=blur, dtype=np.float32), dtype="float32", size=[1600, 1200],
          sky=float(np.mean(~np.isfinite(ds))))
-    # Linearity in pixel count.
-    # Two families of one aspect ratio each, so that the scene's content per pixel is the same.
+    # Linearity in pixel count: an interleaved sweep (see scaling_sweep).
     sizes = [(640, 480), (1600, 1200)] if args.quick else [(640, 480), (1280, 960), (1600, 1200), (2560, 1920),
                                                             (640, 360), (1280, 720), (1920, 1080), (3840, 2160)]
-    for W, H in sizes:
-        dd, cc, nn = sphere_scene(W, H)
-        case(f"{W}x{H} full AO + blur, float32", rows, max(3, runs - 2) if W * H > 4e6 else runs,
-             lambda dd=dd, cc=cc, nn=nn: render(dd, cc, p, normals=nn, blur=blur, dtype=np.float32), dtype="float32",
-             size=[W, H], stage="scaling")
+    rows.extend(scaling_sweep(sizes, runs, p, blur))
     # converged_hbao of a 640x480 scene with 256 directions
     if not args.quick and not args.only:
         dd, cc, nn = sphere_scene(640, 480)
@@ -233,14 +279,16 @@ def report(path) -> str:
     def scaling():
         scal = [r for r in res["rows"] if r.get("stage") == "scaling"]
         lines = []
-        for aspect in sorted({round(r["size"][0] / r["size"][1], 3) for r in scal}):
-            fam = [r for r in scal if round(r["size"][0] / r["size"][1], 3) == aspect]
-            base = fam[0]["wall_s"] / (fam[0]["size"][0] * fam[0]["size"][1])
-            cbase = fam[0]["cpu_s"] / (fam[0]["size"][0] * fam[0]["size"][1])
-            lines.append(f"- time per pixel relative to {fam[0]['size'][0]}x{fam[0]['size'][1]} (same scene, aspect "
-                         f"{aspect}), wall / CPU: " + ", ".join(
-                             f"{r['size'][0]}x{r['size'][1]} {r['wall_s'] / (r['size'][0] * r['size'][1]) / base:.2f}"
-                             f" / {r['cpu_s'] / (r['size'][0] * r['size'][1]) / cbase:.2f}" for r in fam))
+        for base in sorted({tuple(r["base"]) for r in scal}):
+            fam = [r for r in scal if tuple(r["base"]) == base]
+            lines.append(f"- time per pixel relative to {base[0]}x{base[1]} (same scene, aspect {base[0] / base[1]:.3f}; "
+                         f"median over {len(fam[0]['ratio_wall'])} interleaved rounds of the ratio within a round, "
+                         "range in brackets), wall / CPU: " + ", ".join(
+                             f"{r['size'][0]}x{r['size'][1]} {np.median(r['ratio_wall']):.2f} "
+                             f"({min(r['ratio_wall']):.2f}-{max(r['ratio_wall']):.2f}) / {np.median(r['ratio_cpu']):.2f}"
+                             for r in fam))
+            lines.append("  samples per pixel (directions x mean steps): " + ", ".join(
+                f"{r['size'][0]}x{r['size'][1]} {r['samples_per_pixel']:.2f}" for r in fam))
         return lines
 
     for fn in (ratios, per_sample, blur, threads, scaling):

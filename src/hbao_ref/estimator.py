@@ -51,6 +51,8 @@ TILE = None
 #: False marches every foreground pixel with masks instead: the same result, bit for bit, slower;
 #: tests/test_estimator.py holds the two equal.
 COMPACT = True
+#: Width in pixels of the image blocks that tiles are cut from (0: image rows, the order before).
+BLOCK_W = 256
 
 
 def _tile_pixels(dt) -> int:
@@ -263,9 +265,45 @@ class _Slice:
         wao += delta
 
 
-def _tiles(order: np.ndarray, tile: int):
-    for start in range(0, order.size, tile):
-        yield order[start:start + tile]
+def _tile_plan(shape, sel, tile: int):
+    """The tiles of one call: ``(start, stop)`` ranges of ``sel`` or, for the whole image, blocks.
+
+    A block is ``bh x bw`` image pixels, about ``tile`` of them and at most ``BLOCK_W`` wide, the
+    blocks sized evenly over the image; its samples stay near it in the depth buffer. Every
+    stage of a tile (step counts, compaction, the sort, the march) runs inside the tile, in the
+    worker threads, on tile-sized arrays: no pass over the whole image is left but
+    :func:`prepare`'s (docs/performance.md, "Whole-image passes").
+    """
+    if sel is not None:
+        return [(start, min(start + tile, sel.size)) for start in range(0, sel.size, tile)]
+    H, W = shape
+    nbc = -(-W // min(BLOCK_W, W))
+    bw = -(-W // nbc)
+    nbr = -(-H // max(1, tile // bw))
+    bh = -(-H // nbr)
+    return [(r0, min(r0 + bh, H), c0, min(c0 + bw, W)) for r0 in range(0, H, bh) for c0 in range(0, W, bw)]
+
+
+def _tile_positions(plan_item, width, sel):
+    """Positions (into ``sel``, or flat pixel indices) and flat pixel indices of one tile."""
+    if sel is not None:
+        start, stop = plan_item
+        pos = np.arange(start, stop)
+        return pos, sel[pos]
+    r0, r1, c0, c1 = plan_item
+    pos = (np.arange(r0, r1)[:, None] * width + np.arange(c0, c1)).reshape(-1)
+    return pos, pos
+
+
+def _descending(key, bound):
+    """The stable order of ``key`` descending (``0 <= key <= bound``).
+
+    Small integer keys are sorted as int16, for which NumPy's stable sort is a radix sort
+    (O(n); docs/performance.md).
+    """
+    if np.issubdtype(key.dtype, np.integer) and bound < 2**15:
+        return np.argsort(-key.astype(np.int16), kind="stable")
+    return np.argsort(-key, kind="stable")
 
 
 def _resolve_noise(params: HBAOParams, noise) -> np.ndarray | None:
@@ -411,25 +449,23 @@ def _hbao_prepared(prep: Prepared, params: HBAOParams, noise_tile, dt, sel=None,
     H, W = prep.camera.shape
     N, steps = params.directions, params.steps
     rpx = prep.radius_px.reshape(-1)
-    # Step 3: R_px < 1 -> nothing to sample (A = 1); steps = min(steps, floor(R_px)).
-    nsteps = np.minimum(steps, np.floor(rpx)).astype(np.int64)
-    sel = np.arange(H * W) if sel is None else sel
-    out = np.ones(sel.size, dtype=dt)
-    if COMPACT:
-        # Skip the pixels with nothing to march, and sort the rest by step count (descending,
-        # stable) so the pixels still marching at step j are a prefix of their tile.
-        live = np.flatnonzero(nsteps[sel] >= 1)
-        # As int16 (steps <= 32767) the stable sort is NumPy's radix sort, O(n): 0.07 s instead of
-        # 0.36 s for 3840x2160 (docs/performance.md); the order is the same.
-        key = -nsteps[sel][live]
-        live = live[np.argsort(key.astype(np.int16) if steps < 2**15 else key, kind="stable")]
-    else:  # every foreground pixel, in image order, each step masked to the pixels that take it
-        live = np.flatnonzero(~prep.background[sel])
+    out = np.ones(H * W if sel is None else sel.size, dtype=dt)
 
-    def tile(pos):
-        idx = sel[pos]
+    def tile(item):
+        pos, idx = _tile_positions(item, W, sel)
+        # Step 3: R_px < 1 -> nothing to sample (A = 1); steps = min(steps, floor(R_px)).
+        ns = np.minimum(steps, np.floor(rpx[idx])).astype(np.int64)
+        if COMPACT:
+            # Skip the pixels with nothing to march, and sort the rest by step count (descending,
+            # stable) so the pixels still marching at step j are a prefix of the tile.
+            keep = np.flatnonzero(ns >= 1)
+            keep = keep[_descending(ns[keep], steps)]
+        else:  # every foreground pixel, in image order, each step masked to the pixels that take it
+            keep = np.flatnonzero(~prep.background[idx])
+        if keep.size == 0:
+            return
+        pos, idx, ns = pos[keep], idx[keep], ns[keep]
         sl = _Slice(prep, idx, dt, params.angle_bias_deg, params.falloff, params.offscreen)
-        ns = nsteps[idx]
         counts = [int(np.count_nonzero(ns > j)) if COMPACT else idx.size for j in range(steps)]
         step_px = (rpx[idx] / (ns + 1)).astype(dt)
         if noise_tile is None:
@@ -459,7 +495,7 @@ def _hbao_prepared(prep: Prepared, params: HBAOParams, noise_tile, dt, sel=None,
             total += wao
         out[pos] = np.clip(1 - total / dt(N), 0, 1)
 
-    _run_tiles(tile, list(_tiles(live, _tile_pixels(dt))), workers, progress)
+    _run_tiles(tile, _tile_plan((H, W), sel, _tile_pixels(dt)), workers, progress)
     return out
 
 
@@ -539,20 +575,24 @@ def converged_hbao(depth, camera: Camera, *, radius: float, angle_bias_deg: floa
                    max_radius_px=p.max_radius_px, dtype=dt)
     H, W = camera.shape
     rpx = prep.radius_px.reshape(-1)
-    sel = np.arange(H * W) if pixels is None else _check_pixels(pixels, camera.shape)
-    out = np.ones(sel.size, dtype=dt)
-    live = np.flatnonzero(rpx[sel] >= 1)
-    # Sort by radius (descending): along any direction, the pixels still marching are a prefix.
-    live = live[np.argsort(-rpx[sel][live], kind="stable")]
+    sel = None if pixels is None else _check_pixels(pixels, camera.shape)
+    out = np.ones(H * W if sel is None else sel.size, dtype=dt)
     N = p.directions
-    T = _tile_pixels(dt)
-    tiles = list(_tiles(live, T))
-    bar = _progress_bar(progress, N * len(tiles), "converged_hbao", unit="dir")
+    plan = _tile_plan((H, W), sel, _tile_pixels(dt))
+    bar = _progress_bar(progress, N * len(plan), "converged_hbao", unit="dir")
 
-    def tile(pos):
-        idx = sel[pos]
-        sl = _Slice(prep, idx, dt, p.angle_bias_deg, p.falloff, p.offscreen)
+    def tile(item):
+        pos, idx = _tile_positions(item, W, sel)
+        # Sort by radius (descending): along any direction, the pixels still marching are a prefix.
         r = rpx[idx]
+        keep = np.flatnonzero(r >= 1)
+        keep = keep[_descending(r[keep], math.inf)]
+        if keep.size == 0:
+            if bar is not None:
+                bar.update(N)
+            return
+        pos, idx, r = pos[keep], idx[keep], r[keep]
+        sl = _Slice(prep, idx, dt, p.angle_bias_deg, p.falloff, p.offscreen)
         total = np.zeros(idx.size, dt)
         for k in range(N):
             theta = 2 * math.pi * k / N
@@ -585,7 +625,7 @@ def converged_hbao(depth, camera: Camera, *, radius: float, angle_bias_deg: floa
         out[pos] = np.clip(1 - total / dt(N), 0, 1)
 
     try:
-        _run_tiles(tile, tiles, resolve_workers(workers))
+        _run_tiles(tile, plan, resolve_workers(workers))
     finally:
         if bar is not None:
             bar.close()
