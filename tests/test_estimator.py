@@ -10,7 +10,7 @@ import pytest
 import hbao_ref
 from hbao_ref import Camera, HBAOParams, converged_hbao, hbao, noise_texture
 
-from reference_loop import hbao_loop, reconstructed_normal
+from reference_loop import hbao_loop, hbao_pixel, reconstructed_normal
 from scenes import plane_depth, random_normals, random_scene, tilted_normal
 
 # ----------------------------------------------------------------------------- slow loop equality
@@ -388,3 +388,22 @@ def test_skipping_changes_nothing(monkeypatch):
         assert fast.tobytes() == full.tobytes()
         steps = np.minimum(p.steps, np.floor(p.radius * cam.fy / np.where(depth > 0, depth, np.inf)))
         assert np.any(steps[np.isfinite(depth) & (depth > 0)] < 1) and np.any(steps > 1)
+
+
+def test_float32_addresses_every_texel_of_a_large_image():
+    # Above 2**24 pixels float32 no longer holds every flat texel index: the gather must be
+    # addressed in integers. A rough surface makes any neighbouring-texel mix-up visible.
+    H, W = 4100, 4100
+    assert H * W > 2**24
+    rng = np.random.default_rng(31)
+    depth = 4.0 + 0.2 * rng.random((H, W))
+    cam = Camera.perspective(60.0, W, H)
+    p = HBAOParams(radius=0.02, noise="none")  # R_px ~ 70-75: samples up to ~70 rows above
+    rows = rng.integers(H - 30, H, 40)
+    cols = rng.integers(0, W, 40)
+    pix = np.stack([rows, cols], axis=1)
+    a32 = hbao(depth, cam, p, pixels=pix, dtype=np.float32).astype(np.float64)
+    truth = np.array([hbao_pixel(depth, cam, p, i, j, None, None) for i, j in pix])
+    diff = np.abs(a32 - truth)
+    assert np.mean(diff < 1e-4) > 0.9, diff
+    assert np.max(diff) < 0.2

@@ -159,6 +159,9 @@ class _Slice:
         col = (idx % self.W).astype(dtype)
         row = (idx // self.W).astype(dtype)
         self.col, self.row = col, row
+        # The flat index row * W + col is exact in the working dtype up to 2^24 (float32) pixels;
+        # above, it is formed in integers (float32 would round odd indices to their neighbours).
+        self.float_index = self.W * self.H <= 2.0 ** (np.finfo(dtype).nmant + 1)
         # Unprojection in units of R: X' = (x - cx)(ax d' + bx'), Y' = -(y - cy)(ay d' + by').
         ax, bx, ay, by = cam.unproject_coefficients()
         self.ortho = cam.ortho
@@ -200,7 +203,12 @@ class _Slice:
             ok = (colf >= 0) & (colf < W) & (rowf >= 0) & (rowf < H)
         np.clip(colf, 0, W - 1, out=colf)  # clamped to the image (offscreen="clamp"; "skip" masks them)
         np.clip(rowf, 0, H - 1, out=rowf)
-        s = (rowf * W + colf).astype(np.intp)  # np.take's native index type
+        if self.float_index:
+            s = (rowf * W + colf).astype(np.intp)  # np.take's native index type
+        else:
+            s = rowf.astype(np.intp)
+            s *= W
+            s += colf.astype(np.intp)
         dcol = colf - self.col[:n]
         drow = rowf - self.row[:n]
         g = np.take(self.depth_r, s)  # the sample's d' (background: far)
