@@ -273,22 +273,30 @@ class _Slice:
         wao += delta
 
 
-def _tile_plan(shape, sel, tile: int):
+def _tile_plan(shape, sel, tile: int, workers: int = 1):
     """The tiles of one call: ``(start, stop)`` ranges of ``sel`` or, for the whole image, blocks.
 
-    A block is ``bh x bw`` image pixels, about ``tile`` of them and at most ``BLOCK_W`` wide, the
-    blocks sized evenly over the image; its samples stay near it in the depth buffer. Every
+    The image is cut into a grid of blocks of at most about ``tile`` pixels: as few as that
+    allows, rounded up to a multiple of ``workers`` (so that no thread idles at the end), and about
+    ``BLOCK_W`` pixels wide (so that a block's samples stay near it in the depth buffer). Every
     stage of a tile (step counts, compaction, the sort, the march) runs inside the tile, in the
     worker threads, on tile-sized arrays: no pass over the whole image is left but
-    :func:`prepare`'s (docs/performance.md, "Whole-image passes").
+    :func:`prepare`'s (docs/performance.md, "Whole-image passes and image size").
     """
     if sel is not None:
         return [(start, min(start + tile, sel.size)) for start in range(0, sel.size, tile)]
     H, W = shape
-    nbc = -(-W // min(BLOCK_W, W))
-    bw = -(-W // nbc)
-    nbr = -(-H // max(1, tile // bw))
-    bh = -(-H // nbr)
+    count = -(-H * W // tile)
+    count = -(-count // workers) * workers
+    wide = -(-W // min(BLOCK_W, W))  # columns of blocks at most BLOCK_W wide
+    # Columns: the largest divisor of the tile count up to `wide` (every block then has the same
+    # size), unless that is under half of `wide` (a prime count): then `wide`, with more rows.
+    nbc = max(c for c in range(1, min(wide, count) + 1) if count % c == 0)
+    if 2 * nbc < min(wide, count):
+        nbc = min(wide, count)
+    nbr = min(H, -(-count // nbc))
+    nbc = min(W, nbc)
+    bw, bh = -(-W // nbc), -(-H // nbr)
     return [(r0, min(r0 + bh, H), c0, min(c0 + bw, W)) for r0 in range(0, H, bh) for c0 in range(0, W, bw)]
 
 
@@ -503,7 +511,7 @@ def _hbao_prepared(prep: Prepared, params: HBAOParams, noise_tile, dt, sel=None,
             total += wao
         out[pos] = np.clip(1 - total / dt(N), 0, 1)
 
-    _run_tiles(tile, _tile_plan((H, W), sel, _tile_pixels(dt)), workers, progress)
+    _run_tiles(tile, _tile_plan((H, W), sel, _tile_pixels(dt), workers), workers, progress)
     return out
 
 
@@ -586,7 +594,8 @@ def converged_hbao(depth, camera: Camera, *, radius: float, angle_bias_deg: floa
     sel = None if pixels is None else _check_pixels(pixels, camera.shape)
     out = np.ones(H * W if sel is None else sel.size, dtype=dt)
     N = p.directions
-    plan = _tile_plan((H, W), sel, _tile_pixels(dt))
+    workers = resolve_workers(workers)
+    plan = _tile_plan((H, W), sel, _tile_pixels(dt), workers)
     bar = _progress_bar(progress, N * len(plan), "converged_hbao", unit="dir")
 
     def tile(item):
@@ -633,7 +642,7 @@ def converged_hbao(depth, camera: Camera, *, radius: float, angle_bias_deg: floa
         out[pos] = np.clip(1 - total / dt(N), 0, 1)
 
     try:
-        _run_tiles(tile, plan, resolve_workers(workers))
+        _run_tiles(tile, plan, workers)
     finally:
         if bar is not None:
             bar.close()
