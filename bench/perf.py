@@ -120,6 +120,23 @@ def scaling_sweep(sizes, rounds, p, blur, target_px=4e6):
     return out
 
 
+def paired(name, rounds, num, den):
+    """The ratio ``num() / den()`` of two timings, alternated call by call so that drift cancels."""
+    num(), den()  # warm-up
+    r = []
+    for i in range(rounds):
+        order = (num, den) if i % 2 == 0 else (den, num)
+        t = {}
+        for f in order:
+            t0 = time.perf_counter()
+            f()
+            t[f] = time.perf_counter() - t0
+        r.append(t[num] / t[den])
+    out = {"name": name, "stage": "paired", "ratios": r, "median": float(np.median(r))}
+    print(f"{name:<58s} {out['median']:.3f} ({min(r):.3f}-{max(r):.3f})", flush=True)
+    return out
+
+
 def case(name, rows, runs, fn, **info):
     r = timed(fn, runs)
     r.update(name=name, **info)
@@ -164,7 +181,7 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="fewer sizes and runs (about a minute)")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "perf.json"))
     ap.add_argument("--report", metavar="JSON", help="only print the Markdown summary of an earlier run")
-    ap.add_argument("--only", choices=("scaling",), help="run only this part")
+    ap.add_argument("--only", choices=("scaling", "paired"), help="run only this part")
     args = ap.parse_args(argv)
     if args.report:
         print(report(args.report))
@@ -208,10 +225,24 @@ def main(argv=None):
     args.only or case("1600x1200 full AO + blur, float32, 70% sky", rows, runs,
          lambda: render(ds, cams, p, normals=ns_, blur=blur, dtype=np.float32), dtype="float32", size=[1600, 1200],
          sky=float(np.mean(~np.isfinite(ds))))
+    # The ratios the targets are stated in, each timed alternately (paired).
+    paired_rows = []
+    if args.only in (None, "paired"):
+        ds, cams, ns_ = sphere_scene(1600, 1200, sky_fraction=0.7)
+        for res_ in ("full", "half"):
+            paired_rows.append(paired(f"1600x1200 {res_} pipeline, float64 / float32", max(runs, 7),
+                                      lambda r=res_: render(d, cam, p, normals=n, blur=blur, resolution=r),
+                                      lambda r=res_: render(d, cam, p, normals=n, blur=blur, resolution=r,
+                                                            dtype=np.float32)))
+        paired_rows.append(paired("1600x1200 full pipeline, float32, 70% sky / no sky", max(runs, 7),
+                                  lambda: render(ds, cams, p, normals=ns_, blur=blur, dtype=np.float32),
+                                  lambda: render(d, cam, p, normals=n, blur=blur, dtype=np.float32)))
+    rows.extend(paired_rows)
     # Linearity in pixel count: an interleaved sweep (see scaling_sweep).
     sizes = [(640, 480), (1600, 1200)] if args.quick else [(640, 480), (1280, 960), (1600, 1200), (2560, 1920),
                                                             (640, 360), (1280, 720), (1920, 1080), (3840, 2160)]
-    rows.extend(scaling_sweep(sizes, runs, p, blur))
+    if args.only in (None, "scaling"):
+        rows.extend(scaling_sweep(sizes, runs, p, blur))
     # converged_hbao of a 640x480 scene with 256 directions
     if not args.quick and not args.only:
         dd, cc, nn = sphere_scene(640, 480)
@@ -235,14 +266,15 @@ def main(argv=None):
 def report(path) -> str:
     """Markdown summary of a perf.json (pasted into docs/performance.md)."""
     res = json.loads(Path(path).read_text())
-    rows = {r["name"]: r for r in res["rows"]}
+    rows = {r["name"]: r for r in res["rows"] if r.get("stage") != "scaling"}  # the sweep repeats a name
     m = res["machine"]
     out = [f"Machine: {m['cpu']}, {m['cores']} cores; Python {m['python']}, NumPy {m['numpy']}, SciPy {m['scipy']}; "
            f"commit {m['commit']}; {m['date']}. Medians of 5 runs after a warm-up (wall clock; CPU time of the "
            "process beside it); load average before each measurement in the last column.", "",
            "| measurement | wall (s) | CPU (s) | load |", "|---|---|---|---|"]
     for r in res["rows"]:
-        out.append(f"| {r['name']} | {r['wall_s']:.3f} | {r['cpu_s']:.3f} | {r['load_before']:.2f} |")
+        if "wall_s" in r:
+            out.append(f"| {r['name']} | {r['wall_s']:.3f} | {r['cpu_s']:.3f} | {r['load_before']:.2f} |")
     out.append("")
     g = lambda n: rows[n]["wall_s"]  # noqa: E731
 
@@ -291,7 +323,14 @@ def report(path) -> str:
                 f"{r['size'][0]}x{r['size'][1]} {r['samples_per_pixel']:.2f}" for r in fam))
         return lines
 
-    for fn in (ratios, per_sample, blur, threads, scaling):
+    def paired_part():
+        pr = [r for r in res["rows"] if r.get("stage") == "paired"]
+        when = res.get("paired_machine", m)
+        return [f"- paired (each ratio over {len(r['ratios'])} alternated pairs of calls; commit {when['commit'][:7]}, "
+                f"{when['date']}): {r['name']} {r['median']:.2f} ({min(r['ratios']):.2f}-{max(r['ratios']):.2f})"
+                for r in pr]
+
+    for fn in (ratios, paired_part, per_sample, blur, threads, scaling):
         part(fn)
     for mm in res.get("memory", []):
         out.append(f"- {mm['width']}x{mm['height']} full pipeline, float32: peak resident memory "
