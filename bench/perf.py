@@ -287,8 +287,8 @@ def report(path) -> str:
     def ratios():
         f32, f64 = g("1600x1200 full AO + blur, float32"), g("1600x1200 full AO + blur, float64")
         h32, h64 = g("1600x1200 half AO + full-res blur, float32"), g("1600x1200 half AO + full-res blur, float64")
-        return [f"- float64 / float32, full pipeline: {f64 / f32:.2f}x; half: {h64 / h32:.2f}x",
-                f"- 70% sky / full frame (float32 pipeline): {g('1600x1200 full AO + blur, float32, 70% sky') / f32:.2f}"]
+        return [f"- float64 / float32 from the medians above (not paired), full pipeline: {f64 / f32:.2f}x; half: {h64 / h32:.2f}x",
+                f"- 70% sky / full frame from the medians above (not paired, float32 pipeline): {g('1600x1200 full AO + blur, float32, 70% sky') / f32:.2f}"]
 
     def per_sample():
         sweep = [r for r in res["rows"] if "dirs x" in r["name"]]
