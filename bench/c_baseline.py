@@ -53,6 +53,12 @@ def ptr(a):
     return a.ctypes.data_as(D)
 
 
+def noise_per_pixel(p: HBAOParams, H: int, W: int):
+    """hbao_ref's rotation fraction and jitter of every pixel, as C-contiguous float64 (H*W,) arrays."""
+    rows, cols = np.divmod(np.arange(H * W), W)
+    return tuple(np.ascontiguousarray(a, dtype=np.float64) for a in tile_noise(_resolve_noise(p, None), rows, cols))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)
@@ -64,8 +70,7 @@ def main(argv=None):
     p = HBAOParams(radius=RADIUS)
     blur = BlurParams()
     H, W = d.shape
-    rows, cols = np.divmod(np.arange(H * W), W)
-    rot, jit = (np.ascontiguousarray(a, dtype=np.float64) for a in tile_noise(_resolve_noise(p, None), rows, cols))
+    rot, jit = noise_per_pixel(p, H, W)
     nrm = np.ascontiguousarray(n, dtype=np.float64)
     dd = np.ascontiguousarray(d, dtype=np.float64)
     ao_c = np.empty((H, W))

@@ -1,0 +1,54 @@
+"""hbao_ref against an independent C implementation of the same pipeline (bench/c_baseline/hbao_c.c).
+
+The C loop is written from docs/algorithm.md in plain double-precision scalar code (it is also
+the yardstick of docs/performance.md). Agreement to rounding on a real scene checks the
+vectorised estimator and the separable blur end to end, from outside the package's own code.
+"""
+
+from __future__ import annotations
+
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hbao_ref import BlurParams, HBAOParams, hbao, render
+from hbao_ref.synthetic import sphere_scene
+
+ROOT = Path(__file__).resolve().parent.parent
+
+pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc to build bench/c_baseline/hbao_c.c")
+
+
+@pytest.fixture(scope="module")
+def c_lib(tmp_path_factory):
+    sys.path.insert(0, str(ROOT / "bench"))
+    try:
+        import c_baseline
+    finally:
+        sys.path.remove(str(ROOT / "bench"))
+    lib, _, _ = c_baseline.build(tmp_path_factory.mktemp("c_loop"))
+    return c_baseline, lib
+
+
+@pytest.mark.parametrize("bias", [0.0, 30.0])
+def test_c_loop_equals_hbao_ref(c_lib, bias):
+    cb, lib = c_lib
+    d, cam, n = sphere_scene(128, 96, sky_fraction=0.3)
+    p = HBAOParams(radius=0.5, angle_bias_deg=bias)
+    blur = BlurParams()
+    H, W = d.shape
+    rot, jit = cb.noise_per_pixel(p, H, W)
+    dd = np.ascontiguousarray(d, dtype=np.float64)
+    nn = np.ascontiguousarray(np.nan_to_num(n), dtype=np.float64)
+    ao_c, out_c = np.empty((H, W)), np.empty((H, W))
+    lib.hbao_c(H, W, cb.ptr(dd), cb.ptr(nn), cb.ptr(rot), cb.ptr(jit), cam.fx, cam.fy, cam.cx, cam.cy, p.radius,
+               p.directions, p.steps, p.angle_bias_deg, cb.ptr(ao_c))
+    lib.blur_c(H, W, cb.ptr(ao_c), cb.ptr(dd), blur.radius_px, blur.sigma_range, cb.ptr(out_c))
+    ao = hbao(d, cam, p, normals=n)
+    # The scene is occluded and has sky: the comparison is not of ones.
+    assert np.mean(ao < 0.99) > 0.05 and np.min(ao) < 0.7 and np.mean(~np.isfinite(d)) > 0.2
+    np.testing.assert_allclose(ao_c, ao, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(out_c, render(d, cam, p, normals=n, blur=blur), rtol=0, atol=1e-12)
