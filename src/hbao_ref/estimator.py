@@ -51,7 +51,7 @@ TILE = None
 #: False marches every foreground pixel with masks instead: the same result, bit for bit, slower;
 #: tests/test_estimator.py holds the two equal.
 COMPACT = True
-#: Width in pixels of the image blocks that tiles are cut from (0: image rows, the order before).
+#: About the width in pixels of the image blocks that tiles are cut from (see _tile_plan).
 BLOCK_W = 256
 
 
@@ -288,14 +288,14 @@ def _tile_plan(shape, sel, tile: int, workers: int = 1):
     H, W = shape
     count = -(-H * W // tile)
     count = -(-count // workers) * workers
-    wide = -(-W // min(BLOCK_W, W))  # columns of blocks at most BLOCK_W wide
+    # Columns of blocks at most BLOCK_W wide (never more than W, nor than the tile count).
+    wide = min(-(-W // min(BLOCK_W, W)), count)
     # Columns: the largest divisor of the tile count up to `wide` (every block then has the same
     # size), unless that is under half of `wide` (a prime count): then `wide`, with more rows.
-    nbc = max(c for c in range(1, min(wide, count) + 1) if count % c == 0)
-    if 2 * nbc < min(wide, count):
-        nbc = min(wide, count)
+    nbc = max(c for c in range(1, wide + 1) if count % c == 0)
+    if 2 * nbc < wide:
+        nbc = wide
     nbr = min(H, -(-count // nbc))
-    nbc = min(W, nbc)
     bw, bh = -(-W // nbc), -(-H // nbr)
     return [(r0, min(r0 + bh, H), c0, min(c0 + bw, W)) for r0 in range(0, H, bh) for c0 in range(0, W, bw)]
 
