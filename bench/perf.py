@@ -226,18 +226,14 @@ def main(argv=None):
          lambda: render(ds, cams, p, normals=ns_, blur=blur, dtype=np.float32), dtype="float32", size=[1600, 1200],
          sky=float(np.mean(~np.isfinite(ds))))
     # The ratios the targets are stated in, each timed alternately (paired).
-    paired_rows = []
     if args.only in (None, "paired"):
-        ds, cams, ns_ = sphere_scene(1600, 1200, sky_fraction=0.7)
         for res_ in ("full", "half"):
-            paired_rows.append(paired(f"1600x1200 {res_} pipeline, float64 / float32", max(runs, 7),
-                                      lambda r=res_: render(d, cam, p, normals=n, blur=blur, resolution=r),
-                                      lambda r=res_: render(d, cam, p, normals=n, blur=blur, resolution=r,
-                                                            dtype=np.float32)))
-        paired_rows.append(paired("1600x1200 full pipeline, float32, 70% sky / no sky", max(runs, 7),
-                                  lambda: render(ds, cams, p, normals=ns_, blur=blur, dtype=np.float32),
-                                  lambda: render(d, cam, p, normals=n, blur=blur, dtype=np.float32)))
-    rows.extend(paired_rows)
+            rows.append(paired(f"1600x1200 {res_} pipeline, float64 / float32", max(runs, 7),
+                               lambda r=res_: render(d, cam, p, normals=n, blur=blur, resolution=r),
+                               lambda r=res_: render(d, cam, p, normals=n, blur=blur, resolution=r, dtype=np.float32)))
+        rows.append(paired("1600x1200 full pipeline, float32, 70% sky / no sky", max(runs, 7),
+                           lambda: render(ds, cams, p, normals=ns_, blur=blur, dtype=np.float32),
+                           lambda: render(d, cam, p, normals=n, blur=blur, dtype=np.float32)))
     # Linearity in pixel count: an interleaved sweep (see scaling_sweep).
     sizes = [(640, 480), (1600, 1200)] if args.quick else [(640, 480), (1280, 960), (1600, 1200), (2560, 1920),
                                                             (640, 360), (1280, 720), (1920, 1080), (3840, 2160)]
