@@ -53,10 +53,27 @@ def ptr(a):
     return a.ctypes.data_as(D)
 
 
-def noise_per_pixel(p: HBAOParams, H: int, W: int):
-    """hbao_ref's rotation fraction and jitter of every pixel, as C-contiguous float64 (H*W,) arrays."""
+def c_pipeline(lib, depth, camera, normals, p: HBAOParams, blur: BlurParams):
+    """The C loop's two stages on one scene: ``(run_ao, run_blur, ao, blurred)``.
+
+    ``run_ao()`` fills ``ao`` and ``run_blur()`` fills ``blurred`` from it (float64 (H, W) arrays),
+    with hbao_ref's per-pixel noise, so the timing loop and the test call the same thing.
+    """
+    H, W = depth.shape
     rows, cols = np.divmod(np.arange(H * W), W)
-    return tuple(np.ascontiguousarray(a, dtype=np.float64) for a in tile_noise(_resolve_noise(p, None), rows, cols))
+    rot, jit = (np.ascontiguousarray(a, dtype=np.float64) for a in tile_noise(_resolve_noise(p, None), rows, cols))
+    dd = np.ascontiguousarray(depth, dtype=np.float64)
+    nrm = np.ascontiguousarray(np.nan_to_num(normals), dtype=np.float64)
+    ao, blurred = np.empty((H, W)), np.empty((H, W))
+
+    def run_ao():
+        lib.hbao_c(H, W, ptr(dd), ptr(nrm), ptr(rot), ptr(jit), camera.fx, camera.fy, camera.cx, camera.cy, p.radius,
+                   p.directions, p.steps, p.angle_bias_deg, ptr(ao))
+
+    def run_blur():
+        lib.blur_c(H, W, ptr(ao), ptr(dd), blur.radius_px, blur.sigma_range, ptr(blurred))
+
+    return run_ao, run_blur, ao, blurred
 
 
 def main(argv=None):
@@ -69,22 +86,9 @@ def main(argv=None):
     d, cam, n = sphere_scene(W, H)
     p = HBAOParams(radius=RADIUS)
     blur = BlurParams()
-    H, W = d.shape
-    rot, jit = noise_per_pixel(p, H, W)
-    nrm = np.ascontiguousarray(n, dtype=np.float64)
-    dd = np.ascontiguousarray(d, dtype=np.float64)
-    ao_c = np.empty((H, W))
-    out_c = np.empty((H, W))
     with tempfile.TemporaryDirectory() as tmp:
         lib, cmd, cc = build(Path(tmp))
-
-        def c_ao():
-            lib.hbao_c(H, W, ptr(dd), ptr(nrm), ptr(rot), ptr(jit), cam.fx, cam.fy, cam.cx, cam.cy, p.radius,
-                       p.directions, p.steps, p.angle_bias_deg, ptr(ao_c))
-
-        def c_blur():
-            lib.blur_c(H, W, ptr(ao_c), ptr(dd), blur.radius_px, blur.sigma_range, ptr(out_c))
-
+        c_ao, c_blur, ao_c, out_c = c_pipeline(lib, d, cam, n, p, blur)
         c_ao()
         c_blur()
         ref_ao = hbao_ref.hbao(d, cam, p, normals=n)

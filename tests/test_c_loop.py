@@ -39,14 +39,9 @@ def test_c_loop_equals_hbao_ref(c_lib, bias):
     d, cam, n = sphere_scene(128, 96, sky_fraction=0.3)
     p = HBAOParams(radius=0.5, angle_bias_deg=bias)
     blur = BlurParams()
-    H, W = d.shape
-    rot, jit = cb.noise_per_pixel(p, H, W)
-    dd = np.ascontiguousarray(d, dtype=np.float64)
-    nn = np.ascontiguousarray(np.nan_to_num(n), dtype=np.float64)
-    ao_c, out_c = np.empty((H, W)), np.empty((H, W))
-    lib.hbao_c(H, W, cb.ptr(dd), cb.ptr(nn), cb.ptr(rot), cb.ptr(jit), cam.fx, cam.fy, cam.cx, cam.cy, p.radius,
-               p.directions, p.steps, p.angle_bias_deg, cb.ptr(ao_c))
-    lib.blur_c(H, W, cb.ptr(ao_c), cb.ptr(dd), blur.radius_px, blur.sigma_range, cb.ptr(out_c))
+    run_ao, run_blur, ao_c, out_c = cb.c_pipeline(lib, d, cam, n, p, blur)
+    run_ao()
+    run_blur()
     ao = hbao(d, cam, p, normals=n)
     # The scene is occluded and has sky: the comparison is not of ones.
     assert np.mean(ao < 0.99) > 0.05 and np.min(ao) < 0.7 and np.mean(~np.isfinite(d)) > 0.2
