@@ -377,10 +377,7 @@ def invalid_param_violations():
         if {"radius", "angle_bias_deg", "falloff"} & set(kw):  # converged_hbao's keyword API
             bad += expect(lambda: converged_hbao(d, cam, **{"radius": 1.0, **kw}), name)
     for kw, name in INVALID_BLUR:
-        bad += expect(lambda: BlurParams(**kw), name)
-        from hbao_ref import cross_bilateral_blur
-
-        bad += expect(lambda: cross_bilateral_blur(np.ones((4, 4)), d, **kw), name)
+        bad += expect(lambda: BlurParams(**kw), name)  # the blur takes its settings only as a BlurParams
     for f in INVALID_FOVY:
         bad += expect(lambda: Camera.perspective(f, 4, 4), "fovy_deg")
     return bad

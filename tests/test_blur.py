@@ -1,8 +1,8 @@
 """Tests of hbao_ref.blur: the cross bilateral blur and the joint bilateral upsampling blur.
 
-The slow per-pixel loop versions below follow the docstrings of ``hbao_ref.blur`` literally (one
-pixel, one tap at a time, Python floats and ``math.exp``); the vectorised functions are held equal
-to them to 1e-12 in float64. Conventions: ``docs/conventions.md``; numbers: ``docs/blur.md``.
+The slow per-pixel loop versions in ``tests/reference/blur.py`` follow the docstrings of
+``hbao_ref.blur`` literally (one pixel, one tap at a time, Python floats and ``math.exp``); the
+vectorised functions are held equal to them to 1e-12 in float64. Conventions: ``docs/conventions.md``; numbers: ``docs/blur.md``.
 """
 
 from __future__ import annotations
@@ -23,185 +23,9 @@ from hbao_ref.blur import (
     sigma_spatial_from_blur_falloff,
 )
 from hbao_ref.params import BlurParams
+from reference.blur import footprint, half_centre, ref_blur, ref_upsample
 
 EPS64 = np.finfo(np.float64).eps
-
-
-# --------------------------------------------------------------------------------------------------
-# Slow, obviously correct reference versions (per pixel, per tap)
-
-
-def _is_valid(z, bd=math.inf):
-    return math.isfinite(z) and z > 0 and z < bd
-
-
-def _range_w(zq, zp, sigma_range, mode):
-    if math.isinf(sigma_range):
-        return 1.0
-    sr = sigma_range * zp if mode == "relative" else sigma_range
-    return math.exp(-((zq - zp) ** 2) / (2.0 * sr * sr))
-
-
-def _spatial_w(d2, sigma):
-    return math.exp(-d2 / (2.0 * sigma * sigma))
-
-
-def _tap(i, n, border):
-    """Index of tap ``i`` in ``[0, n)``: clamped ("nearest") or None when outside ("skip")."""
-    if 0 <= i < n:
-        return i
-    if border == "nearest":
-        return min(max(i, 0), n - 1)
-    return None
-
-
-def ref_blur(ao, depth, *, r, sigma_s=None, sigma_range=0.05, mode="relative", separable=True,
-             border="nearest", bd=math.inf):
-    sigma = (r + 1) / 2 if sigma_s is None else sigma_s
-    h, w = ao.shape
-    z = [[float(depth[i, j]) for j in range(w)] for i in range(h)]
-    valid = [[_is_valid(z[i][j], bd) for j in range(w)] for i in range(h)]
-    a = [[min(max(float(ao[i, j]), 0.0), 1.0) if valid[i][j] else 0.0 for j in range(w)] for i in range(h)]
-    out = np.ones((h, w))
-
-    def weight(d2, zq, zp):
-        return _spatial_w(d2, sigma) * _range_w(zq, zp, sigma_range, mode)
-
-    if not separable:
-        for i in range(h):
-            for j in range(w):
-                if not valid[i][j]:
-                    continue
-                num = den = 0.0
-                for dy in range(-r, r + 1):
-                    for dx in range(-r, r + 1):
-                        qi, qj = _tap(i + dy, h, border), _tap(j + dx, w, border)
-                        if qi is None or qj is None or not valid[qi][qj]:
-                            continue
-                        wt = weight(dx * dx + dy * dy, z[qi][qj], z[i][j])
-                        num += wt * a[qi][qj]
-                        den += wt
-                out[i, j] = min(max(num / den, 0.0), 1.0)
-        return out
-
-    t = [[0.0] * w for _ in range(h)]
-    for i in range(h):  # X pass
-        for j in range(w):
-            if not valid[i][j]:
-                continue
-            num = den = 0.0
-            for dx in range(-r, r + 1):
-                qj = _tap(j + dx, w, border)
-                if qj is None or not valid[i][qj]:
-                    continue
-                wt = weight(dx * dx, z[i][qj], z[i][j])
-                num += wt * a[i][qj]
-                den += wt
-            t[i][j] = num / den
-    for i in range(h):  # Y pass over the X-pass output
-        for j in range(w):
-            if not valid[i][j]:
-                continue
-            num = den = 0.0
-            for dy in range(-r, r + 1):
-                qi = _tap(i + dy, h, border)
-                if qi is None or not valid[qi][j]:
-                    continue
-                wt = weight(dy * dy, z[qi][j], z[i][j])
-                num += wt * t[qi][j]
-                den += wt
-            out[i, j] = min(max(num / den, 0.0), 1.0)
-    return out
-
-
-def _centre(q, n_full):
-    """Centre of half-res index q in full-res pixel coordinates: 2q + 1, the half camera's regular grid."""
-    return 2.0 * q + 1.0
-
-
-def _footprint(i, r):
-    """Half-res indices whose block {2q, 2q+1} overlaps the full-res window [i - r, i + r]."""
-    return [q for q in range(i // 2 - r - 2, i // 2 + r + 3) if 2 * q + 1 >= i - r and 2 * q <= i + r]
-
-
-def ref_upsample(ao_h, depth_h, depth_f, *, r, sigma_s=None, sigma_range=0.05, mode="relative",
-                 separable=True, border="nearest", bd=math.inf):
-    sigma = (r + 1) / 2 if sigma_s is None else sigma_s
-    h, w = depth_f.shape
-    hh, wh = ao_h.shape
-    assert (hh, wh) == ((h + 1) // 2, (w + 1) // 2)
-    zf = [[float(depth_f[i, j]) for j in range(w)] for i in range(h)]
-    vf = [[_is_valid(zf[i][j], bd) for j in range(w)] for i in range(h)]
-    zh = [[float(depth_h[a, b]) for b in range(wh)] for a in range(hh)]
-    vh = [[_is_valid(zh[a][b], bd) for b in range(wh)] for a in range(hh)]
-    ah = [[min(max(float(ao_h[a, b]), 0.0), 1.0) if vh[a][b] else 0.0 for b in range(wh)] for a in range(hh)]
-    out = np.ones((h, w))
-
-    def weight(d2, zq, zp):
-        return _spatial_w(d2, sigma) * _range_w(zq, zp, sigma_range, mode)
-
-    if separable:
-        n_x = [[0.0] * w for _ in range(h)]
-        d_x = [[0.0] * w for _ in range(h)]
-        for i in range(h):  # X pass: full-res pixel, half-res row i // 2, sums kept
-            a = i // 2
-            for j in range(w):
-                if not vf[i][j]:
-                    continue
-                for b in _footprint(j, r):
-                    bc = _tap(b, wh, border)
-                    if bc is None or not vh[a][bc]:
-                        continue
-                    dx = _centre(b, w) - (j + 0.5)
-                    wt = weight(dx * dx, zh[a][bc], zf[i][j])
-                    n_x[i][j] += wt * ah[a][bc]
-                    d_x[i][j] += wt
-    for i in range(h):
-        for j in range(w):
-            if not vf[i][j]:
-                continue
-            num = den = 0.0
-            if separable:
-                for dy in range(-r, r + 1):  # Y pass at full resolution over the carried sums
-                    qi = _tap(i + dy, h, border)
-                    if qi is None or not vf[qi][j]:
-                        continue
-                    wt = weight(dy * dy, zf[qi][j], zf[i][j])
-                    num += wt * n_x[qi][j]
-                    den += wt * d_x[qi][j]
-            else:
-                for a in _footprint(i, r):
-                    ac = _tap(a, hh, border)
-                    if ac is None:
-                        continue
-                    dy = _centre(a, h) - (i + 0.5)
-                    for b in _footprint(j, r):
-                        bc = _tap(b, wh, border)
-                        if bc is None or not vh[ac][bc]:
-                            continue
-                        dx = _centre(b, w) - (j + 0.5)
-                        wt = weight(dx * dx + dy * dy, zh[ac][bc], zf[i][j])
-                        num += wt * ah[ac][bc]
-                        den += wt
-            if den > 0:
-                out[i, j] = min(max(num / den, 0.0), 1.0)
-                continue
-            # Fallback: the valid footprint tap nearest in depth, then in space, then first; else 1.
-            best = (math.inf, math.inf, 1.0)
-            for a in _footprint(i, r):
-                ac = _tap(a, hh, border)
-                if ac is None:
-                    continue
-                for b in _footprint(j, r):
-                    bc = _tap(b, wh, border)
-                    if bc is None or not vh[ac][bc]:
-                        continue
-                    adz = abs(zf[i][j] - zh[ac][bc])
-                    d2 = (_centre(b, w) - (j + 0.5)) ** 2 + (_centre(a, h) - (i + 0.5)) ** 2
-                    if adz < best[0] or (adz == best[0] and d2 < best[1]):
-                        best = (adz, d2, ah[ac][bc])
-            out[i, j] = best[2]
-    return out
 
 
 # --------------------------------------------------------------------------------------------------
@@ -252,8 +76,7 @@ def _ids(c):
 def test_blur_matches_reference(cfg):
     ao, depth = _random_scene((13, 11), seed=cfg["r"] + 7)
     sr = 0.08 if cfg["mode"] == "relative" else 0.1
-    got = cross_bilateral_blur(ao, depth, radius_px=cfg["r"], sigma_range=sr, range_mode=cfg["mode"],
-                               separable=cfg["separable"], border=cfg["border"])
+    got = cross_bilateral_blur(ao, depth, params=BlurParams(radius_px=cfg["r"], sigma_range=sr, range_mode=cfg["mode"], separable=cfg["separable"], border=cfg["border"]))
     want = ref_blur(ao, depth, r=cfg["r"], sigma_range=sr, mode=cfg["mode"], separable=cfg["separable"],
                     border=cfg["border"])
     assert got.dtype == np.float64 and got.shape == (13, 11)
@@ -268,8 +91,7 @@ def test_blur_matches_reference_wide_kernel_and_options(separable, border):
     ao, depth = _random_scene((13, 11), seed=3)
     depth = np.where(np.isfinite(depth) & (depth > 1.45), 50.0, depth)  # some become background at bd=40
     for kw in (dict(sigma_range=0.05), dict(sigma_range=math.inf), dict(sigma_s=2.5, sigma_range=0.2)):
-        got = cross_bilateral_blur(ao, depth, radius_px=7, sigma_spatial=kw.get("sigma_s"),
-                                   sigma_range=kw["sigma_range"], separable=separable, border=border,
+        got = cross_bilateral_blur(ao, depth, params=BlurParams(radius_px=7, sigma_spatial=kw.get("sigma_s"), sigma_range=kw["sigma_range"], separable=separable, border=border),
                                    background_depth=40.0)
         want = ref_blur(ao, depth, r=7, sigma_s=kw.get("sigma_s"), sigma_range=kw["sigma_range"],
                         separable=separable, border=border, bd=40.0)
@@ -282,8 +104,7 @@ def test_blur_matches_reference_wide_kernel_and_options(separable, border):
 def test_upsample_matches_reference(cfg, shape):
     ao_h, depth_h, depth_f = _upsample_scene(shape, seed=cfg["r"] + 11)
     sr = 0.08 if cfg["mode"] == "relative" else 0.1
-    got = bilateral_upsample_blur(ao_h, depth_h, depth_f, radius_px=cfg["r"], sigma_range=sr,
-                                  range_mode=cfg["mode"], separable=cfg["separable"], border=cfg["border"])
+    got = bilateral_upsample_blur(ao_h, depth_h, depth_f, params=BlurParams(radius_px=cfg["r"], sigma_range=sr, range_mode=cfg["mode"], separable=cfg["separable"], border=cfg["border"]))
     want = ref_upsample(ao_h, depth_h, depth_f, r=cfg["r"], sigma_range=sr, mode=cfg["mode"],
                         separable=cfg["separable"], border=cfg["border"])
     assert got.dtype == np.float64 and got.shape == shape
@@ -296,8 +117,7 @@ def test_upsample_matches_reference(cfg, shape):
 def test_upsample_matches_reference_tiny_and_wide(separable, border, shape):
     for r, sr in ((1, 0.05), (7, 0.05), (4, math.inf)):
         ao_h, depth_h, depth_f = _upsample_scene(shape, seed=r + sum(shape), bg_fraction=0.25)
-        got = bilateral_upsample_blur(ao_h, depth_h, depth_f, radius_px=r, sigma_range=sr,
-                                      separable=separable, border=border)
+        got = bilateral_upsample_blur(ao_h, depth_h, depth_f, params=BlurParams(radius_px=r, sigma_range=sr, separable=separable, border=border))
         want = ref_upsample(ao_h, depth_h, depth_f, r=r, sigma_range=sr, separable=separable, border=border)
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
 
@@ -310,16 +130,15 @@ def test_upsample_fallback_rule():
     depth_h = np.array([[30.0, 20.0], [40.0, 30.0]])
     ao_h = np.array([[0.1, 0.7], [0.3, 0.9]])
     for sep in (True, False):
-        out = bilateral_upsample_blur(ao_h, depth_h, depth_f, radius_px=2, sigma_range=0.01, separable=sep)
+        out = bilateral_upsample_blur(ao_h, depth_h, depth_f, params=BlurParams(radius_px=2, sigma_range=0.01, separable=sep))
         np.testing.assert_array_equal(out, np.full((4, 4), 0.7))
         bg_h = np.full((2, 2), np.nan)
-        out = bilateral_upsample_blur(ao_h, bg_h, depth_f, radius_px=2, separable=sep)
+        out = bilateral_upsample_blur(ao_h, bg_h, depth_f, params=BlurParams(radius_px=2, separable=sep))
         np.testing.assert_array_equal(out, np.ones((4, 4)))
     # Ties in depth go to the nearer centre: taps 2 and 4 at |dz| = 1 from depth 3.
     depth_f = np.full((2, 4), 3.0)
     depth_h = np.array([[2.0, 4.0]])
-    out = bilateral_upsample_blur(np.array([[0.2, 0.6]]), depth_h, depth_f, radius_px=1, sigma_range=1e-3,
-                                  range_mode="absolute", separable=False)
+    out = bilateral_upsample_blur(np.array([[0.2, 0.6]]), depth_h, depth_f, params=BlurParams(radius_px=1, sigma_range=1e-3, range_mode="absolute", separable=False))
     np.testing.assert_array_equal(out, [[0.2, 0.2, 0.6, 0.6]] * 2)
 
 
@@ -335,8 +154,7 @@ def test_constant_ao_stays_constant(separable, border, mode):
     c = 0.37
     _, depth = _random_scene((40, 33), seed=5, bg_fraction=0.2, lo=1.0, hi=4.0)
     ao = np.full(depth.shape, c)
-    out = cross_bilateral_blur(ao, depth, radius_px=5, sigma_range=0.05, range_mode=mode,
-                               separable=separable, border=border)
+    out = cross_bilateral_blur(ao, depth, params=BlurParams(radius_px=5, sigma_range=0.05, range_mode=mode, separable=separable, border=border))
     valid = np.isfinite(depth) & (depth > 0)
     np.testing.assert_allclose(out[valid], c, rtol=0, atol=4 * 121 * EPS64)
     assert np.all(out[~valid] == 1.0)
@@ -347,8 +165,7 @@ def test_constant_ao_stays_constant(separable, border, mode):
     hh, wh = half_resolution_shape(depth.shape)
     depth_h = 1.0 + 3.0 * np.random.default_rng(6).random((hh, wh))
     depth_h[::3, ::3] = np.inf
-    out = bilateral_upsample_blur(np.full((hh, wh), c), depth_h, depth_f, radius_px=3, range_mode=mode,
-                                  separable=separable, border=border)
+    out = bilateral_upsample_blur(np.full((hh, wh), c), depth_h, depth_f, params=BlurParams(radius_px=3, range_mode=mode, separable=separable, border=border))
     np.testing.assert_allclose(out[valid], c, rtol=0, atol=4 * 121 * EPS64)
     assert np.all(out[~valid] == 1.0)
 
@@ -356,13 +173,13 @@ def test_constant_ao_stays_constant(separable, border, mode):
 @pytest.mark.parametrize("separable", [True, False])
 def test_radius_zero_is_identity(separable):
     ao, depth = _random_scene((9, 8), seed=1)
-    out = cross_bilateral_blur(ao, depth, radius_px=0, separable=separable)
+    out = cross_bilateral_blur(ao, depth, params=BlurParams(radius_px=0, separable=separable))
     valid = np.isfinite(depth) & (depth > 0)
     np.testing.assert_array_equal(out[valid], ao[valid])
     # r = 0 upsampling is nearest-neighbour: each full pixel takes its own block's AO.
     ao_h = np.random.default_rng(2).random((5, 4))
     depth_h = np.ones((5, 4))
-    out = bilateral_upsample_blur(ao_h, depth_h, np.ones((9, 8)), radius_px=0, separable=separable)
+    out = bilateral_upsample_blur(ao_h, depth_h, np.ones((9, 8)), params=BlurParams(radius_px=0, separable=separable))
     # (last odd row: its tap sits 1.5 px away, weight != 1, so normalising rounds by an ulp)
     np.testing.assert_allclose(out, np.repeat(np.repeat(ao_h, 2, 0), 2, 1)[:9, :8], rtol=0, atol=4e-16)
 
@@ -370,19 +187,18 @@ def test_radius_zero_is_identity(separable):
 @pytest.mark.parametrize("separable", [True, False])
 def test_relative_mode_is_scale_invariant(separable):
     ao, depth = _random_scene((17, 14), seed=8, lo=1.0, hi=3.0)
-    base = cross_bilateral_blur(ao, depth, radius_px=3, separable=separable)
+    base = cross_bilateral_blur(ao, depth, params=BlurParams(radius_px=3, separable=separable))
     # A power of two scales every intermediate exactly: bit-identical results.
-    np.testing.assert_array_equal(cross_bilateral_blur(ao, depth * 8.0, radius_px=3, separable=separable), base)
-    np.testing.assert_allclose(cross_bilateral_blur(ao, depth * 3.7, radius_px=3, separable=separable), base,
+    np.testing.assert_array_equal(cross_bilateral_blur(ao, depth * 8.0, params=BlurParams(radius_px=3, separable=separable)), base)
+    np.testing.assert_allclose(cross_bilateral_blur(ao, depth * 3.7, params=BlurParams(radius_px=3, separable=separable)), base,
                                rtol=0, atol=1e-12)
     # Absolute mode is invariant when sigma_range scales with the depth.
-    a1 = cross_bilateral_blur(ao, depth, radius_px=3, sigma_range=0.1, range_mode="absolute", separable=separable)
-    a2 = cross_bilateral_blur(ao, depth * 3.7, radius_px=3, sigma_range=0.37, range_mode="absolute",
-                              separable=separable)
+    a1 = cross_bilateral_blur(ao, depth, params=BlurParams(radius_px=3, sigma_range=0.1, range_mode="absolute", separable=separable))
+    a2 = cross_bilateral_blur(ao, depth * 3.7, params=BlurParams(radius_px=3, sigma_range=0.37, range_mode="absolute", separable=separable))
     np.testing.assert_allclose(a2, a1, rtol=0, atol=1e-12)
     ao_h, depth_h, depth_f = _upsample_scene((15, 12), seed=9)
-    u1 = bilateral_upsample_blur(ao_h, depth_h, depth_f, radius_px=3, separable=separable)
-    u2 = bilateral_upsample_blur(ao_h, depth_h * 3.7, depth_f * 3.7, radius_px=3, separable=separable)
+    u1 = bilateral_upsample_blur(ao_h, depth_h, depth_f, params=BlurParams(radius_px=3, separable=separable))
+    u2 = bilateral_upsample_blur(ao_h, depth_h * 3.7, depth_f * 3.7, params=BlurParams(radius_px=3, separable=separable))
     np.testing.assert_allclose(u2, u1, rtol=0, atol=1e-12)
 
 
@@ -401,11 +217,9 @@ def test_plain_gaussian_matches_scipy_ndimage(separable):
     def sep(x, mode):
         return ndimage.correlate1d(ndimage.correlate1d(x, k, axis=1, mode=mode), k, axis=0, mode=mode)
 
-    out = cross_bilateral_blur(ao, depth, radius_px=r, sigma_spatial=sigma, sigma_range=math.inf,
-                               separable=separable)
+    out = cross_bilateral_blur(ao, depth, params=BlurParams(radius_px=r, sigma_spatial=sigma, sigma_range=math.inf, separable=separable))
     np.testing.assert_allclose(out, sep(ao, "nearest"), rtol=0, atol=1e-12)
-    out = cross_bilateral_blur(ao, depth, radius_px=r, sigma_spatial=sigma, sigma_range=math.inf,
-                               separable=separable, border="skip")
+    out = cross_bilateral_blur(ao, depth, params=BlurParams(radius_px=r, sigma_spatial=sigma, sigma_range=math.inf, separable=separable, border="skip"))
     want = sep(ao, "constant") / sep(np.ones_like(ao), "constant")
     np.testing.assert_allclose(out, want, rtol=0, atol=1e-12)
 
@@ -434,7 +248,7 @@ def test_smooth_image_changes_less_than_taylor_bound(separable):
     dz_max = (0.002 + 0.001) * r  # largest |z_q - z_p| within the kernel
     g_min = math.exp(-(dz_max**2) / (2 * sr_min**2))
     bound = 0.5 * A * (u * u + v * v) * _sigma1_sq(r, sigma) / g_min
-    out = cross_bilateral_blur(f, depth, radius_px=r, separable=separable)
+    out = cross_bilateral_blur(f, depth, params=BlurParams(radius_px=r, separable=separable))
     err = np.abs(out - f)[r:-r, r:-r].max()
     assert err <= bound
     assert err >= 0.8 * bound  # and the bound is nearly tight (not vacuous)
@@ -469,10 +283,10 @@ def test_edge_preserved_and_leaks_without_range(separable, z_right):
     n_taps = 2 * r + 1 if separable else (2 * r + 1) ** 2
     g_r = math.exp(-((z_right - 1) ** 2) / (2 * (0.05 * z_right) ** 2))
     g_l = math.exp(-((z_right - 1) ** 2) / (2 * 0.05**2))
-    out = cross_bilateral_blur(ao, depth, radius_px=r, separable=separable)
+    out = cross_bilateral_blur(ao, depth, params=BlurParams(radius_px=r, separable=separable))
     assert np.abs(out[:, 24:] - 1.0).max() <= _edge_bound(g_r, n_taps)
     assert np.abs(out[:, :24] - 0.2).max() <= _edge_bound(g_l, n_taps)
-    leaky = cross_bilateral_blur(ao, depth, radius_px=r, sigma_range=math.inf, separable=separable)
+    leaky = cross_bilateral_blur(ao, depth, params=BlurParams(radius_px=r, sigma_range=math.inf, separable=separable))
     assert np.abs(leaky[:, 24:] - 1.0).max() > 0.1
     assert np.abs(leaky[:, :24] - 0.2).max() > 0.1
 
@@ -505,12 +319,11 @@ def test_upsample_edge_preserved_and_leaks_without_range(separable, edge, z_far)
     s_min = math.exp(-(1.5**2 + 1.5**2) / (2 * sigma**2))
     g_far = math.exp(-((z_far - 1) ** 2) / (2 * (0.05 * z_far) ** 2))
     g_near = math.exp(-((z_far - 1) ** 2) / (2 * 0.05**2))
-    out = bilateral_upsample_blur(ao_h, depth_h, depth_f, radius_px=r, separable=separable)
+    out = bilateral_upsample_blur(ao_h, depth_h, depth_f, params=BlurParams(radius_px=r, separable=separable))
     far = depth_f > 1.0
     assert np.abs(out[far] - 1.0).max() <= _edge_bound(g_far, n, s_min)
     assert np.abs(out[~far] - 0.2).max() <= _edge_bound(g_near, n, s_min)
-    leaky = bilateral_upsample_blur(ao_h, depth_h, depth_f, radius_px=r, sigma_range=math.inf,
-                                    separable=separable)
+    leaky = bilateral_upsample_blur(ao_h, depth_h, depth_f, params=BlurParams(radius_px=r, sigma_range=math.inf, separable=separable))
     assert np.abs(leaky[far] - 1.0).max() > 0.1
 
 
@@ -523,8 +336,8 @@ def test_separable_equals_exact_for_plain_gaussian_without_background():
     # factorise (also for "skip": the valid taps form a rectangle), so the two forms are equal.
     ao, depth = _random_scene((21, 17), seed=12, bg_fraction=0.0)
     for border in ("nearest", "skip"):
-        a = cross_bilateral_blur(ao, depth, radius_px=5, sigma_range=math.inf, border=border, separable=True)
-        b = cross_bilateral_blur(ao, depth, radius_px=5, sigma_range=math.inf, border=border, separable=False)
+        a = cross_bilateral_blur(ao, depth, params=BlurParams(radius_px=5, sigma_range=math.inf, border=border, separable=True))
+        b = cross_bilateral_blur(ao, depth, params=BlurParams(radius_px=5, sigma_range=math.inf, border=border, separable=False))
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
 
 
@@ -547,8 +360,8 @@ def _plane_wave_scene(h, w, *, half=False):
     if not half:
         return f(x, y), z(x, y), (A, u, v)
     hh, wh = half_resolution_shape((h, w))
-    yc = np.array([_centre(a, h) for a in range(hh)])[:, None]
-    xc = np.array([_centre(b, w) for b in range(wh)])[None, :]
+    yc = np.array([half_centre(a, h) for a in range(hh)])[:, None]
+    xc = np.array([half_centre(b, w) for b in range(wh)])[None, :]
     return f(x, y), z(x, y), f(xc, yc), z(xc, yc), (A, u, v)
 
 
@@ -575,16 +388,16 @@ def test_separable_vs_exact_full_res():
     f, depth, (A, u, v) = _plane_wave_scene(h, w)
     g_min = math.exp(-(((0.002 + 0.001) * r) ** 2) / (2 * (0.05 * depth.min()) ** 2))
     bound = 0.5 * A * (u * u + v * v) * _sigma1_sq(r, (r + 1) / 2) / g_min
-    a = cross_bilateral_blur(f, depth, separable=True)
-    b = cross_bilateral_blur(f, depth, separable=False)
+    a = cross_bilateral_blur(f, depth, params=BlurParams(separable=True))
+    b = cross_bilateral_blur(f, depth, params=BlurParams(separable=False))
     assert np.abs(a - b)[r:-r, r:-r].max() <= 2 * bound
     assert np.abs(a - b).max() <= 1e-4  # regression guard on the whole image (measured 7.7e-6)
     # At the inner corner of the L the separable pass cannot reach the near pixels of the lower arm
     # from the upper arm (the column between them crosses the far quadrant): the exact filter mixes
     # in their AO 0.3, the separable one does not. Measured max 0.159 at (31, 32), RMS 6.9e-3.
     ao, depth = _l_scene(64, 64)
-    a = cross_bilateral_blur(ao, depth, separable=True)
-    b = cross_bilateral_blur(ao, depth, separable=False)
+    a = cross_bilateral_blur(ao, depth, params=BlurParams(separable=True))
+    b = cross_bilateral_blur(ao, depth, params=BlurParams(separable=False))
     d = np.abs(a - b)
     assert d.max() > 0.1
     assert d[:16, :].max() < 1e-12 and d[:, :16].max() < 1e-12  # far from the corner both factorise
@@ -599,11 +412,11 @@ def _upsample_moments(parity, r, sigma, kind):
     """
     i = 2 * (r + 4) + parity
     if kind == "exact":
-        d = np.array([_centre(q, 10**6) - (i + 0.5) for q in _footprint(i, r)])
+        d = np.array([half_centre(q, 10**6) - (i + 0.5) for q in footprint(i, r)])
         wts = np.exp(-(d * d) / (2 * sigma * sigma))
     else:
         dy = np.arange(-r, r + 1)
-        d = np.array([_centre((i + k) // 2, 10**6) - (i + 0.5) for k in dy])
+        d = np.array([half_centre((i + k) // 2, 10**6) - (i + 0.5) for k in dy])
         wts = np.exp(-(dy * dy) / (2 * sigma * sigma))
     wts = wts / wts.sum()
     return float((wts * d).sum()), float((wts * d * d).sum())
@@ -634,17 +447,17 @@ def test_separable_vs_exact_upsample():
                 my1, my2 = _upsample_moments(pi, r, sigma, kind)
                 total += A * abs(u * mx1 + v * my1) + 0.5 * A * (u * u * mx2 + 2 * u * v * mx1 * my1 + v * v * my2)
             tol = max(tol, total)
-    a = bilateral_upsample_blur(f_h, depth_h, depth, sigma_range=math.inf, separable=True)
-    b = bilateral_upsample_blur(f_h, depth_h, depth, sigma_range=math.inf, separable=False)
+    a = bilateral_upsample_blur(f_h, depth_h, depth, params=BlurParams(sigma_range=math.inf, separable=True))
+    b = bilateral_upsample_blur(f_h, depth_h, depth, params=BlurParams(sigma_range=math.inf, separable=False))
     m = r + 2
     assert np.abs(a - b)[m:-m, m:-m].max() <= tol
-    a = bilateral_upsample_blur(f_h, depth_h, depth, separable=True)
-    b = bilateral_upsample_blur(f_h, depth_h, depth, separable=False)
+    a = bilateral_upsample_blur(f_h, depth_h, depth, params=BlurParams(separable=True))
+    b = bilateral_upsample_blur(f_h, depth_h, depth, params=BlurParams(separable=False))
     assert np.abs(a - b).max() <= 5e-3  # with the range term, whole image (measured 1.83e-3)
     # The L corner, as for the full-res blur: measured max 0.187, RMS 6.9e-3.
     ao, depth = _l_scene(65, 63)
-    a = bilateral_upsample_blur(ao[::2, ::2], depth[::2, ::2], depth, separable=True)
-    b = bilateral_upsample_blur(ao[::2, ::2], depth[::2, ::2], depth, separable=False)
+    a = bilateral_upsample_blur(ao[::2, ::2], depth[::2, ::2], depth, params=BlurParams(separable=True))
+    b = bilateral_upsample_blur(ao[::2, ::2], depth[::2, ::2], depth, params=BlurParams(separable=False))
     assert np.abs(a - b).max() > 0.1
 
 
@@ -657,7 +470,7 @@ def test_upsample_odd_size_317x239(separable):
     assert half_resolution_shape((317, 239)) == (159, 120)
     depth_f = 2.0 + np.random.default_rng(0).random((317, 239))
     depth_h = depth_f[::2, ::2]
-    out = bilateral_upsample_blur(np.full((159, 120), 0.6), depth_h, depth_f, separable=separable)
+    out = bilateral_upsample_blur(np.full((159, 120), 0.6), depth_h, depth_f, params=BlurParams(separable=separable))
     assert out.shape == (317, 239)
     np.testing.assert_allclose(out, 0.6, rtol=0, atol=1e-13)
 
@@ -674,8 +487,8 @@ def test_dtype_rules_and_float32_agreement():
     assert cross_bilateral_blur((np.nan_to_num(ao) > 0.5).astype(np.uint8), depth).dtype == np.float64
     ao_h, depth_h, depth_f = _upsample_scene((30, 26), seed=22)
     for sep in (True, False):
-        ref = bilateral_upsample_blur(ao_h, depth_h, depth_f, separable=sep)
-        out32 = bilateral_upsample_blur(ao_h.astype(np.float32), depth_h, depth_f, separable=sep)
+        ref = bilateral_upsample_blur(ao_h, depth_h, depth_f, params=BlurParams(separable=sep))
+        out32 = bilateral_upsample_blur(ao_h.astype(np.float32), depth_h, depth_f, params=BlurParams(separable=sep))
         assert out32.dtype == np.float32
         np.testing.assert_allclose(out32, ref, rtol=0, atol=2e-5)
 
@@ -688,17 +501,23 @@ def test_float64_depth_beyond_float32_range_is_background_in_float32():
     assert cross_bilateral_blur(ao, depth, dtype=np.float32)[1, 1] == 1.0
 
 
-def test_params_precedence():
+def test_deprecated_keyword_options_warn_and_equal_params():
+    """The pre-0.2 keyword form still works for one release, with a DeprecationWarning (issue 17)."""
     ao, depth = _random_scene((15, 12), seed=30)
     bp = BlurParams(radius_px=3, sigma_range=0.1, border="skip", separable=False)
-    want = cross_bilateral_blur(ao, depth, radius_px=3, sigma_range=0.1, border="skip", separable=False)
-    np.testing.assert_array_equal(cross_bilateral_blur(ao, depth, params=bp), want)
-    # The same value given twice is not a conflict; a different non-default value is.
-    np.testing.assert_array_equal(cross_bilateral_blur(ao, depth, params=bp, radius_px=3), want)
-    with pytest.raises(ValueError, match="radius_px"):
-        cross_bilateral_blur(ao, depth, params=bp, radius_px=4)
-    with pytest.raises(ValueError, match="border"):
-        bilateral_upsample_blur(ao[::2, ::2], depth[::2, ::2], depth, params=BlurParams(), border="skip")
+    want = cross_bilateral_blur(ao, depth, bp)
+    with pytest.warns(DeprecationWarning, match="params=BlurParams"):
+        old = cross_bilateral_blur(ao, depth, radius_px=3, sigma_range=0.1, border="skip", separable=False)
+    np.testing.assert_array_equal(old, want)
+    half = (ao[::2, ::2], depth[::2, ::2], depth)
+    with pytest.warns(DeprecationWarning):
+        old = bilateral_upsample_blur(*half, radius_px=3, sigma_range=0.1)
+    np.testing.assert_array_equal(old, bilateral_upsample_blur(*half, BlurParams(radius_px=3, sigma_range=0.1)))
+    # One way at a time: settings in params and as keywords is an error, not a precedence rule.
+    with pytest.raises(ValueError, match="params"):
+        cross_bilateral_blur(ao, depth, params=bp, radius_px=3)
+    with pytest.raises(TypeError, match="radius"):
+        cross_bilateral_blur(ao, depth, radius=3)
     with pytest.raises(ValueError, match="params"):
         cross_bilateral_blur(ao, depth, params={"radius_px": 3})
 
@@ -741,19 +560,23 @@ def test_bad_input_raises_value_error_naming_the_parameter():
         (dict(dtype=np.int32), "dtype"),
         (dict(separable="yes"), "separable"),
     ]
+    fields = {"radius_px", "sigma_spatial", "sigma_range", "border", "range_mode", "separable"}
     for kw, name in cases:
         args = dict(ao=ao, depth=depth)
         args.update(kw)
         a, d = args.pop("ao"), args.pop("depth")
         with pytest.raises(ValueError, match=name):
-            cross_bilateral_blur(a, d, **args)
+            if fields & set(args):
+                cross_bilateral_blur(a, d, BlurParams(**args))
+            else:
+                cross_bilateral_blur(a, d, **args)
     half = np.full((3, 3), 0.5)
     with pytest.raises(ValueError, match="depth_half"):
         bilateral_upsample_blur(half, np.ones((3, 2)), depth)
     with pytest.raises(ValueError, match="ao_half"):
         bilateral_upsample_blur(np.ones((3, 2)), np.ones((3, 3)), depth)
     with pytest.raises(ValueError, match="radius_px"):
-        bilateral_upsample_blur(half, np.ones((3, 3)), depth, radius_px=-2)
+        bilateral_upsample_blur(half, np.ones((3, 3)), depth, params=BlurParams(radius_px=-2))
     with pytest.raises(ValueError, match="shape"):
         half_resolution_shape((0, 3))
 
@@ -802,7 +625,7 @@ def test_property_blur_output_in_unit_interval(data, shape, opts):
     ao = data.draw(st.lists(st.floats(0, 1), min_size=depth.size, max_size=depth.size)).copy()
     ao = np.array(ao).reshape(shape)
     dtype = opts.pop("dtype")
-    out = cross_bilateral_blur(ao, depth, dtype=dtype, **opts)
+    out = cross_bilateral_blur(ao, depth, BlurParams(**opts), dtype=dtype)
     _check(out, shape, dtype, _background(depth, dtype))
 
 
@@ -814,5 +637,5 @@ def test_property_upsample_output_in_unit_interval(data, shape, opts):
     depth_h = data.draw(_image(hshape))
     ao_h = np.array(data.draw(st.lists(st.floats(0, 1), min_size=depth_h.size, max_size=depth_h.size)))
     dtype = opts.pop("dtype")
-    out = bilateral_upsample_blur(ao_h.reshape(hshape), depth_h, depth_f, dtype=dtype, **opts)
+    out = bilateral_upsample_blur(ao_h.reshape(hshape), depth_h, depth_f, BlurParams(**opts), dtype=dtype)
     _check(out, shape, dtype, _background(depth_f, dtype))

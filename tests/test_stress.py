@@ -445,7 +445,7 @@ def test_invalid_hbao_params_name_the_parameter(kwargs, name):
 def test_invalid_blur_params_name_the_parameter(kwargs, name):
     with pytest.raises(ValueError, match=name):
         BlurParams(**kwargs)
-    with pytest.raises(ValueError, match=name):
+    with pytest.raises(ValueError, match=name), pytest.warns(DeprecationWarning):  # the 0.1 keyword form
         cross_bilateral_blur(np.ones((4, 4)), np.ones((4, 4)), **kwargs)
 
 

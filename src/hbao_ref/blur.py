@@ -39,7 +39,9 @@ Bavoil, L., Sainz, M., & Dimitrov, R. (2008). Image-space horizon-based ambient 
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import warnings
 
 import numpy as np
 
@@ -58,17 +60,6 @@ __all__ = [
 # float32 and in float64 (exp(-1600) underflows in both: float64 reaches its smallest subnormal at
 # exp(-745)). Clamping t to this bound therefore changes no weight; it only keeps t^2 finite.
 _T_MAX = 40.0
-
-# The option names shared with BlurParams, and their defaults (the signature's defaults).
-_OPTION_DEFAULTS = {
-    "radius_px": 7,
-    "sigma_spatial": None,
-    "sigma_range": 0.05,
-    "range_mode": "relative",
-    "separable": True,
-    "border": "nearest",
-}
-
 
 # --------------------------------------------------------------------------------------------------
 # Parameter helpers
@@ -153,33 +144,29 @@ def half_resolution_shape(shape) -> tuple[int, int]:
     return ((h + 1) // 2, (w + 1) // 2)
 
 
-def _options(params, radius_px, sigma_spatial, sigma_range, range_mode, separable, border, background_depth):
-    """The validated ``BlurParams`` (keywords merged with ``params``) and background depth of a call."""
-    p = _resolve_params(params, dict(radius_px=radius_px, sigma_spatial=sigma_spatial, sigma_range=sigma_range,
-                                     range_mode=range_mode, separable=separable, border=border))
-    return p, _number("background_depth", background_depth, lo=0.0, lo_open=True, allow_inf=True)
+def _options(params, deprecated, background_depth):
+    """The validated ``BlurParams`` and background depth of a call.
 
-
-def _differs(a, b) -> bool:
-    if a is None or b is None:
-        return (a is None) != (b is None)
-    return a != b
-
-
-def _resolve_params(params, options) -> BlurParams:
-    """One BlurParams from ``params`` and the keyword options (see the precedence rule in the docstrings)."""
-    explicit = BlurParams(**options)  # validates every option, a bad one raises ValueError naming it
-    if params is None:
-        return explicit
+    ``deprecated`` holds the pre-0.2 keyword form (the fields of ``BlurParams`` as keywords): it is
+    accepted for one release, with a ``DeprecationWarning``, and only without ``params``.
+    """
+    if deprecated:
+        names = {f.name for f in dataclasses.fields(BlurParams)}
+        unknown = sorted(set(deprecated) - names)
+        if unknown:
+            raise TypeError(f"unexpected keyword argument(s) {', '.join(unknown)}")
+        if params is not None:
+            raise ValueError(f"give the blur's settings in params (a BlurParams), not also as keywords: "
+                             f"{', '.join(sorted(deprecated))}")
+        warnings.warn("passing the blur's settings as keywords is deprecated: pass "
+                      f"params=BlurParams({', '.join(f'{k}=...' for k in sorted(deprecated))})",
+                      DeprecationWarning, stacklevel=3)
+        params = BlurParams(**deprecated)
+    elif params is None:
+        params = BlurParams()
     if not isinstance(params, BlurParams):
         raise ValueError(f"params must be a BlurParams or None, got {type(params).__name__}")
-    for name, value in options.items():
-        if _differs(value, _OPTION_DEFAULTS[name]) and _differs(value, getattr(params, name)):
-            raise ValueError(
-                f"{name}={value!r} conflicts with params.{name}={getattr(params, name)!r}: "
-                "give the option in params or as a keyword, not both"
-            )
-    return params
+    return params, _number("background_depth", background_depth, lo=0.0, lo_open=True, allow_inf=True)
 
 
 def _working_dtype(ao_dtype, dtype) -> np.dtype:
@@ -410,20 +397,8 @@ def _finish(num, den, valid, work):
 # Full-resolution cross bilateral blur
 
 
-def cross_bilateral_blur(
-    ao,
-    depth,
-    *,
-    radius_px=7,
-    sigma_spatial=None,
-    sigma_range=0.05,
-    range_mode="relative",
-    separable=True,
-    border="nearest",
-    background_depth=math.inf,
-    params: BlurParams | None = None,
-    dtype=None,
-):
+def cross_bilateral_blur(ao, depth, params: BlurParams | None = None, *, background_depth=math.inf, dtype=None,
+                         **deprecated):
     """Cross bilateral blur of an AO image guided by linear eye depth (the seed's 15x15 blur).
 
     Seed, "Filtering and resolution": a cross bilateral filter [Petschnigg et al. 04, Eisemann &
@@ -451,27 +426,21 @@ def cross_bilateral_blur(
         Linear eye depth ``d = -Z_eye`` (``docs/conventions.md``). Background pixels (non-finite,
         ``<= 0`` or ``>= background_depth``) neither give nor receive: their output is exactly 1 and
         they have zero weight as taps.
-    radius_px : int, optional
-        Kernel radius ``r >= 0`` in pixels (``2 r + 1`` taps per axis; default 7, the seed's 15x15).
-    sigma_spatial : float or None, optional
-        Spatial sigma in pixels (> 0); ``None`` means ``(radius_px + 1) / 2``.
-    sigma_range : float, optional
-        Range sigma (> 0, ``inf`` allowed); see ``range_mode``. Default 0.05.
-    range_mode : {"relative", "absolute"}, optional
-        ``"relative"``: ``sigma_r = sigma_range * depth[centre]``; ``"absolute"``: depth units.
-    separable : bool, optional
-        True (default): X pass then Y pass; False: the exact ``(2r+1)^2`` filter.
-    border : {"nearest", "skip"}, optional
-        Taps outside the image: ``"nearest"`` repeats the edge pixel (value, depth and background
-        status; scipy.ndimage's ``mode='nearest'``), at its virtual position (so its spatial weight
-        uses the offset); ``"skip"`` drops them (the weights are renormalised over the rest).
+    params : BlurParams or None, optional
+        The blur's settings (default ``BlurParams()``, the seed's 15x15): ``radius_px`` (kernel
+        radius ``r >= 0``, ``2 r + 1`` taps per axis), ``sigma_spatial`` (pixels; ``None`` means
+        ``(radius_px + 1) / 2``), ``sigma_range`` (> 0, ``inf`` allowed) read per ``range_mode``
+        (``"relative"``: ``sigma_r = sigma_range * depth[centre]``; ``"absolute"``: depth units),
+        ``separable`` (X pass then Y pass, or the exact ``(2r+1)^2`` filter) and ``border`` (taps
+        outside the image: ``"nearest"`` repeats the edge pixel, value, depth and background status,
+        scipy.ndimage's ``mode='nearest'``, at its virtual position so its spatial weight uses the
+        offset; ``"skip"`` drops them and the weights are renormalised over the rest).
     background_depth : float, optional
         Depth at or beyond which a pixel is background (> 0, default ``inf``).
-    params : BlurParams or None, optional
-        If given, its fields are used. An option keyword left at (or set to) its default defers to
-        ``params``; an option keyword set to a non-default value that differs from the field in
-        ``params`` raises ``ValueError`` (give each option once). ``background_depth`` and
-        ``dtype`` are not fields of ``BlurParams`` and always come from the keywords.
+    **deprecated
+        The fields of ``BlurParams`` as keywords (``radius_px=``, ``sigma_range=``, ...), the
+        pre-0.2 form: accepted for one release with a ``DeprecationWarning``, and only without
+        ``params``.
     dtype : {None, float32, float64}, optional
         Working and output dtype. Default: ``ao``'s floating dtype (float16 -> float32, longdouble
         -> float64), float64 for integer or boolean ``ao``. ``depth`` is converted to it.
@@ -503,7 +472,7 @@ def cross_bilateral_blur(
     Seed digest, "Filtering and resolution" (docs/algorithm.md, "Blur"); Petschnigg et al.
     2004; Eisemann & Durand 2004.
     """
-    p, bd = _options(params, radius_px, sigma_spatial, sigma_range, range_mode, separable, border, background_depth)
+    p, bd = _options(params, deprecated, background_depth)
     ao_arr = np.asarray(ao)
     work = _working_dtype(ao_arr.dtype, dtype)
     z, valid = _depth_image("depth", depth, work, bd)
@@ -589,21 +558,8 @@ def _fallback(ii, jj, z_full, zh, vh, ah, r, border):
     return best_ao
 
 
-def bilateral_upsample_blur(
-    ao_half,
-    depth_half,
-    depth_full,
-    *,
-    radius_px=7,
-    sigma_spatial=None,
-    sigma_range=0.05,
-    range_mode="relative",
-    separable=True,
-    border="nearest",
-    background_depth=math.inf,
-    params: BlurParams | None = None,
-    dtype=None,
-):
+def bilateral_upsample_blur(ao_half, depth_half, depth_full, params: BlurParams | None = None, *,
+                            background_depth=math.inf, dtype=None, **deprecated):
     """Joint bilateral upsampling blur of half-resolution AO to full resolution [Kopf et al. 07].
 
     Seed, "Filtering and resolution": AO is rendered at half resolution from a half-resolution
@@ -653,8 +609,8 @@ def bilateral_upsample_blur(
         as ``docs/conventions.md``) have zero weight.
     depth_full : (H, W) array_like, real (not bool)
         Full-resolution linear eye depth; background full-res pixels output exactly 1.
-    radius_px, sigma_spatial, sigma_range, range_mode, separable, border, background_depth, params, dtype
-        As in :func:`cross_bilateral_blur`; ``radius_px`` and ``sigma_spatial`` are in
+    params, background_depth, dtype, **deprecated
+        As in :func:`cross_bilateral_blur`; ``params.radius_px`` and ``params.sigma_spatial`` are in
         full-resolution pixels. ``border="nearest"`` repeats the edge half-res pixel at the virtual
         centre ``2q + 1``; ``"skip"`` drops taps outside the half-res image (in the separable Y
         pass, rows outside the full-res image). ``dtype`` defaults from ``ao_half``.
@@ -687,7 +643,7 @@ def bilateral_upsample_blur(
     ----------
     Seed digest, "Filtering and resolution" (docs/algorithm.md, "Blur"); Kopf et al. 2007.
     """
-    p, bd = _options(params, radius_px, sigma_spatial, sigma_range, range_mode, separable, border, background_depth)
+    p, bd = _options(params, deprecated, background_depth)
     ao_arr = np.asarray(ao_half)
     work = _working_dtype(ao_arr.dtype, dtype)
     zf, vf = _depth_image("depth_full", depth_full, work, bd)
