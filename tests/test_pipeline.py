@@ -63,12 +63,28 @@ def test_colour_adjustment_multiplies_linear_colour():
     depth, cam, normals = sphere_scene(64, 48)
     rng = np.random.default_rng(0)
     color = rng.uniform(0, 1, (48, 64, 3))
-    ao, out = render(depth, cam, HBAOParams(radius=0.5), normals=normals, color=color)
-    np.testing.assert_allclose(out, color * ao[..., None], rtol=0, atol=0)
+    ao = render(depth, cam, HBAOParams(radius=0.5), normals=normals)
+    np.testing.assert_array_equal(hbao_ref.apply_ao(color, ao), color * ao[..., None])
     grey = rng.uniform(0, 1, (48, 64))
     np.testing.assert_array_equal(hbao_ref.apply_ao(grey, ao), grey * ao)
     with pytest.raises(ValueError, match="color"):
-        render(depth, cam, HBAOParams(radius=0.5), color=np.ones((10, 10, 3)))
+        hbao_ref.apply_ao(np.ones((10, 10, 3)), ao)
+
+
+def test_render_returns_one_shape_and_deprecated_color_still_works():
+    """render returns the AO array, or (ao, stages); color= is deprecated for one release (issue 17)."""
+    depth, cam, normals = sphere_scene(40, 30)
+    p = HBAOParams(radius=0.5)
+    ao = render(depth, cam, p, normals=normals)
+    assert isinstance(ao, np.ndarray) and ao.shape == depth.shape
+    ao2, stages = render(depth, cam, p, normals=normals, return_stages=True)
+    assert isinstance(stages, dict)
+    np.testing.assert_array_equal(ao2, ao)
+    color = np.random.default_rng(1).uniform(0, 1, depth.shape + (3,))
+    with pytest.warns(DeprecationWarning, match="apply_ao"):
+        ao3, out = render(depth, cam, p, normals=normals, color=color)
+    np.testing.assert_array_equal(ao3, ao)
+    np.testing.assert_array_equal(out, color * ao[..., None])
 
 
 def test_render_stages_and_equivalence_with_stage_functions():

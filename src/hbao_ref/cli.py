@@ -202,13 +202,12 @@ def _compute_and_write(depth, cam, normals, params, blur, args, out_exr, out_png
     from .io import write_ao_exr, write_png
     from .pipeline import render
 
-    stages = None
-    result = render(depth, cam, params, normals=normals, blur=blur, resolution=args.resolution, dtype=_dtype(args),
-                    workers=args.workers, return_stages=dump_dir is not None, progress=not args.quiet)
-    if dump_dir is not None:
-        ao, stages = result
+    run = dict(normals=normals, blur=blur, resolution=args.resolution, dtype=_dtype(args), workers=args.workers,
+               progress=not args.quiet)
+    if dump_dir is None:
+        ao, stages = render(depth, cam, params, **run), None
     else:
-        ao = result
+        ao, stages = render(depth, cam, params, return_stages=True, **run)
     write_ao_exr(out_exr, ao)
     if out_png:
         write_png(out_png, np.clip(ao, 0, 1))

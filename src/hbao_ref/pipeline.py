@@ -53,8 +53,8 @@ def apply_ao(color, ao):
 
 
 def render(depth, camera: Camera, params: HBAOParams | None = None, *, normals=None,
-           blur: BlurParams | None = BlurParams(), resolution: str = "full", color=None, dtype=np.float64,
-           workers: int | None = None, return_stages: bool = False, progress: bool = False):
+           blur: BlurParams | None = BlurParams(), resolution: str = "full", dtype=np.float64,
+           workers: int | None = None, return_stages: bool = False, progress: bool = False, color=None):
     """AO of a depth image through the whole pipeline: estimator, blur, colour.
 
     Parameters
@@ -74,14 +74,15 @@ def render(depth, camera: Camera, params: HBAOParams | None = None, *, normals=N
         ``"half"``: AO from the half-resolution depth (:func:`downsample_depth`,
         :func:`half_camera`), blurred at full resolution with full-resolution
         depth (joint bilateral upsampling).
-    color : (H, W) or (H, W, C) array_like, optional
-        Linear colour to adjust by AO (:func:`apply_ao`).
     dtype : float32 or float64
         Working and output dtype.
     workers : int, optional
         Threads for the estimator (the result does not depend on it).
     progress : bool
         Progress bar for the estimator (terminal only).
+    color : array_like, optional
+        Deprecated (one release): adjusts ``color`` by AO and returns ``(ao, color_out)`` (plus the
+        stages), the pre-0.2 shape, with a ``DeprecationWarning``. Use ``apply_ao(color, ao)``.
     return_stages : bool
         Also return a dict of the intermediate images: the estimator's stages
         (``hbao(..., return_stages=True)``; at half resolution they are the
@@ -91,12 +92,26 @@ def render(depth, camera: Camera, params: HBAOParams | None = None, *, normals=N
 
     Returns
     -------
-    ao : (H, W) ndarray
-        Final accessibility in ``[0, 1]``.
-    ao, color_out
-        When ``color`` is given.
-    (..., stages)
-        With ``return_stages``, a dict is appended.
+    ao : (H, W) ndarray of ``dtype``
+        Final accessibility in ``[0, 1]`` (1 = unoccluded, background exactly 1).
+    (ao, stages)
+        With ``return_stages=True``: that array and the dict of stages. Nothing else changes the
+        shape of the result; colour is :func:`apply_ao`'s job.
+
+    Conventions: ``docs/conventions.md``; the stages: ``docs/stages.md``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from hbao_ref import Camera, HBAOParams, render
+    >>> cam = Camera.perspective(fovy_deg=60, width=32, height=24)
+    >>> depth = np.full((24, 32), 2.0)          # a wall facing the camera: nothing occludes it
+    >>> ao = render(depth, cam, HBAOParams(radius=0.5))
+    >>> ao.shape, float(ao.min())
+    ((24, 32), 1.0)
+    >>> ao, stages = render(depth, cam, HBAOParams(radius=0.5), return_stages=True)
+    >>> sorted(stages)[:3]
+    ['a_max', 'ao', 'blurred_ao']
     """
     params = HBAOParams() if params is None else params
     if not isinstance(params, HBAOParams):
@@ -134,7 +149,11 @@ def render(depth, camera: Camera, params: HBAOParams | None = None, *, normals=N
     if return_stages:
         stages["raw_ao"] = raw
         stages["blurred_ao"] = ao
-    out = (ao,) if color is None else (ao, apply_ao(color, ao))
-    if return_stages:
-        out = out + (stages,)
-    return out[0] if len(out) == 1 else out
+    if color is not None:
+        import warnings
+
+        warnings.warn("render(..., color=...) is deprecated: use apply_ao(color, render(...))", DeprecationWarning,
+                      stacklevel=2)
+        out = (ao, apply_ao(color, ao))
+        return out + (stages,) if return_stages else out
+    return (ao, stages) if return_stages else ao
