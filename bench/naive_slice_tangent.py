@@ -37,7 +37,7 @@ for tilt in [0, 30, 60, 80, 85]:
     d = plane_depth(cam, n, [0,0,-5.0]); d[~(d>0)] = np.inf
     p = HBAOParams(radius=1.0, angle_bias_deg=0.0, directions=8, steps=8)
     nm = np.broadcast_to(n, d.shape+(3,))
-    naive = ns['hbao_loop'](d, cam, p, normals=nm, noise=ns['np'].asarray(__import__('hbao_ref').noise_texture(4,0)))
+    naive = ns['hbao_loop'](d, cam, p, normals=nm, noise=ns['np'].asarray(__import__('hbao_ref').noise_texture(size=4, seed=0)))
     ours = hbao(d, cam, p, normals=nm)
     fin = np.isfinite(d)
     print(f"tilt {tilt:2d}: nominal-slice tangent max false occlusion {1-naive[fin].min():.4f} mean {1-naive[fin].mean():.5f}; per-sample tangent max {1-ours[fin].min():.2e}")

@@ -201,8 +201,8 @@ def _write_json(path: Path, obj) -> None:
 
 
 def _noise_of(params: HBAOParams) -> np.ndarray:
-    """The texture the estimator reads: noise_texture(size, seed), or one zero texel for noise='none'."""
-    return np.zeros((1, 1, 2)) if params.noise == "none" else noise_texture(params.noise_size, params.seed)
+    """The texture the estimator reads: noise_texture(size=size, seed=seed), or one zero texel for noise='none'."""
+    return np.zeros((1, 1, 2)) if params.noise == "none" else noise_texture(size=params.noise_size, seed=params.seed)
 
 
 def load_case_inputs(d: Path, case: dict, camera: Camera):

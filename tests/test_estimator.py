@@ -35,7 +35,7 @@ def test_vectorised_equals_slow_loop(case, ortho, given_normals):
     depth, cam = random_scene(rng, ortho=ortho)
     params = HBAOParams(radius=2.0 if not ortho else 3.0, **LOOP_CASES[case])
     normals = random_normals(rng, depth.shape) if given_normals else None
-    noise = None if params.noise == "none" else noise_texture(params.noise_size, params.seed)
+    noise = None if params.noise == "none" else noise_texture(size=params.noise_size, seed=params.seed)
     fast = hbao(depth, cam, params, normals=normals)
     slow = hbao_loop(depth, cam, params, normals=normals, noise=noise)
     assert fast.shape == depth.shape and fast.dtype == np.float64
@@ -237,13 +237,13 @@ def test_determinism_and_seed():
     assert a1.tobytes() == a2.tobytes()
     a3 = hbao(depth, cam, p.replace(seed=2))
     assert not np.array_equal(a1, a3)
-    assert not np.array_equal(noise_texture(4, 1), noise_texture(4, 2))
-    assert np.array_equal(noise_texture(4, 1), noise_texture(4, 1))
+    assert not np.array_equal(noise_texture(size=4, seed=1), noise_texture(size=4, seed=2))
+    assert np.array_equal(noise_texture(size=4, seed=1), noise_texture(size=4, seed=1))
 
 
 def test_noise_texture_layout():
     for size in (1, 4, 5, 64):
-        t = noise_texture(size, seed=3)
+        t = noise_texture(size=size, seed=3)
         assert t.shape == (size, size, 2) and t.dtype == np.float64
         assert np.all(t >= 0) and np.all(t < 1)
         # multiples of 2^-16: exact in float32

@@ -51,7 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from hbao_ref import Camera, HBAOParams, hbao, noise_texture
+from hbao_ref import BlurParams, Camera, HBAOParams, hbao, noise_texture
 from hbao_ref.estimator import prepare
 
 sys.path.insert(0, os.path.dirname(__file__))
@@ -136,7 +136,7 @@ def decision_margins(depth, cam, p: HBAOParams, normals=None, noise=None) -> dic
     elif p.noise == "none":
         tile = np.zeros((1, 1, 2))
     else:
-        tile = noise_texture(p.noise_size, p.seed)
+        tile = noise_texture(size=p.noise_size, seed=p.seed)
     i, j = np.mgrid[0:H, 0:W]
     u = tile[i % tile.shape[0], j % tile.shape[1], 0]
     s = tile[i % tile.shape[0], j % tile.shape[1], 1]
@@ -385,7 +385,7 @@ def test_comparison_detects_wrong_port(wrong):
     elif wrong == "pixel_centre":  # pixel centres at integers: the classic half-pixel bug
         kw["glsl_camera"] = Camera(cam.width, cam.height, cam.fx, cam.fy, cam.cx + 0.5, cam.cy + 0.5, cam.ortho)
     elif wrong == "noise_transposed":  # (j, i) instead of (i, j)
-        tile = noise_texture(4, 5)
+        tile = noise_texture(size=4, seed=5)
         kw["noise"] = tile
         kw["glsl_noise"] = tile.transpose(1, 0, 2)
     rep, _, _ = compare(f"wrong {wrong}", d, cam, p, **kw)
@@ -413,6 +413,13 @@ _BLUR_OPTIONS = [
 ]
 
 
+def _blur_args(kw):
+    """A case of _BLUR_OPTIONS as (BlurParams, keywords of the call): background_depth is not a BlurParams field."""
+    kw = dict(kw)
+    call = {"background_depth": kw.pop("background_depth")} if "background_depth" in kw else {}
+    return BlurParams(**kw), call
+
+
 def _blur_scene(H=60, W=80):
     d, _ = terrain(H, W, seed=2)
     d[20:24, 30:40] = np.nan
@@ -425,8 +432,9 @@ def _blur_scene(H=60, W=80):
 @pytest.mark.parametrize("kw", _BLUR_OPTIONS, ids=lambda kw: ",".join(f"{k}={v}" for k, v in kw.items()) or "default")
 def test_blur_port_matches_reference(kw):
     ao, d = _blur_scene()
-    ref = cross_bilateral_blur(ao, d, dtype=np.float64, **kw)
-    g = run_glsl_blur(ao, d, **kw)
+    bp, call = _blur_args(kw)
+    ref = cross_bilateral_blur(ao, d, bp, dtype=np.float64, **call)
+    g = run_glsl_blur(ao, d, bp, **call)
     assert g.dtype == np.float32 and g.shape == d.shape
     err = np.abs(g.astype(np.float64) - ref)
     assert err.max() <= TOL_BLUR, (kw, err.max())
@@ -437,7 +445,7 @@ def test_blur_port_matches_reference(kw):
 def test_blur_comparison_detects_wrong_port(wrong):
     ao, d = _blur_scene()
     ref = cross_bilateral_blur(ao, d, dtype=np.float64)
-    err = np.abs(run_glsl_blur(ao, d, **wrong).astype(np.float64) - ref)
+    err = np.abs(run_glsl_blur(ao, d, BlurParams(**wrong)).astype(np.float64) - ref)
     assert np.mean(err > TOL_BLUR) > 0.01, (wrong, np.mean(err > TOL_BLUR))
 
 
@@ -473,7 +481,7 @@ def test_bad_input():
     with pytest.raises(ValueError):
         run_glsl_blur(np.ones((3, 3)), np.ones((3, 4)))
     with pytest.raises(ValueError):
-        run_glsl_blur(np.ones((3, 3)), np.ones((3, 3)), radius_px=-1)
+        run_glsl_blur(np.ones((3, 3)), np.ones((3, 3)), BlurParams(radius_px=-1))
 
 
 # ----------------------------------------------------------------------------- measurement (docs/glsl_port.md)
@@ -533,16 +541,17 @@ def _measure():  # pragma: no cover - run by hand: python tests/test_glsl_port.p
     print("|---|---|---|")
     ao, d = _blur_scene(120, 160)
     for kw in _BLUR_OPTIONS:
-        e = np.abs(run_glsl_blur(ao, d, **kw) - cross_bilateral_blur(ao, d, dtype=np.float64, **kw))
+        bp, call = _blur_args(kw)
+        e = np.abs(run_glsl_blur(ao, d, bp, **call) - cross_bilateral_blur(ao, d, bp, dtype=np.float64, **call))
         print(f"| {kw or 'default (r=7, separable, relative 0.05, nearest)'} | {e.max():.1e} | {np.sqrt(np.mean(e * e)):.1e} |")
     ao, d = np.random.default_rng(0).random((240, 320)), terrain(240, 320)[0]
     for sep in (True, False):
-        run_glsl_blur(ao, d, separable=sep)
+        run_glsl_blur(ao, d, BlurParams(separable=sep))
         t = time.perf_counter()
-        run_glsl_blur(ao, d, separable=sep)
+        run_glsl_blur(ao, d, BlurParams(separable=sep))
         tg = time.perf_counter() - t
         t = time.perf_counter()
-        cross_bilateral_blur(ao, d, separable=sep)
+        cross_bilateral_blur(ao, d, params=BlurParams(separable=sep))
         tr = time.perf_counter() - t
         print(f"blur 320x240 r=7 separable={sep}: GLSL {tg * 1e3:.1f} ms, NumPy {tr * 1e3:.0f} ms")
     # Input quantisation: float64 depth that is not float32-exact, compared with the reference on it.

@@ -107,7 +107,7 @@ def test_case_files_and_stage_layout(case):
     p = HBAOParams.from_json((d / "params.json").read_text())
     noise = read_exr(d / "noise.exr")
     assert sorted(noise) == ["G", "R"]
-    want = np.zeros((1, 1, 2)) if p.noise == "none" else noise_texture(p.noise_size, p.seed)
+    want = np.zeros((1, 1, 2)) if p.noise == "none" else noise_texture(size=p.noise_size, seed=p.seed)
     np.testing.assert_array_equal(np.stack([noise["R"], noise["G"]], -1), want)
     st = read_stages(d / "stages")
     for name in ("positions", "normals", "radius_px", "steps", "rotation", "jitter", "sin_h", "sin_t", "a_max",

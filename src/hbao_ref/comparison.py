@@ -547,7 +547,7 @@ class Recompute:
             if "R" not in chans or "G" not in chans:
                 raise InputError(f"noise '{os.fspath(self.noise)}': expected channels R (rotation) and G (jitter)")
             given = np.stack([chans["R"], chans["G"]], axis=-1).astype(np.float64)
-            want = np.zeros((1, 1, 2)) if params.noise == "none" else noise_texture(params.noise_size, params.seed)
+            want = np.zeros((1, 1, 2)) if params.noise == "none" else noise_texture(size=params.noise_size, seed=params.seed)
             if given.shape != want.shape or not np.array_equal(given, want):
                 raise InputError(f"noise '{os.fspath(self.noise)}' is not the texture of the parameters "
                                  f"(noise={params.noise!r}, noise_size={params.noise_size}, seed={params.seed})")

@@ -327,7 +327,7 @@ def _resolve_noise(params: HBAOParams, noise) -> np.ndarray | None:
         return check_noise(noise)
     if params.noise == "none":
         return None
-    return noise_texture(params.noise_size, params.seed)
+    return noise_texture(size=params.noise_size, seed=params.seed)
 
 
 def _check_dtype(dtype):

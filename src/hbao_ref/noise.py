@@ -23,12 +23,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._compat import keyword_only_options
+
 __all__ = ["noise_texture", "tile_noise"]
 
 _QUANT = 2.0**16
 
 
-def noise_texture(size: int = 4, seed: int = 0) -> np.ndarray:
+@keyword_only_options
+def noise_texture(*, size: int = 4, seed: int = 0) -> np.ndarray:
     """The deterministic noise texture hbao-ref uses for ``noise="texture"``.
 
     Parameters
@@ -43,6 +46,15 @@ def noise_texture(size: int = 4, seed: int = 0) -> np.ndarray:
     ndarray, shape (size, size, 2), float64
         ``[..., 0]`` rotation fraction in ``[0, 1)``, ``[..., 1]`` jitter in
         ``[0, 1)``; multiples of ``2**-16``. Layout: ``docs/conventions.md``.
+
+    Examples
+    --------
+    >>> from hbao_ref import noise_texture
+    >>> t = noise_texture(size=4, seed=0)
+    >>> t.shape, float(t.min()) >= 0.0, float(t.max()) < 1.0
+    ((4, 4, 2), True, True)
+    >>> sorted((t[..., 0] * 16).astype(int).ravel().tolist()) == list(range(16))   # one rotation per stratum
+    True
     """
     from .params import _integer
 

@@ -36,7 +36,7 @@ import numpy as np
 
 from ..camera import Camera
 from ..noise import check_noise, noise_texture
-from ..params import HBAOParams
+from ..params import BlurParams, HBAOParams
 
 __all__ = ["gl_available", "gl_unavailable_reason", "gl_renderer", "run_glsl_hbao", "run_glsl_blur", "shader_source",
            "GLSLHBAO"]
@@ -162,7 +162,7 @@ class GLSLHBAO:
         elif params.noise == "none":
             tile = np.zeros((1, 1, 2))
         else:
-            tile = noise_texture(params.noise_size, params.seed)
+            tile = noise_texture(size=params.noise_size, seed=params.seed)
 
         ctx, prog = self.ctx, self.prog
         res = []
@@ -230,20 +230,17 @@ def run_glsl_hbao(depth, camera: Camera, params: HBAOParams | None = None, *, no
     return GLSLHBAO().run(depth, camera, params, normals=normals, noise=noise)
 
 
-def run_glsl_blur(ao, depth, *, radius_px=7, sigma_spatial=None, sigma_range=0.05, range_mode="relative",
-                  separable=True, border="nearest", background_depth=math.inf, params=None) -> np.ndarray:
+def run_glsl_blur(ao, depth, params: BlurParams | None = None, *, background_depth=math.inf,
+                  **deprecated) -> np.ndarray:
     """Run the GLSL port of :func:`hbao_ref.blur.cross_bilateral_blur`; returns ``(H, W)`` float32.
 
-    Same arguments and meaning as the NumPy function (options, ``params`` precedence, background
-    rule, border modes); ``ao`` and ``depth`` are uploaded as R32F textures and every weight is
-    computed in the shader (``blur.comp``) in float32.
+    Same arguments and meaning as the NumPy function (``params``, background rule, border modes,
+    the deprecated keyword form); ``ao`` and ``depth`` are uploaded as R32F textures and every
+    weight is computed in the shader (``blur.comp``) in float32. Conventions: ``docs/conventions.md``.
     """
-    from ..blur import _resolve_params  # the option/params precedence rule, host-side bookkeeping only
-    from ..params import _number
+    from ..blur import _options  # validation and the deprecated keyword form, host-side bookkeeping only
 
-    p = _resolve_params(params, dict(radius_px=radius_px, sigma_spatial=sigma_spatial, sigma_range=sigma_range,
-                                     range_mode=range_mode, separable=separable, border=border))
-    bd = _number("background_depth", background_depth, lo=0.0, lo_open=True, allow_inf=True)
+    p, bd = _options(params, deprecated, background_depth)
     a = np.asarray(ao)
     z = np.asarray(depth)
     for name, x in (("ao", a), ("depth", z)):
