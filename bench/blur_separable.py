@@ -37,7 +37,7 @@ def main():
         raw = hbao_ref.hbao(depth, cam, p, normals=normals)
         sep = hbao_ref.cross_bilateral_blur(raw, depth, params=BlurParams())
         ex = hbao_ref.cross_bilateral_blur(raw, depth, params=BlurParams(separable=False))
-        dh, nh = hbao_ref.downsample_depth(depth, normals)
+        dh, nh = hbao_ref.downsample_depth(depth, normals=normals)
         raw_h = hbao_ref.hbao(dh, hbao_ref.half_camera(cam), p, normals=nh)
         usep = hbao_ref.bilateral_upsample_blur(raw_h, dh, depth, params=BlurParams())
         uex = hbao_ref.bilateral_upsample_blur(raw_h, dh, depth, params=BlurParams(separable=False))

@@ -106,7 +106,7 @@ def pipeline(sc, p: HBAOParams, resolution: str, dtype):
         t["off"] = None
     else:
         with Stopwatch() as s:
-            dh, nh = hbao_ref.downsample_depth(sc.depth, sc.normals, background_depth=p.background_depth)
+            dh, nh = hbao_ref.downsample_depth(sc.depth, normals=sc.normals, background_depth=p.background_depth)
             cam_h = hbao_ref.half_camera(sc.camera)
             raw = hbao_ref.hbao(dh, cam_h, p, normals=nh, dtype=dtype)
         t["est"] = s

@@ -96,7 +96,7 @@ def test_render_stages_and_equivalence_with_stage_functions():
     np.testing.assert_array_equal(st["raw_ao"], raw)
     np.testing.assert_array_equal(ao, hbao_ref.cross_bilateral_blur(raw, depth, params=b))
     ao_h, st_h = render(depth, cam, p, normals=normals, blur=b, resolution="half", return_stages=True)
-    dh, nh = hbao_ref.downsample_depth(depth, normals)
+    dh, nh = hbao_ref.downsample_depth(depth, normals=normals)
     np.testing.assert_array_equal(st_h["depth_half"], dh)
     raw_h = hbao_ref.hbao(dh, hbao_ref.half_camera(cam), p, normals=nh)
     np.testing.assert_array_equal(st_h["raw_ao"], raw_h)
@@ -106,7 +106,7 @@ def test_render_stages_and_equivalence_with_stage_functions():
 def test_downsample_takes_the_nearest_valid_pixel_of_each_block():
     depth = np.array([[5.0, 2.0, 7.0], [3.0, np.inf, 1.0], [np.nan, np.inf, 4.0]])
     n = np.arange(27, dtype=float).reshape(3, 3, 3)
-    dh, nh = hbao_ref.downsample_depth(depth, n)
+    dh, nh = hbao_ref.downsample_depth(depth, normals=n)
     np.testing.assert_array_equal(dh, [[2.0, 1.0], [np.inf, 4.0]])
     np.testing.assert_array_equal(nh[0, 0], n[0, 1])
     np.testing.assert_array_equal(nh[0, 1], n[1, 2])

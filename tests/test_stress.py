@@ -319,7 +319,7 @@ def test_radius_under_a_pixel_everywhere_is_unoccluded():
 
 def test_half_resolution_of_1x1():
     cam = Camera.perspective(60, 1, 1)
-    dh, nh = downsample_depth(np.array([[2.0]]), np.array([[[0.0, 0.0, 1.0]]]))
+    dh, nh = downsample_depth(np.array([[2.0]]), normals=np.array([[[0.0, 0.0, 1.0]]]))
     assert dh.shape == (1, 1) and nh.shape == (1, 1, 3) and dh[0, 0] == 2.0
     assert half_camera(cam).shape == (1, 1)
     for d in (np.array([[2.0]]), np.array([[np.nan]])):

@@ -93,6 +93,15 @@ def sigma_range_from_sharpness(sharpness) -> float:
     ValueError
         If ``sharpness`` is negative or not finite.
 
+    Examples
+    --------
+    >>> import math
+    >>> from hbao_ref import sigma_range_from_sharpness
+    >>> s, dz = 4.0, 0.3
+    >>> sigma = sigma_range_from_sharpness(s)
+    >>> math.isclose(2.0 ** -((s * dz) ** 2), math.exp(-dz**2 / (2 * sigma**2)))   # the shader's weight
+    True
+
     Conventions: ``docs/conventions.md``.
     """
     s = _number("sharpness", sharpness, lo=0.0)
@@ -120,6 +129,15 @@ def sigma_spatial_from_blur_falloff(blur_falloff) -> float:
     float
         ``sigma_spatial`` in pixels.
 
+    Examples
+    --------
+    >>> import math
+    >>> from hbao_ref.blur import sigma_spatial_from_blur_falloff
+    >>> f, r = 0.05, 3.0
+    >>> sigma = sigma_spatial_from_blur_falloff(f)
+    >>> math.isclose(2.0 ** (-r * r * f), math.exp(-r * r / (2 * sigma**2)))
+    True
+
     Conventions: ``docs/conventions.md``.
     """
     f = _number("blur_falloff", blur_falloff, lo=0.0, lo_open=True)
@@ -132,6 +150,12 @@ def half_resolution_shape(shape) -> tuple[int, int]:
     Half-resolution pixel ``(a, b)`` covers full-resolution pixels ``2a..2a+1`` x ``2b..2b+1``
     (clipped to the image: for an odd size the last half-resolution row/column covers a single
     full-resolution row/column). See :func:`bilateral_upsample_blur` for where its centre lies.
+
+    Examples
+    --------
+    >>> from hbao_ref import half_resolution_shape
+    >>> half_resolution_shape((1200, 1600)), half_resolution_shape((5, 7))
+    ((600, 800), (3, 4))
 
     Conventions: ``docs/conventions.md``.
     """
@@ -465,6 +489,21 @@ def cross_bilateral_blur(ao, depth, params: BlurParams | None = None, *, backgro
     the separable form the same holds for each pass (the Y pass's centre is again ``p``, whose
     X-pass value is finite because its own X-pass sum is ``>= 1``).
 
+    Examples
+    --------
+    Two surfaces with a depth edge between columns 3 and 4; the blur smooths each one but does not
+    mix them:
+
+    >>> import numpy as np
+    >>> from hbao_ref import BlurParams, cross_bilateral_blur
+    >>> depth = np.ones((8, 8)); depth[:, 4:] = 3.0
+    >>> ao = np.where(depth < 2, 0.2, 0.9)
+    >>> bool(np.allclose(cross_bilateral_blur(ao, depth, BlurParams(radius_px=2)), ao))
+    True
+    >>> plain = cross_bilateral_blur(ao, depth, BlurParams(radius_px=2, sigma_range=np.inf))  # a plain Gaussian
+    >>> bool(0.2 < plain[0, 3] < 0.9)
+    True
+
     Conventions: ``docs/conventions.md``; design notes and timings: ``docs/blur.md``.
 
     References
@@ -636,6 +675,17 @@ def bilateral_upsample_blur(ao_half, depth_half, depth_full, params: BlurParams 
     the normalised filter as ``sigma_r -> 0``, so the fallback continues the filter. If the
     footprint holds no valid tap at all the output is 1 (no information: treated as unoccluded,
     like background). Both forms use this rule. No 0/0 is ever evaluated.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from hbao_ref import BlurParams, bilateral_upsample_blur, downsample_depth
+    >>> depth = np.ones((8, 8)); depth[:, 4:] = 3.0
+    >>> depth_half, _ = downsample_depth(depth)
+    >>> ao_half = np.where(depth_half < 2, 0.2, 0.9)
+    >>> out = bilateral_upsample_blur(ao_half, depth_half, depth, BlurParams(radius_px=2))
+    >>> out.shape, bool(np.allclose(out, np.where(depth < 2, 0.2, 0.9)))
+    ((8, 8), True)
 
     Conventions: ``docs/conventions.md``; design notes and measurements: ``docs/blur.md``.
 

@@ -40,6 +40,17 @@ def apply_ao(color, ao):
     Returns
     -------
     ndarray, float64 (or color's float dtype), color's shape.
+
+    Conventions: ``docs/conventions.md``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from hbao_ref import apply_ao
+    >>> color = np.full((2, 2, 3), 0.5)
+    >>> ao = np.array([[1.0, 0.5], [0.25, 0.0]])
+    >>> apply_ao(color, ao)[..., 0].tolist()
+    [[0.5, 0.25], [0.125, 0.0]]
     """
     c = np.asarray(color)
     a = np.asarray(ao)
@@ -134,7 +145,7 @@ def render(depth, camera: Camera, params: HBAOParams | None = None, *, normals=N
         else:
             ao = cross_bilateral_blur(raw, d, params=blur, background_depth=params.background_depth, dtype=dtype)
     else:
-        dh, nh = downsample_depth(d, normals, background_depth=params.background_depth)
+        dh, nh = downsample_depth(d, normals=normals, background_depth=params.background_depth)
         cam_h = half_camera(camera)
         p_h = params if params.max_radius_px is None else params.replace(max_radius_px=max(1.0, params.max_radius_px / 2))
         raw = hbao(dh, cam_h, p_h, normals=nh, dtype=dtype, workers=workers, return_stages=return_stages,

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._compat import keyword_only_options
 from .camera import Camera
 from .geometry import background_mask, check_depth
 
@@ -35,12 +36,21 @@ __all__ = ["half_camera", "downsample_depth"]
 
 
 def half_camera(camera: Camera) -> Camera:
-    """The camera of the half-resolution image (``docs/conventions.md``; see module doc)."""
+    """The camera of the half-resolution image (``docs/conventions.md``; see module doc).
+
+    Examples
+    --------
+    >>> from hbao_ref import Camera, half_camera
+    >>> half = half_camera(Camera.perspective(fovy_deg=60, width=1600, height=1200))
+    >>> half.shape
+    (600, 800)
+    """
     return Camera((camera.width + 1) // 2, (camera.height + 1) // 2, camera.fx / 2, camera.fy / 2,
                   camera.cx / 2, camera.cy / 2, camera.ortho)
 
 
-def downsample_depth(depth, normals=None, *, background_depth: float = np.inf):
+@keyword_only_options
+def downsample_depth(depth, *, normals=None, background_depth: float = np.inf):
     """Half-resolution depth (and normals): the nearest valid pixel of each 2x2 block.
 
     Parameters
@@ -57,6 +67,18 @@ def downsample_depth(depth, normals=None, *, background_depth: float = np.inf):
     depth_half : (ceil(H/2), ceil(W/2)) float64
         ``+inf`` where the whole block is background.
     normals_half : (ceil(H/2), ceil(W/2), 3) float64 or None
+
+    Examples
+    --------
+    The nearest surface of each block wins, and a block is background only if all of it is:
+
+    >>> import numpy as np
+    >>> from hbao_ref import downsample_depth
+    >>> depth = np.array([[1.0, 2.0, np.inf, np.inf],
+    ...                   [3.0, 4.0, np.inf, 5.0]])
+    >>> depth_half, normals_half = downsample_depth(depth)
+    >>> depth_half.tolist(), normals_half is None
+    ([[1.0, 5.0]], True)
     """
     d = check_depth(depth)
     H, W = d.shape
