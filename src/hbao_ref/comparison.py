@@ -37,9 +37,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .io import InputError, parse_spec, read_exr, read_image, write_png
-from .params import is_real_dtype
-from .stages_io import INDEX_NAME, decode_channels, read_stages, stage_channels
+from .io import InputError, read_exr, write_png
+from .io.images import _as_float_array, load_image  # load_image lives in hbao_ref.io (issue 17); re-exported here
+from .stages_io import INDEX_NAME, read_stages
 
 __all__ = [
     "EXIT_PASS",
@@ -63,95 +63,6 @@ EXIT_PASS, EXIT_FAIL, EXIT_BAD_INPUT = 0, 1, 2
 #: Order of the stages in the algorithm (docs/stages.md): compare_stages reports the first that fails.
 STAGE_ORDER = ("depth_half", "normals_half", "positions", "normals", "radius_px", "steps", "rotation", "jitter",
                "sin_t", "sin_h", "a_max", "wao", "ao", "raw_ao", "blurred_ao")
-
-
-# =============================================================================================
-# Reading images
-# =============================================================================================
-
-
-def _as_float_array(a, what: str) -> np.ndarray:
-    try:
-        arr = np.asarray(a)
-    except Exception:
-        raise InputError(f"{what}: not an array") from None
-    if not is_real_dtype(arr.dtype):
-        raise InputError(f"{what}: expected a real numeric array, got dtype {arr.dtype}")
-    if arr.ndim not in (2, 3) or 0 in arr.shape:
-        raise InputError(f"{what}: expected a non-empty (H, W) or (H, W, C) array, got shape {arr.shape}")
-    return arr.astype(np.float64)
-
-
-def _exr_choice(chans: Mapping[str, np.ndarray], choice: str | None, where: str) -> list[str]:
-    """The channel names an EXR image is compared on (see :func:`load_image`)."""
-    base = sorted(n for n in chans if not (n.startswith("lo1.") or n.startswith("lo2.")))
-    if choice is not None:
-        if choice in chans:
-            return [choice]
-        parts = [c.strip() for c in choice.split(",")]
-        if len(parts) > 1 and all(p in chans for p in parts):
-            return parts
-        group = [n for n in base if n.startswith(choice + ".")]
-        if group:
-            return group
-        raise InputError(f"{where}: no channel {choice!r} (has {', '.join(base)})")
-    per_dir = sorted(n for n in base if len(n) >= 3 and n[0] == "k" and n[1:].isdigit())
-    if per_dir and len(per_dir) == len(base):
-        want = stage_channels("per_direction", len(per_dir))
-        if per_dir == want:
-            return want
-    if set(base) == {"X", "Y", "Z"}:
-        return ["X", "Y", "Z"]
-    if len(base) == 1:
-        return base
-    if "Y" in base and not {"X", "Z"} & set(base):
-        return ["Y"]
-    rgb = [c for c in ("R", "G", "B") if c in base]
-    if rgb and "R" in rgb:
-        first = chans["R"]
-        if all(np.array_equal(chans[c], first, equal_nan=True) for c in rgb):
-            return ["R"]  # a grey image stored as RGB(A)
-    raise InputError(f"{where}: cannot tell which channel to compare (has {', '.join(base)}); "
-                     "name it as FILE:CHANNEL")
-
-
-def load_image(src, *, what: str = "image") -> np.ndarray:
-    """An image to compare, as float64 ``(H, W)`` or ``(H, W, C)``.
-
-    Parameters
-    ----------
-    src : array_like, str, os.PathLike or (path, channel)
-        An array, or a file spec ``FILE`` / ``FILE:CHANNEL``
-        (:func:`hbao_ref.io.parse_spec`).
-
-        * OpenEXR: a named channel, a ``PREFIX`` (its ``PREFIX.*`` channels) or
-          ``A,B,C``; without a name, the stage layouts of ``docs/stages.md``
-          (``k00``... per direction, ``X,Y,Z``), a single channel, ``Y``, or
-          ``R`` of a grey RGB(A) image. Residual layers ``lo1.*``/``lo2.*``
-          (float64 stage dumps and golden outputs) are added back, so golden
-          references are read exactly in float64.
-        * PNG/TIFF: the grey image, 8/16-bit samples read as ``v / 255`` or
-          ``v / 65535``.
-    """
-    if not isinstance(src, (str, os.PathLike, tuple)):
-        return _as_float_array(src, what)
-    path, choice = parse_spec(src)
-    if not path.exists():
-        raise InputError(f"{what} '{path}': no such file")
-    if path.is_dir():
-        raise InputError(f"{what} '{path}': is a directory (compare two stage dumps with compare_stages)")
-    with open(path, "rb") as f:
-        magic = f.read(4)
-    if magic == b"\x76\x2f\x31\x01":
-        chans = read_exr(path)
-        where = f"{what} '{path}'"
-        names = _exr_choice(chans, choice, where)
-        for n in names:
-            if chans[n].dtype.kind != "f":
-                raise InputError(f"{where}, channel {n!r}: type {chans[n].dtype} is not half or float")
-        return decode_channels(chans, names, where=where)
-    values, _where, _int = read_image(src if not isinstance(src, os.PathLike) else path, kind="depth")
-    return values.astype(np.float64)
 
 
 def _load_mask(mask, shape) -> np.ndarray | None:

@@ -1,0 +1,84 @@
+"""Reading and writing images and camera files: the boundary of hbao-ref.
+
+Everything the core does not understand is converted here, once, into the
+conventions of ``docs/conventions.md`` (linear eye depth ``d = -Z > 0`` with
+background ``+inf``; unit OpenGL eye-space normals facing the camera;
+``(row, col)`` images, row 0 at the top). The file formats, the channel
+discovery rules, the depth and normal encodings and the camera-file schema are
+documented in ``docs/io.md``.
+
+The package (laid out as ``skimage.io``):
+
+* :mod:`._files`: input checks, format sniffing, ``FILE:CHANNEL`` specs, size limits, atomic writes;
+* :mod:`.exr`: OpenEXR reading and writing, channel discovery;
+* :mod:`.encodings`: depth and normal conversions, pure arrays in and out;
+* :mod:`.images`: depth / normal / compared images read and converted, AO and PNG written;
+* :mod:`.camera_file`: camera JSON files.
+
+Every public name is re-exported here: ``from hbao_ref.io import read_depth``.
+
+* EXR goes through the official ``OpenEXR`` bindings (``OpenEXR.File``), all
+  parts of multipart files included; never through imageio, which without its
+  FreeImage binary silently writes a TIFF named ``.exr``.
+* PNG and TIFF go through imageio's pillow plugin.
+* Every failure caused by a file or a parameter raises :class:`InputError`
+  (a ``ValueError``) whose message names the file and the channel or the
+  parameter.
+* Every write is atomic: the data go to a temporary file in the destination's
+  directory which is then ``os.replace``-d onto the destination; on any
+  failure the temporary file is removed and an existing destination is left
+  untouched.
+"""
+
+from ._files import (  # noqa: F401  (private names: used by hbao_ref.cli, stages_io, comparison and tests)
+    BYTES_PER_PIXEL,
+    MAX_PIXELS,
+    InputError,
+    _atomic_write,
+    _check_file,
+    _check_image_size,
+    _physical_memory,
+    _sniff,
+    _where,
+    _exr_names_quiet,
+    parse_spec,
+)
+from .camera_file import CameraFile, load_camera, save_camera
+from .encodings import (
+    BLENDER_BACKGROUND,
+    DEPTH_ENCODINGS,
+    NORMAL_ENCODINGS,
+    depth_to_linear,
+    linear_to_depth,
+    normals_from_eye,
+    normals_to_eye,
+    orient_normals,
+)
+from .exr import _exr_channels, find_depth_channel, find_normal_channels, read_exr, write_exr  # noqa: F401
+from .images import load_image, read_depth, read_image, read_normals, write_ao_exr, write_png
+
+__all__ = [
+    "InputError",
+    "CameraFile",
+    "DEPTH_ENCODINGS",
+    "NORMAL_ENCODINGS",
+    "BLENDER_BACKGROUND",
+    "parse_spec",
+    "read_exr",
+    "write_exr",
+    "read_image",
+    "find_depth_channel",
+    "find_normal_channels",
+    "depth_to_linear",
+    "linear_to_depth",
+    "normals_to_eye",
+    "normals_from_eye",
+    "orient_normals",
+    "read_depth",
+    "read_normals",
+    "write_ao_exr",
+    "write_png",
+    "load_camera",
+    "save_camera",
+    "load_image",
+]

@@ -1,0 +1,407 @@
+"""OpenEXR reading and writing, and the channel discovery rules (``docs/io.md``).
+
+Part of :mod:`hbao_ref.io`. EXR goes through the official ``OpenEXR`` bindings
+(``OpenEXR.File``), all parts of multipart files included; never through imageio, which
+without its FreeImage binary silently writes a TIFF named ``.exr``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+import os
+
+import numpy as np
+
+from ..params import is_real_dtype
+from ._files import InputError, _atomic_write, _check_file, _sniff, _where
+
+
+# =============================================================================================
+# EXR
+# =============================================================================================
+
+
+class _NeedMore(Exception):
+    pass
+
+
+def _exr_header_part_count(buf: bytes) -> int:
+    """Number of part headers in an EXR file's raw header bytes (``_NeedMore`` if cut short)."""
+    if len(buf) < 8:
+        raise _NeedMore
+    version = int.from_bytes(buf[4:8], "little")
+    multipart = bool(version & 0x1000)
+    pos = 8
+
+    def cstring(p):
+        end = buf.find(b"\x00", p)
+        if end < 0:
+            raise _NeedMore
+        return buf[p:end], end + 1
+
+    count = 0
+    while True:
+        if pos >= len(buf):
+            raise _NeedMore
+        if multipart and buf[pos] == 0:  # an empty header ends the header list
+            return count
+        # one header: attributes until a lone NUL
+        while True:
+            name, pos = cstring(pos)
+            if not name:
+                break
+            _type, pos = cstring(pos)
+            if pos + 4 > len(buf):
+                raise _NeedMore
+            size = int.from_bytes(buf[pos : pos + 4], "little", signed=True)
+            if size < 0:
+                raise ValueError("negative attribute size")
+            pos += 4 + size
+            if pos > len(buf):
+                raise _NeedMore
+        count += 1
+        if not multipart:
+            return count
+
+
+def _exr_expected_parts(path: Path) -> int:
+    size = path.stat().st_size
+    n = 1 << 16
+    with open(path, "rb") as f:
+        while True:
+            f.seek(0)
+            buf = f.read(n)
+            try:
+                return _exr_header_part_count(buf)
+            except _NeedMore:
+                if len(buf) >= size:
+                    raise InputError(f"EXR file {_where(path)}: truncated (the header is cut short)") from None
+                n *= 4
+            except ValueError as e:
+                raise InputError(f"EXR file {_where(path)}: corrupt header ({e})") from None
+
+
+@dataclass(frozen=True)
+class _ExrChannel:
+    name: str  # the key it is known by in this file (see docs/io.md)
+    raw: str  # the channel name stored in its part
+    part: int
+    part_name: str
+    pixels: np.ndarray | None
+    sampling: tuple[int, int]
+    data_window: tuple[tuple[int, int], tuple[int, int]]
+    display_window: tuple[tuple[int, int], tuple[int, int]]
+
+    def aliases(self) -> set[str]:
+        a = {self.name, self.raw}
+        if self.part_name:
+            a.add(f"{self.part_name}.{self.raw}")
+        return a
+
+
+def _box(b) -> tuple[tuple[int, int], tuple[int, int]]:
+    lo, hi = b
+    return (int(lo[0]), int(lo[1])), (int(hi[0]), int(hi[1]))
+
+
+def _exr_channels(path: Path, *, header_only: bool = False) -> dict[str, _ExrChannel]:
+    """All channels of all parts of an EXR file, keyed by their names in this file."""
+    import OpenEXR
+
+    path = _check_file(path, "EXR file")
+    if _sniff(path, "EXR file") != "exr":
+        raise InputError(f"EXR file {_where(path)}: not an OpenEXR file")
+    expected = _exr_expected_parts(path)
+    # The bindings print "Warning: Exception raised reading pixel data ..." on sys.stdout (and
+    # may then return a File with no parts): capture it and make it part of the error.
+    chatter = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(chatter):
+            f = OpenEXR.File(str(path), separate_channels=True, header_only=header_only)
+            parts = list(f.parts)
+    except Exception as e:  # the bindings raise RuntimeError / ValueError for corrupt files
+        raise InputError(f"EXR file {_where(path)}: cannot be read (truncated or corrupt?): {e}") from e
+    said = " ".join(chatter.getvalue().split())
+    if said:
+        raise InputError(f"EXR file {_where(path)}: truncated or corrupt: {said}")
+    if len(parts) != expected:
+        raise InputError(
+            f"EXR file {_where(path)}: truncated or corrupt: its header lists {expected} part(s) "
+            f"but only {len(parts)} could be read"
+        )
+    raw_parts = []
+    for i, p in enumerate(parts):
+        try:
+            hdr = p.header
+            pname = p.name() or ""
+            storage = hdr.get("type")
+            if storage is not None and "deep" in str(storage).lower():
+                raise InputError(f"EXR file {_where(path)}: part {i} ({pname!r}) is a deep image, which is not supported")
+            dw = _box(hdr["dataWindow"])
+            disp = _box(hdr.get("displayWindow", hdr["dataWindow"]))
+            chans = []
+            if header_only:
+                for c in hdr["channels"]:
+                    chans.append((c.name, None, (int(c.xSampling), int(c.ySampling))))
+            else:
+                for key, c in p.channels.items():
+                    chans.append((key, c.pixels, (int(c.xSampling), int(c.ySampling))))
+        except InputError:
+            raise
+        except Exception as e:
+            raise InputError(f"EXR file {_where(path)}: part {i} cannot be read (truncated or corrupt?): {e}") from e
+        raw_parts.append((pname, dw, disp, chans))
+
+    # Keys: a channel keeps its stored name, unless some stored name occurs in more than one part;
+    # then every channel of every part is qualified as "<part name>.<channel>" (unless it already
+    # starts with its part's name), so that a group such as X/Y/Z stays together.
+    seen: set[str] = set()
+    collide = False
+    for _, _, _, chans in raw_parts:
+        names_here = {raw for raw, _, _ in chans}
+        collide |= bool(seen & names_here)
+        seen |= names_here
+    out: dict[str, _ExrChannel] = {}
+    for i, (pname, dw, disp, chans) in enumerate(raw_parts):
+        for raw, pix, samp in chans:
+            key = raw
+            if collide and not (pname and raw.startswith(pname + ".")):
+                if not pname:
+                    raise InputError(
+                        f"EXR file {_where(path)}: channel names repeat across parts and part {i} has no name"
+                    )
+                key = f"{pname}.{raw}"
+            if key in out:
+                raise InputError(f"EXR file {_where(path)}: channel name {key!r} occurs twice (duplicate part names?)")
+            out[key] = _ExrChannel(key, raw, i, pname, pix, samp, dw, disp)
+    return out
+
+
+def read_exr(path) -> dict[str, np.ndarray]:
+    """Read every channel of every part of an OpenEXR file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file. Its content decides the format, not its name.
+
+    Returns
+    -------
+    dict of str to ndarray
+        Channel name -> ``(rows, cols)`` array of the data window, in the
+        stored type (``float16`` for half, ``float32`` for float, ``uint32``).
+        Row 0 is the top row (``docs/conventions.md``). A channel keeps its
+        stored name unless some name occurs in more than one part; then every
+        channel of every part is named ``"<part name>.<channel>"`` (a name
+        that already starts with its part's name is kept) (``docs/io.md``).
+
+    Raises
+    ------
+    InputError
+        Missing, empty, truncated, corrupt or non-EXR file; deep images.
+    """
+    return {k: c.pixels for k, c in _exr_channels(Path(os.fspath(path))).items()}
+
+
+def _as_exr_array(name, a, path, dtype):
+    arr = np.asarray(a)
+    if not is_real_dtype(arr.dtype):
+        raise InputError(f"cannot write EXR {_where(path, name)}: expected a real numeric array, got dtype {arr.dtype}")
+    if arr.ndim != 2 or 0 in arr.shape:
+        raise InputError(f"cannot write EXR {_where(path, name)}: expected a non-empty 2-D (rows, cols) array, got shape {arr.shape}")
+    with np.errstate(over="ignore", invalid="ignore"):
+        return np.ascontiguousarray(arr, dtype=dtype)
+
+
+def write_exr(path, channels: Mapping[str, np.ndarray], *, half: bool = False) -> None:
+    """Write a single-part scanline OpenEXR file (ZIP compression), atomically.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Destination. Written through a temporary file in the same directory
+        and ``os.replace``; on failure nothing is left behind and an existing
+        file is untouched.
+    channels : mapping of str to array_like
+        Channel name -> ``(rows, cols)`` real array, all the same shape, row 0
+        at the top (``docs/conventions.md``). Non-finite values are written
+        as they are.
+    half : bool
+        Store ``float16`` (values beyond +/-65504 become +/-inf) instead of
+        ``float32``.
+
+    Raises
+    ------
+    InputError
+        Empty mapping, bad names, wrong shapes or dtypes, unwritable path.
+    """
+    import OpenEXR
+
+    path = Path(os.fspath(path))
+    if not isinstance(channels, Mapping) or not channels:
+        raise InputError(f"cannot write EXR {_where(path)}: expected a non-empty mapping of channel names to arrays")
+    dtype = np.float16 if half else np.float32
+    arrays = {}
+    shape = None
+    for name, a in channels.items():
+        if not isinstance(name, str) or not name:
+            raise InputError(f"cannot write EXR {_where(path)}: channel names must be non-empty strings, got {name!r}")
+        arr = _as_exr_array(name, a, path, dtype)
+        if shape is None:
+            shape = arr.shape
+        elif arr.shape != shape:
+            raise InputError(
+                f"cannot write EXR {_where(path, name)}: shape {arr.shape} differs from the other channels' {shape}"
+            )
+        arrays[name] = arr
+
+    def write(tmp):
+        header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+        OpenEXR.File(header, arrays).write(tmp)
+
+    _atomic_write(path, write, "EXR")
+
+
+# =============================================================================================
+# Channel discovery
+# =============================================================================================
+
+_DEPTH_RULES = "'Z', 'depth', '<prefix>.Depth.Z' or 'depth.Z' (any case for 'depth'), then a lone 'Y' or 'R'"
+_NORMAL_RULES = "'<prefix>.X/Y/Z' with the prefix ending in 'N', 'Normal' or 'Normals' (any case), then 'R,G,B'"
+_XYZ_SETS = (("X", "Y", "Z"), ("x", "y", "z"), ("R", "G", "B"), ("r", "g", "b"))
+
+
+def _ambiguous(kind, where, cands, spec_hint):
+    listed = ", ".join(cands)
+    return InputError(
+        f"{kind} in {where}: ambiguous, candidates {listed}; choose one with '{spec_hint}:CHANNEL'"
+    )
+
+
+def find_depth_channel(names: Iterable[str], *, source: str = "file") -> str:
+    """Pick the depth channel among channel names (rules in ``docs/io.md``).
+
+    Tier 1: ``Z``, ``depth``, ``depth.Z`` and ``<anything>.Depth.Z``
+    (``depth`` in any case; Blender writes ``ViewLayer.Depth.Z``). Tier 2,
+    only when tier 1 is empty: a top-level ``Y``, or a top-level ``R`` in a
+    file without top-level ``G`` and ``B``. More than one candidate in the
+    first non-empty tier is an error listing them.
+
+    Parameters
+    ----------
+    names : iterable of str
+        Channel names (as :func:`read_exr` gives them).
+    source : str
+        The file, for messages.
+
+    Raises
+    ------
+    InputError
+        No candidate or several.
+    """
+    names = list(names)
+    tier1 = []
+    for n in names:
+        comps = n.split(".")
+        if len(comps) == 1:
+            hit = comps[0] in ("Z", "z") or comps[0].lower() == "depth"
+        else:
+            hit = comps[-1] in ("Z", "z") and comps[-2].lower() == "depth"
+        if hit:
+            tier1.append(n)
+    tier2 = []
+    if not tier1:
+        top = set(names)
+        if "Y" in top:
+            tier2.append("Y")
+        if "R" in top and not ("G" in top or "B" in top):
+            tier2.append("R")
+    for tier in (tier1, tier2):
+        if len(tier) == 1:
+            return tier[0]
+        if len(tier) > 1:
+            raise _ambiguous("depth channel", f"'{source}'", sorted(tier), source)
+    raise InputError(
+        f"depth channel in '{source}': none found (looked for {_DEPTH_RULES}); "
+        f"channels: {', '.join(sorted(names)) or '(none)'}; choose one with '{source}:CHANNEL'"
+    )
+
+
+def _groups_for_prefix(names: set[str], prefix: str) -> list[tuple[str, str, str]]:
+    out = []
+    for s in _XYZ_SETS:
+        trio = tuple(f"{prefix}.{c}" for c in s)
+        if all(t in names for t in trio):
+            out.append(trio)
+    return out
+
+
+def find_normal_channels(names: Iterable[str], *, source: str = "file") -> tuple[str, str, str]:
+    """Pick the three normal channels (x, y, z) among channel names (rules in ``docs/io.md``).
+
+    Tier 1: ``<prefix>.X``, ``.Y``, ``.Z`` (or ``.R/.G/.B``, or lower case)
+    where the prefix's last component is ``N``, ``Normal`` or ``Normals`` in
+    any case (``N.X``, ``Normal.X``, Blender's ``ViewLayer.Normal.X``). Tier
+    2, only when tier 1 is empty: top-level ``R``, ``G``, ``B``. More than one
+    candidate group in the first non-empty tier is an error listing them.
+
+    Raises
+    ------
+    InputError
+        No candidate group or several.
+    """
+    names = list(names)
+    nset = set(names)
+    prefixes = sorted({n.rsplit(".", 1)[0] for n in names if "." in n})
+    tier1 = []
+    for p in prefixes:
+        if p.split(".")[-1].lower() in ("n", "normal", "normals"):
+            tier1.extend(_groups_for_prefix(nset, p))
+    tier2 = [("R", "G", "B")] if not tier1 and {"R", "G", "B"} <= nset else []
+    for tier in (tier1, tier2):
+        if len(tier) == 1:
+            return tier[0]
+        if len(tier) > 1:
+            raise _ambiguous("normal channels", f"'{source}'", [",".join(t) for t in tier], source)
+    raise InputError(
+        f"normal channels in '{source}': none found (looked for {_NORMAL_RULES}); "
+        f"channels: {', '.join(sorted(names)) or '(none)'}; choose with '{source}:PREFIX' or '{source}:X,Y,Z'"
+    )
+
+
+def _lookup(chans: dict[str, _ExrChannel], name: str, path: Path, kind: str) -> _ExrChannel:
+    if name in chans:
+        return chans[name]
+    hits = [c for c in chans.values() if name in c.aliases()]
+    if len(hits) == 1:
+        return hits[0]
+    if len(hits) > 1:
+        raise _ambiguous(kind, _where(path, name), sorted(c.name for c in hits), str(path))
+    raise InputError(f"{kind} {_where(path, name)}: no such channel; channels: {', '.join(sorted(chans))}")
+
+
+def _resolve_normal_choice(chans, choice: str, path: Path) -> tuple[str, str, str]:
+    parts = [c.strip() for c in choice.split(",")]
+    if len(parts) == 3:
+        return tuple(_lookup(chans, p, path, "normal channel").name for p in parts)
+    if len(parts) != 1:
+        raise InputError(
+            f"normal channels {_where(path, choice)}: expected a prefix or three comma-separated channel names"
+        )
+    aliases: dict[str, str] = {}
+    for c in chans.values():
+        for a in c.aliases():
+            aliases.setdefault(a, c.name)
+    groups = _groups_for_prefix(set(aliases), choice)
+    if len(groups) > 1:
+        raise _ambiguous("normal channels", _where(path, choice), [",".join(g) for g in groups], str(path))
+    if not groups:
+        raise InputError(
+            f"normal channels {_where(path, choice)}: no channels {choice}.X/Y/Z or {choice}.R/G/B; "
+            f"channels: {', '.join(sorted(chans))}"
+        )
+    return tuple(aliases[g] for g in groups[0])
