@@ -768,7 +768,7 @@ _DEPTHS = st.one_of(
 _OPTIONS = st.fixed_dictionaries(
     dict(
         radius_px=st.integers(0, 3),
-        sigma_spatial=st.one_of(st.none(), st.sampled_from([1e-3, 0.7, 50.0])),
+        sigma_spatial=st.one_of(st.none(), st.sampled_from([0.05, 0.7, 50.0])),  # 0.05: MIN_SIGMA_SPATIAL
         sigma_range=st.sampled_from([1e-300, 1e-3, 0.05, 3.0, 1e300, math.inf]),
         range_mode=st.sampled_from(["relative", "absolute"]),
         separable=st.booleans(),

@@ -44,7 +44,10 @@ import math
 import numpy as np
 
 from .parallel import resolve_workers, run_parallel
-from .params import BlurParams, _number
+from ._errstate import own_errstate
+from ._validate import number as _number
+from ._validate import real_image, working_dtype
+from .params import BlurParams
 
 __all__ = [
     "cross_bilateral_blur",
@@ -74,6 +77,7 @@ _OPTION_DEFAULTS = {
 # Parameter helpers
 
 
+@own_errstate
 def sigma_range_from_sharpness(sharpness) -> float:
     """Absolute range sigma equivalent to the ``Sharpness`` of HBAO+/scanberg/gl_ssao blurs.
 
@@ -110,6 +114,7 @@ def sigma_range_from_sharpness(sharpness) -> float:
     return 1.0 / (s * math.sqrt(2.0 * math.log(2.0)))
 
 
+@own_errstate
 def sigma_spatial_from_blur_falloff(blur_falloff) -> float:
     """Spatial sigma (pixels) equivalent to the ``BlurFalloff`` of HBAO+/scanberg/gl_ssao blurs.
 
@@ -183,31 +188,11 @@ def _resolve_params(params, options) -> BlurParams:
 
 
 def _working_dtype(ao_dtype, dtype) -> np.dtype:
-    if dtype is not None:
-        try:
-            dt = np.dtype(dtype)
-        except TypeError:
-            raise ValueError(f"dtype must be float32 or float64, got {dtype!r}") from None
-        if dt not in (np.dtype(np.float32), np.dtype(np.float64)):
-            raise ValueError(f"dtype must be float32 or float64, got {dtype!r}")
-        return dt
-    if ao_dtype.kind == "f":
-        # float16 works in float32 (too little range for exp); longdouble in float64 (the reference).
-        return np.dtype(np.float32) if ao_dtype.itemsize <= 4 else np.dtype(np.float64)
-    return np.dtype(np.float64)
+    return working_dtype(ao_dtype, dtype)
 
 
 def _real_2d(name, x):
-    a = np.asarray(x)
-    if a.dtype.kind == "c":
-        raise ValueError(f"{name} must be real, got dtype {a.dtype}")
-    if a.dtype.kind not in "biuf":
-        raise ValueError(f"{name} must be a real numeric array, got dtype {a.dtype}")
-    if a.ndim != 2:
-        raise ValueError(f"{name} must be a 2-D (H, W) array, got shape {a.shape}")
-    if a.size == 0:
-        raise ValueError(f"{name} must not be empty, got shape {a.shape}")
-    return a
+    return real_image(name, x, 2)
 
 
 def _depth_image(name, x, work, background_depth):
@@ -217,10 +202,8 @@ def _depth_image(name, x, work, background_depth):
     float64 depth beyond float32's range is infinite in float32 and so background there. The
     conversion is done without cast-overflow warnings.
     """
-    a = _real_2d(name, x)
-    if a.dtype.kind == "b":
-        raise ValueError(f"{name} must not be boolean (docs/conventions.md, Dtypes)")
-    big = np.finfo(work).max
+    a = real_image(name, x, 2, allow_bool=False)
+    big = float(np.finfo(work).max)  # a Python float: comparing 1e300 with a float32 scalar casts it
     if a.dtype.kind == "f" and np.finfo(a.dtype).max > big:
         over = np.abs(a) > big  # NaN compares False
         if over.any():
@@ -410,6 +393,7 @@ def _finish(num, den, valid, work):
 # Full-resolution cross bilateral blur
 
 
+@own_errstate
 def cross_bilateral_blur(
     ao,
     depth,
@@ -589,6 +573,7 @@ def _fallback(ii, jj, z_full, zh, vh, ah, r, border):
     return best_ao
 
 
+@own_errstate
 def bilateral_upsample_blur(
     ao_half,
     depth_half,

@@ -28,38 +28,43 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._errstate import own_errstate
+
+from . import _validate as _v
+
 __all__ = ["Camera"]
 
 
+#: Largest image side: the estimator takes at most 2**31 - 1 pixels (estimator.prepare).
+MAX_SIDE = 2**31 - 1
+#: The range of focal lengths / scales ``fx``, ``fy`` (pixels, or pixels per unit): float64's
+#: normal numbers, so that ``1 / fx`` (the unprojection's coefficient) is finite and normal too.
+MIN_F, MAX_F = float(np.finfo(np.float64).tiny), 1.0 / float(np.finfo(np.float64).tiny)
+
+
 def _positive_finite(name: str, value) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(v) or v <= 0:
-        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
-    return v
+    return _v.number(name, value, lo=0.0, lo_open=True)
 
 
 def _finite(name: str, value) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return v
+    return _v.number(name, value)
 
 
 def _size(name: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        if isinstance(value, float) and value.is_integer():
-            value = int(value)
-        else:
-            raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    if value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
+    return _v.integer(name, value, lo=1, hi=MAX_SIDE)
+
+
+def _focal(name: str, value) -> float:
+    """A focal length or scale (pixels): finite and in float64's normal range, so 1 / value is too."""
+    return _v.number(name, value, lo=MIN_F, hi=MAX_F)
+
+
+def _derived(what: str, value: float, source: str) -> float:
+    """A focal length computed from ``source`` (e.g. ``fovy_deg=...``), checked to be a usable one."""
+    if not (math.isfinite(value) and MIN_F <= value <= MAX_F):
+        raise ValueError(f"{source} gives {what} = {value!r} px, outside [{MIN_F:.3g}, {MAX_F:.3g}] "
+                         f"(float64's normal range, so that 1/{what} is finite)")
+    return value
 
 
 @dataclass(frozen=True)
@@ -95,13 +100,11 @@ class Camera:
     def __post_init__(self):
         object.__setattr__(self, "width", _size("width", self.width))
         object.__setattr__(self, "height", _size("height", self.height))
-        object.__setattr__(self, "fx", _positive_finite("fx", self.fx))
-        object.__setattr__(self, "fy", _positive_finite("fy", self.fy))
+        object.__setattr__(self, "fx", _focal("fx", self.fx))
+        object.__setattr__(self, "fy", _focal("fy", self.fy))
         object.__setattr__(self, "cx", _finite("cx", self.cx))
         object.__setattr__(self, "cy", _finite("cy", self.cy))
-        if not isinstance(self.ortho, (bool, np.bool_)):
-            raise ValueError(f"ortho must be a bool, got {self.ortho!r}")
-        object.__setattr__(self, "ortho", bool(self.ortho))
+        object.__setattr__(self, "ortho", _v.boolean("ortho", self.ortho))
 
     # ------------------------------------------------------------------ builders
     @classmethod
@@ -120,8 +123,11 @@ class Camera:
         if aspect is None:
             aspect = width / height
         aspect = _positive_finite("aspect", aspect)
-        fy = (height / 2.0) / math.tan(math.radians(fovy) / 2.0)
-        fx = fy * (width / height) / aspect
+        # tan(fovy / 2) is 0 for a subnormal fovy (5e-324 rad/2 rounds to 0) and tiny near it: check
+        # the focal lengths it gives, not only the angle (Python floats overflow to inf silently).
+        t = math.tan(math.radians(fovy) / 2.0)
+        fy = _derived("fy", (height / 2.0) / t if t > 0 else math.inf, f"fovy_deg={fovy_deg!r}")
+        fx = _derived("fx", fy * (width / height) / aspect, f"fovy_deg={fovy_deg!r} with aspect={aspect!r}")
         return cls(width, height, fx, fy, width / 2.0, height / 2.0, False)
 
     @classmethod
@@ -145,7 +151,10 @@ class Camera:
         width = _size("width", width)
         height = _size("height", height)
         vw = vh * width / height if view_width is None else _positive_finite("view_width", view_width)
-        return cls(width, height, width / vw, height / vh, width / 2.0, height / 2.0, True)
+        src = f"view_height={view_height!r}" if view_width is None else f"view_width={view_width!r}"
+        fx = _derived("fx", width / vw if vw > 0 else math.inf, src)
+        fy = _derived("fy", height / vh, f"view_height={view_height!r}")
+        return cls(width, height, fx, fy, width / 2.0, height / 2.0, True)
 
     @classmethod
     def from_projection(cls, matrix, width: int, height: int) -> "Camera":
@@ -163,20 +172,22 @@ class Camera:
         if abs(m[0, 1]) > 1e-12 or abs(m[1, 0]) > 1e-12:
             raise ValueError("projection has a shear term (P[0,1] or P[1,0] != 0), which is not supported")
         last = m[3]
+        p = m.tolist()  # Python floats: products overflow to inf without a NumPy warning, then are checked
+
+        def make(fx, fy, cx, cy, ortho):
+            try:
+                return cls(width, height, fx, fy, cx, cy, ortho)
+            except ValueError as e:
+                raise ValueError(f"projection: {e} (from the matrix and the {width}x{height} size)") from None
+
         if np.allclose(last, [0, 0, -1, 0], atol=1e-12):
             # x_ndc = P00 X/d - P02, y_ndc = P11 Y/d - P12  (d = -Z)
-            fx = width * m[0, 0] / 2.0
-            fy = height * m[1, 1] / 2.0
-            cx = width * (1.0 - m[0, 2]) / 2.0
-            cy = height * (1.0 + m[1, 2]) / 2.0
-            return cls(width, height, fx, fy, cx, cy, False)
+            return make(width * p[0][0] / 2.0, height * p[1][1] / 2.0, width * (1.0 - p[0][2]) / 2.0,
+                        height * (1.0 + p[1][2]) / 2.0, False)
         if np.allclose(last, [0, 0, 0, 1], atol=1e-12):
             # x_ndc = P00 X + P03, y_ndc = P11 Y + P13
-            fx = width * m[0, 0] / 2.0
-            fy = height * m[1, 1] / 2.0
-            cx = width * (1.0 + m[0, 3]) / 2.0
-            cy = height * (1.0 - m[1, 3]) / 2.0
-            return cls(width, height, fx, fy, cx, cy, True)
+            return make(width * p[0][0] / 2.0, height * p[1][1] / 2.0, width * (1.0 + p[0][3]) / 2.0,
+                        height * (1.0 - p[1][3]) / 2.0, True)
         raise ValueError(
             "projection's last row must be (0, 0, -1, 0) (perspective) or (0, 0, 0, 1) (orthographic), "
             f"got {last.tolist()}"
@@ -194,6 +205,7 @@ class Camera:
             return 0.0, 1.0 / self.fx, 0.0, 1.0 / self.fy
         return 1.0 / self.fx, 0.0, 1.0 / self.fy, 0.0
 
+    @own_errstate
     def projection_matrix(self, near: float = 0.1, far: float = 1000.0) -> np.ndarray:
         """The 4x4 OpenGL projection matrix (row-major) of this camera for the given near/far."""
         n = _positive_finite("near", near)
@@ -201,6 +213,10 @@ class Camera:
         if not f > n:
             raise ValueError(f"far must be > near, got near={near}, far={far}")
         w, h = self.width, self.height
+        # The entries below overflow only for planes near DBL_MAX (2 f n, f + n) or a scale near it
+        # (2 fx / w): refuse those rather than return an infinite matrix.
+        if not (math.isfinite(2.0 * f * n) and math.isfinite(f + n) and math.isfinite(2.0 * max(self.fx, self.fy))):
+            raise ValueError(f"near={near!r}, far={far!r}: the projection matrix of these planes overflows float64")
         m = np.zeros((4, 4))
         m[0, 0] = 2.0 * self.fx / w
         m[1, 1] = 2.0 * self.fy / h
@@ -219,12 +235,14 @@ class Camera:
         return m
 
     # ------------------------------------------------------------------ mapping
+    @own_errstate
     def pixel_centers(self, dtype=np.float64):
         """``(x, y)`` pixel-centre coordinates, each ``(H, W)``: ``x = j + 0.5``, ``y = i + 0.5``."""
         xs = (np.arange(self.width, dtype=np.float64) + 0.5).astype(dtype)
         ys = (np.arange(self.height, dtype=np.float64) + 0.5).astype(dtype)
         return np.broadcast_to(xs[None, :], self.shape), np.broadcast_to(ys[:, None], self.shape)
 
+    @own_errstate
     def unproject(self, x, y, depth):
         """Eye-space ``(X, Y, Z)`` of pixel coordinates ``(x, y)`` at linear depth ``depth``.
 
@@ -238,6 +256,7 @@ class Camera:
         Y = -(y - self.cy) * (ay * d + by)
         return X, Y, -d
 
+    @own_errstate
     def eye_positions(self, depth, dtype=np.float64) -> np.ndarray:
         """``(H, W, 3)`` eye-space positions of every pixel centre of a depth image.
 
@@ -252,6 +271,7 @@ class Camera:
             X, Y, Z = self.unproject(xs, ys, depth.astype(np.float64))
         return np.stack([X, Y, Z], axis=-1).astype(dtype)
 
+    @own_errstate
     def project(self, X, Y, Z):
         """Pixel coordinates ``(x, y)`` and linear depth of eye-space points (``Z < 0`` in front)."""
         X = np.asarray(X, dtype=np.float64)
@@ -261,6 +281,7 @@ class Camera:
             return self.cx + self.fx * X, self.cy - self.fy * Y, d
         return self.cx + self.fx * X / d, self.cy - self.fy * Y / d, d
 
+    @own_errstate
     def radius_to_pixels(self, radius: float, depth):
         """Projected radius in pixels of an eye-space radius at linear depth ``depth``.
 
@@ -291,7 +312,7 @@ class Camera:
         missing = [k for k in ("width", "height", "fx", "fy", "cx", "cy") if k not in d]
         if missing:
             raise ValueError(f"camera dict is missing {', '.join(missing)}")
-        return cls(d["width"], d["height"], d["fx"], d["fy"], d["cx"], d["cy"], bool(d.get("ortho", False)))
+        return cls(d["width"], d["height"], d["fx"], d["fy"], d["cx"], d["cy"], d.get("ortho", False))
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2)

@@ -30,12 +30,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._errstate import own_errstate
+from ._validate import float_dtype, is_real_dtype
 from .camera import Camera
 from .geometry import background_mask, check_depth
 from .pixels import normals_at, positions_at, view_at
 from .noise import check_noise, noise_texture, tile_noise
 from .parallel import resolve_workers, run_parallel
-from .params import HBAOParams, is_real_dtype
+from .params import HBAOParams
 
 __all__ = ["hbao", "converged_hbao", "prepare", "Prepared"]
 
@@ -111,6 +113,7 @@ def _check_normals(normals, shape):
     return a
 
 
+@own_errstate
 def prepare(depth, camera: Camera, *, radius: float, normals=None, background_depth: float = math.inf,
             max_radius_px: float | None = None, dtype=np.float64) -> Prepared:
     """Steps 1-3: validate, find the background, project the radius. See :func:`hbao`."""
@@ -331,12 +334,10 @@ def _resolve_noise(params: HBAOParams, noise) -> np.ndarray | None:
 
 
 def _check_dtype(dtype):
-    dt = np.dtype(dtype)
-    if dt not in (np.dtype(np.float32), np.dtype(np.float64)):
-        raise ValueError(f"dtype must be float32 or float64, got {dt}")
-    return dt.type
+    return float_dtype(dtype).type
 
 
+@own_errstate
 def hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=None, noise=None,
          dtype=np.float64, pixels=None, workers: int | None = None, return_stages: bool = False,
          progress: bool = False):
@@ -549,6 +550,7 @@ def _run_tiles(fn, tiles, workers, progress=False):
             bar.close()
 
 
+@own_errstate
 def converged_hbao(depth, camera: Camera, *, radius: float, angle_bias_deg: float = 0.0, falloff: str = "quadratic",
                    directions: int = 256, normals=None, offscreen: str = "clamp", background_depth: float = math.inf,
                    max_radius_px: float | None = None, pixels=None, dtype=np.float64, progress: bool = False,

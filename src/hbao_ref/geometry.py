@@ -19,12 +19,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._errstate import own_errstate
 from .camera import Camera
-from .params import is_real_dtype
+from ._validate import is_real_dtype
 from .pixels import MIN_NORMAL_LENGTH, normals_at, view_at  # noqa: F401  (MIN_NORMAL_LENGTH re-exported)
 
 __all__ = ["background_mask", "eye_positions", "view_vectors", "reconstruct_normals", "check_depth"]
 
+@own_errstate
 def check_depth(depth, camera: Camera | None = None, name: str = "depth") -> np.ndarray:
     """Validate a depth image and return it as float64 (a copy; the input is never modified).
 
@@ -46,6 +48,7 @@ def check_depth(depth, camera: Camera | None = None, name: str = "depth") -> np.
     return np.array(a, dtype=np.float64, order="C", copy=True)
 
 
+@own_errstate
 def background_mask(depth: np.ndarray, background_depth: float = np.inf) -> np.ndarray:
     """True where a pixel is background: depth non-finite, ``<= 0`` or ``>= background_depth``."""
     d = np.asarray(depth, dtype=np.float64)
@@ -55,6 +58,7 @@ def background_mask(depth: np.ndarray, background_depth: float = np.inf) -> np.n
     return bg
 
 
+@own_errstate
 def eye_positions(depth: np.ndarray, camera: Camera, background: np.ndarray) -> np.ndarray:
     """``(H, W, 3)`` float64 eye-space positions of all pixel centres; background pixels are NaN."""
     d = np.where(background, 1.0, depth)
@@ -77,6 +81,7 @@ def eye_positions(depth: np.ndarray, camera: Camera, background: np.ndarray) -> 
     return P
 
 
+@own_errstate
 def view_vectors(P: np.ndarray, camera: Camera) -> np.ndarray:
     """Unit vectors from each point toward the camera: ``-P/|P|`` (perspective), ``+Z`` (orthographic).
 
@@ -88,6 +93,7 @@ def view_vectors(P: np.ndarray, camera: Camera) -> np.ndarray:
     return np.stack(V, axis=-1).reshape(P.shape)
 
 
+@own_errstate
 def reconstruct_normals(depth, camera: Camera, *, background_depth: float = np.inf, normals=None) -> np.ndarray:
     """The normals the estimator uses, for a whole depth image: ``(H, W, 3)`` float64.
 

@@ -23,11 +23,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._errstate import own_errstate
+
 __all__ = ["noise_texture", "tile_noise"]
 
 _QUANT = 2.0**16
 
 
+@own_errstate
 def noise_texture(size: int = 4, seed: int = 0) -> np.ndarray:
     """The deterministic noise texture hbao-ref uses for ``noise="texture"``.
 
@@ -44,10 +47,11 @@ def noise_texture(size: int = 4, seed: int = 0) -> np.ndarray:
         ``[..., 0]`` rotation fraction in ``[0, 1)``, ``[..., 1]`` jitter in
         ``[0, 1)``; multiples of ``2**-16``. Layout: ``docs/conventions.md``.
     """
-    from .params import _integer
+    from ._validate import integer
+    from .params import MAX_NOISE_SIZE, MAX_SEED
 
-    size = _integer("size", size)
-    seed = _integer("seed", seed, lo=0)
+    size = integer("size", size, hi=MAX_NOISE_SIZE)
+    seed = integer("seed", seed, lo=0, hi=MAX_SEED)
     rng = np.random.Generator(np.random.PCG64(seed))
     n = size * size
     out = np.empty((n, 2))
@@ -58,6 +62,7 @@ def noise_texture(size: int = 4, seed: int = 0) -> np.ndarray:
     return out.reshape(size, size, 2)
 
 
+@own_errstate
 def tile_noise(noise: np.ndarray, rows: np.ndarray, cols: np.ndarray):
     """Rotation fraction and jitter read by pixels ``(rows, cols)`` from a tiled texture."""
     th, tw = noise.shape[:2]
@@ -65,10 +70,13 @@ def tile_noise(noise: np.ndarray, rows: np.ndarray, cols: np.ndarray):
     return texel[..., 0], texel[..., 1]
 
 
+@own_errstate
 def check_noise(noise, name: str = "noise") -> np.ndarray:
     """Validate a caller-supplied noise array: ``(h, w, 2)``, finite, values in ``[0, 1)``."""
+    from ._validate import is_real_dtype
+
     a = np.asarray(noise)
-    if a.dtype == bool or not np.issubdtype(a.dtype, np.number):
+    if not is_real_dtype(a.dtype):
         raise ValueError(f"{name} must be a real (h, w, 2) array, got dtype {a.dtype}")
     if a.ndim != 3 or a.shape[2] != 2 or a.shape[0] < 1 or a.shape[1] < 1:
         raise ValueError(f"{name} must have shape (h, w, 2), got {a.shape}")

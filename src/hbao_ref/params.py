@@ -1,8 +1,12 @@
 """Parameters of the estimator (:class:`HBAOParams`) and of the blur (:class:`BlurParams`).
 
 Both are frozen dataclasses that validate themselves on construction (a bad
-value raises ``ValueError`` naming the field) and round-trip through JSON
-(``to_json`` / ``from_json``; unknown keys are rejected). Units and
+value raises ``ValueError`` naming the field; the checks are in
+``hbao_ref._validate``) and round-trip through JSON (``to_json`` /
+``from_json``; unknown keys are rejected, and every value must have its JSON
+type: a number, not a string holding one; an integer field takes an integral
+number only). The bounds and why: ``docs/stability.md``, "The parameter
+contract". Units and
 conventions: ``docs/conventions.md``; what each parameter does to the
 algorithm: ``docs/algorithm.md``.
 """
@@ -16,6 +20,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import _validate as _v
+
 __all__ = ["HBAOParams", "BlurParams"]
 
 FALLOFFS = ("quadratic", "none")
@@ -24,46 +30,36 @@ NOISE = ("texture", "none")
 BORDERS = ("nearest", "skip")
 
 
-def is_real_dtype(dtype) -> bool:
-    """True for real floating or integer dtypes (not bool, complex, strings or objects): what every image input accepts."""
-    dtype = np.dtype(dtype)
-    return bool(np.issubdtype(dtype, np.floating) or np.issubdtype(dtype, np.integer))
+# The checks live in hbao_ref._validate (issue 17); these names stay importable from here for the
+# modules that still use them (io, comparison) until they switch over.
+is_real_dtype = _v.is_real_dtype
+_number = _v.number
+_integer = _v.integer
+_choice = _v.choice
 
-
-def _number(name, value, *, lo=None, hi=None, lo_open=False, hi_open=False, allow_inf=False) -> float:
-    if isinstance(value, bool):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if math.isnan(v) or (math.isinf(v) and not allow_inf):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    if lo is not None and (v < lo or (lo_open and v == lo)):
-        raise ValueError(f"{name} must be {'>' if lo_open else '>='} {lo}, got {value!r}")
-    if hi is not None and (v > hi or (hi_open and v == hi)):
-        raise ValueError(f"{name} must be {'<' if hi_open else '<='} {hi}, got {value!r}")
-    return v
-
-
-def _integer(name, value, *, lo=1) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        if isinstance(value, float) and value.is_integer():
-            value = int(value)
-        else:
-            raise ValueError(f"{name} must be an integer >= {lo}, got {value!r}")
-    if value < lo:
-        raise ValueError(f"{name} must be an integer >= {lo}, got {value!r}")
-    return int(value)
-
-
-def _choice(name, value, choices) -> str:
-    if value not in choices:
-        raise ValueError(f"{name} must be one of {', '.join(map(repr, choices))}, got {value!r}")
-    return value
+#: Upper bound of ``directions`` and ``steps`` (docs/stability.md, "The parameter contract").
+MAX_COUNT = 2**16
+#: Upper bound of ``noise_size``: a 4096 x 4096 tile (268 MB of float64) covers a 4K UHD image
+#: (3840 x 2160) without repeating; larger tiles only cost memory.
+MAX_NOISE_SIZE = 2**12
+#: Upper bound of ``seed``: NumPy's PCG64 takes any non-negative integer, but JSON readers other
+#: than Python's lose integers beyond 2**53; 2**63 - 1 keeps the seed an int64 everywhere.
+MAX_SEED = 2**63 - 1
+#: Upper bound of ``BlurParams.radius_px``. The work of a pass is capped at the image's size
+#: (hbao_ref.blur), so the bound only keeps the tail sums and the kernel table small.
+MAX_BLUR_RADIUS = 2**16
+#: Lower bound of ``BlurParams.sigma_spatial`` in pixels. The weight of the nearest
+#: half-resolution tap, 0.5 px away, is exp(-0.125 / sigma^2): below sigma = 0.035 it underflows
+#: float32 (exp(-103)), and the upsampling would fall back to its no-weight rule instead of
+#: tending to its sigma -> 0 limit (nearest-neighbour upsampling); 0.05 keeps a margin (exp(-50)).
+#: At full resolution every off-centre weight is then already below exp(-200): no blur, which is
+#: asked for with radius_px = 0.
+MIN_SIGMA_SPATIAL = 0.05
 
 
 class _JSONMixin:
+    _INF_FIELDS: tuple = ()
+
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         for k, v in d.items():
@@ -84,8 +80,10 @@ class _JSONMixin:
             raise ValueError(f"{cls.__name__}: unknown parameter(s) {', '.join(unknown)}")
         kw = {}
         for k, v in d.items():
-            if v in ("inf", "-inf", "Infinity", "-Infinity"):
-                v = float(v.replace("Infinity", "inf"))
+            # JSON has no infinity: to_dict writes it as a string, read back only where inf is valid.
+            # Every other value must already have its JSON type (numbers as numbers, not strings).
+            if k in cls._INF_FIELDS and isinstance(v, str) and v in ("inf", "Infinity"):
+                v = math.inf
             kw[k] = v
         return cls(**kw)
 
@@ -107,10 +105,11 @@ class HBAOParams(_JSONMixin):
     radius : float
         Eye-space AO radius ``R`` (> 0, same units as depth).
     directions : int
-        Number of screen directions ``N`` per pixel (>= 1).
+        Number of screen directions ``N`` per pixel, in ``[1, 2**16]``.
     steps : int
-        Maximum samples per direction (>= 1); a pixel uses
-        ``min(steps, floor(R_px))``.
+        Maximum samples per direction, in ``[1, 2**16]``; a pixel uses
+        ``min(steps, floor(R_px))`` (the march stops at the largest such
+        count of its tile, so a large ``steps`` costs nothing beyond it).
     angle_bias_deg : float
         Angle bias in degrees, in ``[0, 90)``: the horizon starts at
         ``t + bias`` (clamped to 90 degrees).
@@ -124,10 +123,10 @@ class HBAOParams(_JSONMixin):
         Per-pixel rotation and jitter from :func:`hbao_ref.noise_texture`, or
         none (rotation 0, jitter 0).
     noise_size : int
-        Side of the tiled noise texture (default 4: 16 stratified rotations
-        and jitters, evenly averaged by the blur).
+        Side of the tiled noise texture, in ``[1, 4096]`` (default 4: 16
+        stratified rotations and jitters, evenly averaged by the blur).
     seed : int
-        Seed of the noise texture.
+        Seed of the noise texture, in ``[0, 2**63 - 1]``.
     background_depth : float
         Depth at or beyond which a pixel is background (default ``inf``).
 
@@ -146,20 +145,23 @@ class HBAOParams(_JSONMixin):
     seed: int = 0
     background_depth: float = math.inf
 
+    _INF_FIELDS = ("background_depth",)
+
     def __post_init__(self):
         s = object.__setattr__
-        s(self, "radius", _number("radius", self.radius, lo=0.0, lo_open=True))
-        s(self, "directions", _integer("directions", self.directions))
-        s(self, "steps", _integer("steps", self.steps))
-        s(self, "angle_bias_deg", _number("angle_bias_deg", self.angle_bias_deg, lo=0.0, hi=90.0, hi_open=True))
-        s(self, "falloff", _choice("falloff", self.falloff, FALLOFFS))
+        s(self, "radius", _v.number("radius", self.radius, lo=0.0, lo_open=True))
+        s(self, "directions", _v.integer("directions", self.directions, hi=MAX_COUNT))
+        s(self, "steps", _v.integer("steps", self.steps, hi=MAX_COUNT))
+        s(self, "angle_bias_deg", _v.number("angle_bias_deg", self.angle_bias_deg, lo=0.0, hi=90.0, hi_open=True))
+        s(self, "falloff", _v.choice("falloff", self.falloff, FALLOFFS))
         if self.max_radius_px is not None:
-            s(self, "max_radius_px", _number("max_radius_px", self.max_radius_px, lo=1.0))
-        s(self, "offscreen", _choice("offscreen", self.offscreen, OFFSCREEN))
-        s(self, "noise", _choice("noise", self.noise, NOISE))
-        s(self, "noise_size", _integer("noise_size", self.noise_size))
-        s(self, "seed", _integer("seed", self.seed, lo=0))
-        s(self, "background_depth", _number("background_depth", self.background_depth, lo=0.0, lo_open=True, allow_inf=True))
+            s(self, "max_radius_px", _v.number("max_radius_px", self.max_radius_px, lo=1.0))
+        s(self, "offscreen", _v.choice("offscreen", self.offscreen, OFFSCREEN))
+        s(self, "noise", _v.choice("noise", self.noise, NOISE))
+        s(self, "noise_size", _v.integer("noise_size", self.noise_size, hi=MAX_NOISE_SIZE))
+        s(self, "seed", _v.integer("seed", self.seed, lo=0, hi=MAX_SEED))
+        s(self, "background_depth", _v.number("background_depth", self.background_depth, lo=0.0, lo_open=True,
+                                              allow_inf=True))
 
 
 @dataclass(frozen=True)
@@ -171,10 +173,12 @@ class BlurParams(_JSONMixin):
     Attributes
     ----------
     radius_px : int
-        Kernel radius in pixels (>= 0); the kernel is ``(2 r + 1)`` wide.
+        Kernel radius in pixels, in ``[0, 2**16]``; the kernel is ``(2 r + 1)``
+        wide. Taps beyond the image's size are summed in closed form, so the
+        work is bounded by the image (hbao_ref.blur).
     sigma_spatial : float or None
-        Spatial Gaussian sigma in pixels; ``None`` means ``(radius_px + 1) / 2``
-        (the HBAO+/scanberg choice).
+        Spatial Gaussian sigma in pixels (>= 0.05, see ``MIN_SIGMA_SPATIAL``);
+        ``None`` means ``(radius_px + 1) / 2`` (the HBAO+/scanberg choice).
     sigma_range : float
         Range Gaussian sigma on the eye-depth difference to the centre pixel
         (> 0). With ``range_mode="relative"`` (default) it is a fraction of the
@@ -197,17 +201,17 @@ class BlurParams(_JSONMixin):
     separable: bool = True
     border: str = "nearest"
 
+    _INF_FIELDS = ("sigma_range",)
+
     def __post_init__(self):
         s = object.__setattr__
-        s(self, "radius_px", _integer("radius_px", self.radius_px, lo=0))
+        s(self, "radius_px", _v.integer("radius_px", self.radius_px, lo=0, hi=MAX_BLUR_RADIUS))
         if self.sigma_spatial is not None:
-            s(self, "sigma_spatial", _number("sigma_spatial", self.sigma_spatial, lo=0.0, lo_open=True))
-        s(self, "sigma_range", _number("sigma_range", self.sigma_range, lo=0.0, lo_open=True, allow_inf=True))
-        s(self, "range_mode", _choice("range_mode", self.range_mode, ("relative", "absolute")))
-        if not isinstance(self.separable, (bool, np.bool_)):
-            raise ValueError(f"separable must be a bool, got {self.separable!r}")
-        s(self, "separable", bool(self.separable))
-        s(self, "border", _choice("border", self.border, BORDERS))
+            s(self, "sigma_spatial", _v.number("sigma_spatial", self.sigma_spatial, lo=MIN_SIGMA_SPATIAL))
+        s(self, "sigma_range", _v.number("sigma_range", self.sigma_range, lo=0.0, lo_open=True, allow_inf=True))
+        s(self, "range_mode", _v.choice("range_mode", self.range_mode, ("relative", "absolute")))
+        s(self, "separable", _v.boolean("separable", self.separable))
+        s(self, "border", _v.choice("border", self.border, BORDERS))
 
     @property
     def effective_sigma_spatial(self) -> float:

@@ -14,11 +14,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._errstate import own_errstate
 from .blur import bilateral_upsample_blur, cross_bilateral_blur
 from .camera import Camera
 from .estimator import hbao
 from .geometry import check_depth
-from .params import BlurParams, HBAOParams, is_real_dtype
+from ._validate import is_real_dtype
+from .params import BlurParams, HBAOParams
 from .resolution import downsample_depth, half_camera
 
 __all__ = ["render", "apply_ao", "RESOLUTIONS"]
@@ -26,6 +28,7 @@ __all__ = ["render", "apply_ao", "RESOLUTIONS"]
 RESOLUTIONS = ("full", "half")
 
 
+@own_errstate
 def apply_ao(color, ao):
     """The seed's colour adjustment: linear colour multiplied by accessibility, ``C' = C * A``.
 
@@ -52,6 +55,7 @@ def apply_ao(color, ao):
     return c.astype(out_dtype) * (a if c.ndim == 2 else a[..., None])
 
 
+@own_errstate
 def render(depth, camera: Camera, params: HBAOParams | None = None, *, normals=None,
            blur: BlurParams | None = BlurParams(), resolution: str = "full", color=None, dtype=np.float64,
            workers: int | None = None, return_stages: bool = False, progress: bool = False):

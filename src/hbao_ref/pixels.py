@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._errstate import own_errstate
 from .camera import Camera
 
 __all__ = ["positions_at", "view_at", "reconstructed_normals_at", "normals_at"]
@@ -93,6 +94,7 @@ def _scale(vs, m):
     return [tuple(np.ldexp(c, -e) for c in v) for v in vs]
 
 
+@own_errstate
 def positions_at(depth: np.ndarray, background: np.ndarray, camera: Camera, rows, cols):
     """Eye-space positions ``(X, Y, Z)`` (three ``(K,)`` float64 arrays) of pixels ``(rows, cols)``.
 
@@ -119,6 +121,7 @@ def positions_at(depth: np.ndarray, background: np.ndarray, camera: Camera, rows
     return (X, Y, Z)
 
 
+@own_errstate
 def view_at(P, camera: Camera):
     """Unit view vectors (toward the camera) of positions ``P`` (a column triple), as geometry.view_vectors."""
     X = P[0]
@@ -148,6 +151,7 @@ def _min_diff(Q, Qa, Qb):
     return tuple(np.where(ok, c, 0.0) for c in out), ok
 
 
+@own_errstate
 def reconstructed_normals_at(depth, background, camera: Camera, idx, P=None, V=None):
     """Face normals (SDK ``min_diff``) of flat pixels ``idx`` — geometry.reconstruct_normals at those pixels.
 
@@ -184,6 +188,7 @@ def _face_camera(n, V, P):
     return tuple(np.where(bg, np.nan, c * sign) for c in n)
 
 
+@own_errstate
 def normals_at(depth, background, camera: Camera, idx, normals=None, P=None, V=None):
     """The normals the estimator uses at flat pixels ``idx`` (geometry.reconstruct_normals over those pixels).
 

@@ -28,18 +28,21 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._errstate import own_errstate
 from .camera import Camera
 from .geometry import background_mask, check_depth
 
 __all__ = ["half_camera", "downsample_depth"]
 
 
+@own_errstate
 def half_camera(camera: Camera) -> Camera:
     """The camera of the half-resolution image (``docs/conventions.md``; see module doc)."""
     return Camera((camera.width + 1) // 2, (camera.height + 1) // 2, camera.fx / 2, camera.fy / 2,
                   camera.cx / 2, camera.cy / 2, camera.ortho)
 
 
+@own_errstate
 def downsample_depth(depth, normals=None, *, background_depth: float = np.inf):
     """Half-resolution depth (and normals): the nearest valid pixel of each 2x2 block.
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._errstate import own_errstate
 from .camera import Camera
 
 __all__ = ["sphere_scene"]
@@ -22,6 +23,7 @@ def _rays(cam: Camera):
     return u, v
 
 
+@own_errstate
 def sphere_scene(width: int = 640, height: int = 480, *, fovy_deg: float = 60.0, sky_fraction: float = 0.0,
                  seed: int = 0):
     """A floor with a grid of spheres and boxes on it, a back wall, seen from above.

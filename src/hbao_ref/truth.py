@@ -117,6 +117,10 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ._errstate import own_errstate
+
+from . import _validate as _v
+
 __all__ = ["TruthAO", "raytraced_ao", "wall_accessibility", "sobol_2d", "orthonormal_basis"]
 
 FALLOFFS = ("quadratic", "none")
@@ -176,6 +180,7 @@ def _sobol_direction_numbers_dim2() -> np.ndarray:
 _V2 = _sobol_direction_numbers_dim2()
 
 
+@own_errstate
 def sobol_2d(n: int) -> np.ndarray:
     """The first ``n`` points of the unscrambled 2-D Sobol' sequence as ``(n, 2)`` uint32.
 
@@ -230,6 +235,7 @@ def _to_unit24(x: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------
 
 
+@own_errstate
 def orthonormal_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Tangents ``(b1, b2)`` with ``(b1, b2, n)`` a right-handed orthonormal frame.
 
@@ -247,6 +253,7 @@ def orthonormal_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return b1, b2
 
 
+@own_errstate
 def wall_accessibility(a, *, weighting: str = "uniform", falloff: str = "none"):
     """Closed-form accessibility next to an infinite wall (used to test the ray tracer).
 
@@ -302,11 +309,10 @@ def wall_accessibility(a, *, weighting: str = "uniform", falloff: str = "none"):
 
 
 def _check_int(name, value, lo):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
-        raise ValueError(f"{name} must be an integer >= {lo}, got {value!r}")
-    return int(value)
+    return _v.integer(name, value, lo=lo)
 
 
+@own_errstate
 def raytraced_ao(
     triangles,
     points,

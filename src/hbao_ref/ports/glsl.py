@@ -34,6 +34,7 @@ from importlib import resources
 
 import numpy as np
 
+from .._errstate import own_errstate
 from ..camera import Camera
 from ..noise import check_noise, noise_texture
 from ..params import HBAOParams
@@ -217,6 +218,7 @@ class GLSLHBAO:
                 r.release()
 
 
+@own_errstate
 def run_glsl_hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=None, noise=None) -> np.ndarray:
     """Run the GLSL port of :func:`hbao_ref.hbao` and return the ``(H, W)`` float32 accessibility.
 
@@ -230,6 +232,7 @@ def run_glsl_hbao(depth, camera: Camera, params: HBAOParams | None = None, *, no
     return GLSLHBAO().run(depth, camera, params, normals=normals, noise=noise)
 
 
+@own_errstate
 def run_glsl_blur(ao, depth, *, radius_px=7, sigma_spatial=None, sigma_range=0.05, range_mode="relative",
                   separable=True, border="nearest", background_depth=math.inf, params=None) -> np.ndarray:
     """Run the GLSL port of :func:`hbao_ref.blur.cross_bilateral_blur`; returns ``(H, W)`` float32.
@@ -239,7 +242,7 @@ def run_glsl_blur(ao, depth, *, radius_px=7, sigma_spatial=None, sigma_range=0.0
     computed in the shader (``blur.comp``) in float32.
     """
     from ..blur import _resolve_params  # the option/params precedence rule, host-side bookkeeping only
-    from ..params import _number
+    from .._validate import number as _number
 
     p = _resolve_params(params, dict(radius_px=radius_px, sigma_spatial=sigma_spatial, sigma_range=sigma_range,
                                      range_mode=range_mode, separable=separable, border=border))
