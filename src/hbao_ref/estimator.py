@@ -483,7 +483,8 @@ def _hbao_prepared(prep: Prepared, params: HBAOParams, noise_tile, dt, sel=None,
             return
         pos, idx, ns = pos[keep], idx[keep], ns[keep]
         sl = _Slice(prep, idx, dt, params.angle_bias_deg, params.falloff, params.offscreen)
-        counts = [int(np.count_nonzero(ns > j)) if COMPACT else idx.size for j in range(steps)]
+        used = int(ns.max())  # the tile's largest step count: no pixel takes a sample beyond it
+        counts = [int(np.count_nonzero(ns > j)) if COMPACT else idx.size for j in range(used)]
         step_px = (rpx[idx] / (ns + 1)).astype(dt)
         if noise_tile is None:
             rot = np.zeros(idx.size, dt)
@@ -500,7 +501,7 @@ def _hbao_prepared(prep: Prepared, params: HBAOParams, noise_tile, dt, sel=None,
             a_max = np.zeros(idx.size, dt)
             wao = np.zeros(idx.size, dt)
             record = None if stages is None else _horizon_recorder(stages, idx, k)
-            for j in range(steps):
+            for j in range(used):
                 n = counts[j]
                 if n == 0:
                     break
