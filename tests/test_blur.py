@@ -816,3 +816,77 @@ def test_property_upsample_output_in_unit_interval(data, shape, opts):
     dtype = opts.pop("dtype")
     out = bilateral_upsample_blur(ao_h.reshape(hshape), depth_h, depth_f, dtype=dtype, **opts)
     _check(out, shape, dtype, _background(depth_f, dtype))
+
+
+# --------------------------------------------------------------------------------------------------
+# Kernels wider than the image (issue 14, "Resources"): the taps that can matter, summed exactly
+
+
+@pytest.mark.parametrize("separable", [True, False])
+@pytest.mark.parametrize("border", ["nearest", "skip"])
+@pytest.mark.parametrize("shape", [(1, 1), (1, 4), (3, 1), (2, 3), (5, 7)])
+def test_kernel_wider_than_the_image_matches_reference(separable, border, shape):
+    # r from just past the image to 4x it: the offsets beyond the image are merged into the edge
+    # tap ("nearest") or dropped ("skip"); the slow loops visit every one of the 2 r + 1 offsets.
+    for r, ss, sr in ((max(shape), None, 0.05), (9, None, math.inf), (23, 1.3, 0.2), (23, None, 0.05)):
+        ao, depth = _random_scene(shape, seed=r + sum(shape))
+        got = cross_bilateral_blur(ao, depth, radius_px=r, sigma_spatial=ss, sigma_range=sr, separable=separable,
+                                   border=border)
+        want = ref_blur(ao, depth, r=r, sigma_s=ss, sigma_range=sr, separable=separable, border=border)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+        ao_h, depth_h, depth_f = _upsample_scene(shape, seed=r + sum(shape), bg_fraction=0.25)
+        got = bilateral_upsample_blur(ao_h, depth_h, depth_f, radius_px=r, sigma_spatial=ss, sigma_range=sr,
+                                      separable=separable, border=border)
+        want = ref_upsample(ao_h, depth_h, depth_f, r=r, sigma_s=ss, sigma_range=sr, separable=separable,
+                            border=border)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("separable", [True, False])
+@pytest.mark.parametrize("border", ["nearest", "skip"])
+def test_largest_radius_costs_no_more_taps_than_the_image(monkeypatch, separable, border):
+    # radius_px = MAX_BLUR_RADIUS (65536) on a 6x8 image: every pass evaluates at most
+    # 2 * (size - 1) + 1 offsets per axis (before: 131073 per axis, 1.7e10 for the exact filter).
+    import hbao_ref.blur as blur
+    from hbao_ref.params import MAX_BLUR_RADIUS
+
+    seen = []
+    real = blur._accumulate
+
+    def counting(taps, *args):
+        taps = list(taps)
+        seen.append(len(taps))
+        return real(taps, *args)
+
+    monkeypatch.setattr(blur, "_accumulate", counting)
+    ao, depth = _random_scene((6, 8), seed=5)
+    out = cross_bilateral_blur(ao, depth, radius_px=MAX_BLUR_RADIUS, separable=separable, border=border)
+    assert np.all(np.isfinite(out)) and np.all((out >= 0) & (out <= 1))
+    assert max(seen) <= (2 * 7 + 1) * (1 if separable else 2 * 5 + 1)
+    seen.clear()
+    ao_h, depth_h, depth_f = _upsample_scene((6, 8), seed=5)
+    out = bilateral_upsample_blur(ao_h, depth_h, depth_f, radius_px=MAX_BLUR_RADIUS, separable=separable,
+                                  border=border)
+    assert np.all(np.isfinite(out)) and np.all((out >= 0) & (out <= 1))
+    assert max(seen) <= (2 * 7 + 1) * (1 if separable else 2 * 5 + 1)
+
+
+def test_radius_and_sigma_bounds_are_rejected_naming_them():
+    from hbao_ref.params import MAX_BLUR_RADIUS, MIN_SIGMA_SPATIAL
+
+    ao, depth = _random_scene((4, 5), seed=1)
+    for kw, name in [(dict(radius_px=MAX_BLUR_RADIUS + 1), "radius_px"), (dict(radius_px=10**20), "radius_px"),
+                     (dict(radius_px=1e20), "radius_px"), (dict(sigma_spatial=1e-200), "sigma_spatial"),
+                     (dict(sigma_spatial=5e-324), "sigma_spatial"),
+                     (dict(sigma_spatial=MIN_SIGMA_SPATIAL * 0.99), "sigma_spatial")]:
+        with pytest.raises(ValueError, match=name):
+            BlurParams(**kw)
+        with pytest.raises(ValueError, match=name):
+            cross_bilateral_blur(ao, depth, **kw)
+    # The bound itself is accepted and filters: the upsampling's nearest tap (0.5 px) still has
+    # a weight in float32, so no pixel whose own block is valid falls back.
+    ao_h, depth_h, depth_f = _upsample_scene((6, 8), seed=2, bg_fraction=0.0)
+    got = bilateral_upsample_blur(ao_h, depth_h, depth_f, sigma_spatial=MIN_SIGMA_SPATIAL, sigma_range=math.inf,
+                                  radius_px=3, dtype=np.float32)
+    nearest = bilateral_upsample_blur(ao_h, depth_h, depth_f, radius_px=0, sigma_range=math.inf, dtype=np.float32)
+    np.testing.assert_allclose(got, nearest, rtol=0, atol=1e-6)

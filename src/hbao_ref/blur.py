@@ -43,8 +43,8 @@ import math
 
 import numpy as np
 
-from .parallel import resolve_workers, run_parallel
 from ._errstate import own_errstate
+from .parallel import resolve_workers, run_parallel
 from ._validate import number as _number
 from ._validate import real_image, working_dtype
 from .params import BlurParams
@@ -353,17 +353,63 @@ def _ln_spatial(d, sigma):
     return -(np.asarray(d, dtype=np.float64) ** 2) / (2.0 * sigma * sigma)
 
 
+def _axis_taps(lo, hi, n, border, ln):
+    """The offsets ``k`` in ``[lo, hi]`` of one axis that can matter on an axis of ``n`` samples.
+
+    Returns ``(k, ln_w)`` pairs, ``ln_w`` the log spatial weight ``ln(k)`` (a scalar). An offset
+    ``k >= n - 1`` reads, for every sample ``i`` in ``[0, n)``, a tap at or beyond the last one
+    (``k <= -(n - 1)``: at or before the first), so a kernel wider than the axis does no more work
+    than the axis' size can matter:
+
+    * ``border="skip"``: offsets with ``|k| >= n`` read nothing and are dropped (exact);
+    * ``border="nearest"``: all of ``n - 1 .. hi`` read the same edge sample (value, depth, valid),
+      so they are one tap at ``k = n - 1`` whose weight is the sum of theirs,
+      ``ln_w = logsumexp(ln(k))`` (the same sum, added in another order); likewise below.
+
+    When the kernel fits (``-(n - 1) <= lo``, ``hi <= n - 1``) every offset is returned as it is.
+    """
+    top = n - 1
+    if lo >= -top and hi <= top:
+        return [(k, ln(k)) for k in range(lo, hi + 1)]
+    inner = range(max(lo, -top), min(hi, top) + 1)
+    if border == "skip":
+        return [(k, ln(k)) for k in inner]
+
+    def merged(ks):
+        v = np.array([ln(k) for k in ks], dtype=np.float64)
+        m = float(v.max())
+        return m + math.log(float(np.exp(v - m).sum()))
+
+    if top == 0:  # one sample: every offset reads it
+        return [(0, merged(range(lo, hi + 1)))]
+    out = []
+    for k in inner:
+        if k == top and hi > top:
+            out.append((k, merged(range(top, hi + 1))))
+        elif k == -top and lo < -top:
+            out.append((k, merged(range(lo, -top + 1))))
+        else:
+            out.append((k, ln(k)))
+    return out
+
+
 def _pass_1d(a, b, z, rng, r, sigma, border, axis, work):
     """One separable pass along ``axis`` (1 = X, 0 = Y) over the full-resolution grid."""
     h, w = a.shape
-    pw = ((0, 0), (r, r)) if axis == 1 else ((r, r), (0, 0))
+    n = w if axis == 1 else h
+    if r <= n - 1:
+        ln_s = _ln_spatial(np.arange(-r, r + 1), sigma)
+        ks = [(k, float(ln_s[k + r])) for k in range(-r, r + 1)]
+    else:  # the kernel is wider than the image: the taps that can matter (_axis_taps)
+        ks = _axis_taps(-r, r, n, border, lambda k: float(_ln_spatial(k, sigma)))
+    e = max(abs(k) for k, _ in ks)
+    pw = ((0, 0), (e, e)) if axis == 1 else ((e, e), (0, 0))
     ap, bp, zp = _pad((a, b, z), pw, border)
-    ln_s = _ln_spatial(np.arange(-r, r + 1), sigma)
 
     def taps():
-        for k in range(-r, r + 1):
-            sl = (slice(None), slice(r + k, r + k + w)) if axis == 1 else (slice(r + k, r + k + h), slice(None))
-            yield float(ln_s[k + r]), ap[sl], bp[sl], zp[sl]
+        for k, ln_w in ks:
+            sl = (slice(None), slice(e + k, e + k + w)) if axis == 1 else (slice(e + k, e + k + h), slice(None))
+            yield ln_w, ap[sl], bp[sl], zp[sl]
 
     return _accumulate(taps(), z, rng, a.shape, work)
 
@@ -371,15 +417,29 @@ def _pass_1d(a, b, z, rng, r, sigma, border, axis, work):
 def _exact_2d(a, b, z, rng, r, sigma, border, work):
     """The exact non-separable ``(2r+1)^2`` filter over the full-resolution grid."""
     h, w = a.shape
-    ap, bp, zp = _pad((a, b, z), ((r, r), (r, r)), border)
+    if r <= min(h, w) - 1:
+        ap, bp, zp = _pad((a, b, z), ((r, r), (r, r)), border)
 
-    def taps():
-        for ky in range(-r, r + 1):
-            for kx in range(-r, r + 1):
-                sl = (slice(r + ky, r + ky + h), slice(r + kx, r + kx + w))
-                yield -(kx * kx + ky * ky) / (2.0 * sigma * sigma), ap[sl], bp[sl], zp[sl]
+        def taps():
+            for ky in range(-r, r + 1):
+                for kx in range(-r, r + 1):
+                    sl = (slice(r + ky, r + ky + h), slice(r + kx, r + kx + w))
+                    yield -(kx * kx + ky * ky) / (2.0 * sigma * sigma), ap[sl], bp[sl], zp[sl]
 
-    return _accumulate(taps(), z, rng, a.shape, work)
+        return _accumulate(taps(), z, rng, a.shape, work)
+    # Wider than the image: the 2-D Gaussian is a product, so each axis' taps merge on their own.
+    ln1 = lambda k: -(k * k) / (2.0 * sigma * sigma)  # noqa: E731
+    ys, xs = _axis_taps(-r, r, h, border, ln1), _axis_taps(-r, r, w, border, ln1)
+    ey, ex = max(abs(k) for k, _ in ys), max(abs(k) for k, _ in xs)
+    ap, bp, zp = _pad((a, b, z), ((ey, ey), (ex, ex)), border)
+
+    def taps_wide():
+        for ky, ln_y in ys:
+            for kx, ln_x in xs:
+                sl = (slice(ey + ky, ey + ky + h), slice(ex + kx, ex + kx + w))
+                yield ln_y + ln_x, ap[sl], bp[sl], zp[sl]
+
+    return _accumulate(taps_wide(), z, rng, a.shape, work)
 
 
 def _finish(num, den, valid, work):
@@ -548,15 +608,18 @@ def _fallback(ii, jj, z_full, zh, vh, ah, r, border):
     a0, b0, pi, pj = ii // 2, jj // 2, ii % 2, jj % 2
     lo_y, hi_y = _tap_range(pi, r)
     lo_x, hi_x = _tap_range(pj, r)
+    # Offsets beyond the half image's size only repeat an edge texel further away (border="nearest":
+    # never nearer, so never chosen) or read nothing ("skip"): the loops stop at the image's size.
     kmax = (r + 1) // 2
-    for ky in range(-kmax, kmax + 1):
+    ky_max, kx_max = min(kmax, hh - 1), min(kmax, wh - 1)
+    for ky in range(-ky_max, ky_max + 1):
         qa = a0 + ky
         ok_y = (ky >= lo_y) & (ky <= hi_y)
         if border == "skip":
             ok_y &= (qa >= 0) & (qa < hh)
         dy = _half_centres(qa, h) - (ii + 0.5)
         qa = np.clip(qa, 0, hh - 1)
-        for kx in range(-kmax, kmax + 1):
+        for kx in range(-kx_max, kx_max + 1):
             qb = b0 + kx
             ok = ok_y & (kx >= lo_x) & (kx <= hi_x)
             if border == "skip":
@@ -691,7 +754,8 @@ def bilateral_upsample_blur(
     bh = vh.astype(work)
     zmax = max(float(zf.max()), float(zh.max()))
     rng = None if math.isinf(p.sigma_range) else _Range(zf, vf, p.sigma_range, p.range_mode, work, zmax)
-    pad = (r + 2) // 2  # >= every |offset| of _tap_range
+    # >= every |offset| of _tap_range, or of _half_taps where the footprint is wider than the image
+    pad = (min((r + 2) // 2, hh), min((r + 2) // 2, wh))
 
     if p.separable:
         num, den = _upsample_separable(ah, bh, zh, zf, vf, rng, r, sigma, p.border, pad, work)
@@ -706,9 +770,20 @@ def bilateral_upsample_blur(
     return out
 
 
+def _half_taps(parity, r, n_half, border, sigma):
+    """``(k, ln_w)`` of one axis of the half-resolution footprint when it is wider than the half image
+    (``_axis_taps``: ``dx = 2k + 0.5 - parity`` for every pixel of that parity), else ``None``."""
+    lo, hi = _tap_range(parity, r)
+    if lo >= -(n_half - 1) and hi <= n_half - 1:
+        return None
+    return _axis_taps(lo, hi, n_half, border, lambda k: float(_ln_spatial(2.0 * k + 0.5 - parity, sigma)))
+
+
 def _upsample_exact(ah, bh, zh, zf, rng, r, sigma, border, pad, work):
     h, w = zf.shape
-    ap, bp, zp = _pad((ah, bh, zh), ((pad, pad), (pad, pad)), border)
+    hh, wh = ah.shape
+    pad_y, pad_x = pad
+    ap, bp, zp = _pad((ah, bh, zh), ((pad_y, pad_y), (pad_x, pad_x)), border)
     num = np.zeros((h, w), dtype=work)
     den = np.zeros((h, w), dtype=work)
     for pi in (0, 1):
@@ -717,23 +792,29 @@ def _upsample_exact(ah, bh, zh, zf, rng, r, sigma, border, pad, work):
         if n == 0:
             continue
         ly, hy = _tap_range(pi, r)
+        ys = _half_taps(pi, r, hh, border, sigma)
         for pj in (0, 1):
             cols = np.arange(pj, w, 2)
             m = cols.size
             if m == 0:
                 continue
             lx, hx = _tap_range(pj, r)
+            xs = _half_taps(pj, r, wh, border, sigma)
             index = (slice(pi, None, 2), slice(pj, None, 2))
             zc = zf[index]
             sub = None if rng is None else rng.view(index)
 
             def taps():
-                for ky in range(ly, hy + 1):
-                    dy = _half_centres(np.arange(n) + ky, h) - (rows + 0.5)
-                    for kx in range(lx, hx + 1):
-                        dx = _half_centres(np.arange(m) + kx, w) - (cols + 0.5)
-                        ln_s = _ln_spatial(dy, sigma)[:, None] + _ln_spatial(dx, sigma)[None, :]
-                        sl = (slice(pad + ky, pad + ky + n), slice(pad + kx, pad + kx + m))
+                for ky, ln_y in ys if ys is not None else ((k, None) for k in range(ly, hy + 1)):
+                    if ln_y is None:
+                        dy = _half_centres(np.arange(n) + ky, h) - (rows + 0.5)
+                        ln_y = _ln_spatial(dy, sigma)[:, None]
+                    for kx, ln_x in xs if xs is not None else ((k, None) for k in range(lx, hx + 1)):
+                        if ln_x is None:
+                            dx = _half_centres(np.arange(m) + kx, w) - (cols + 0.5)
+                            ln_x = _ln_spatial(dx, sigma)[None, :]
+                        ln_s = np.asarray(ln_y + ln_x)
+                        sl = (slice(pad_y + ky, pad_y + ky + n), slice(pad_x + kx, pad_x + kx + m))
                         yield ln_s.astype(work), ap[sl], bp[sl], zp[sl]
 
             nu, de = _accumulate(taps(), zc, sub, (n, m), work)
@@ -745,6 +826,8 @@ def _upsample_exact(ah, bh, zh, zf, rng, r, sigma, border, pad, work):
 def _upsample_separable(ah, bh, zh, zf, vf, rng, r, sigma, border, pad, work):
     h, w = zf.shape
     # X pass: full-res rows i read half-res row i // 2 (no row padding needed), padded along x.
+    wh = ah.shape[1]
+    pad = pad[1]
     ap, bp, zp = _pad((ah, bh, zh), ((0, 0), (pad, pad)), border)
     rows_half = np.arange(h) // 2
     ap, bp, zp = ap[rows_half], bp[rows_half], zp[rows_half]
@@ -756,14 +839,18 @@ def _upsample_separable(ah, bh, zh, zf, vf, rng, r, sigma, border, pad, work):
         if m == 0:
             continue
         lx, hx = _tap_range(pj, r)
+        xs = _half_taps(pj, r, wh, border, sigma)
         index = (slice(None), slice(pj, None, 2))
         sub = None if rng is None else rng.view(index)
 
         def taps():
-            for kx in range(lx, hx + 1):
-                dx = _half_centres(np.arange(m) + kx, w) - (cols + 0.5)
+            for kx, ln_x in xs if xs is not None else ((k, None) for k in range(lx, hx + 1)):
                 sl = (slice(None), slice(pad + kx, pad + kx + m))
-                yield _ln_spatial(dx, sigma)[None, :].astype(work), ap[sl], bp[sl], zp[sl]
+                if ln_x is None:
+                    dx = _half_centres(np.arange(m) + kx, w) - (cols + 0.5)
+                    yield _ln_spatial(dx, sigma)[None, :].astype(work), ap[sl], bp[sl], zp[sl]
+                else:
+                    yield np.asarray(ln_x).astype(work), ap[sl], bp[sl], zp[sl]
 
         nu, de = _accumulate(taps(), zf[index], sub, (h, m), work)
         nx[index] = nu
