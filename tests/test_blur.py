@@ -76,7 +76,9 @@ def _ids(c):
 def test_blur_matches_reference(cfg):
     ao, depth = _random_scene((13, 11), seed=cfg["r"] + 7)
     sr = 0.08 if cfg["mode"] == "relative" else 0.1
-    got = cross_bilateral_blur(ao, depth, params=BlurParams(radius_px=cfg["r"], sigma_range=sr, range_mode=cfg["mode"], separable=cfg["separable"], border=cfg["border"]))
+    got = cross_bilateral_blur(ao, depth,
+                               params=BlurParams(radius_px=cfg["r"], sigma_range=sr, range_mode=cfg["mode"],
+                                                 separable=cfg["separable"], border=cfg["border"]))
     want = ref_blur(ao, depth, r=cfg["r"], sigma_range=sr, mode=cfg["mode"], separable=cfg["separable"],
                     border=cfg["border"])
     assert got.dtype == np.float64 and got.shape == (13, 11)
@@ -91,7 +93,9 @@ def test_blur_matches_reference_wide_kernel_and_options(separable, border):
     ao, depth = _random_scene((13, 11), seed=3)
     depth = np.where(np.isfinite(depth) & (depth > 1.45), 50.0, depth)  # some become background at bd=40
     for kw in (dict(sigma_range=0.05), dict(sigma_range=math.inf), dict(sigma_s=2.5, sigma_range=0.2)):
-        got = cross_bilateral_blur(ao, depth, params=BlurParams(radius_px=7, sigma_spatial=kw.get("sigma_s"), sigma_range=kw["sigma_range"], separable=separable, border=border),
+        got = cross_bilateral_blur(ao, depth,
+                                   params=BlurParams(radius_px=7, sigma_spatial=kw.get("sigma_s"),
+                                                     sigma_range=kw["sigma_range"], separable=separable, border=border),
                                    background_depth=40.0)
         want = ref_blur(ao, depth, r=7, sigma_s=kw.get("sigma_s"), sigma_range=kw["sigma_range"],
                         separable=separable, border=border, bd=40.0)
@@ -104,7 +108,9 @@ def test_blur_matches_reference_wide_kernel_and_options(separable, border):
 def test_upsample_matches_reference(cfg, shape):
     ao_h, depth_h, depth_f = _upsample_scene(shape, seed=cfg["r"] + 11)
     sr = 0.08 if cfg["mode"] == "relative" else 0.1
-    got = bilateral_upsample_blur(ao_h, depth_h, depth_f, params=BlurParams(radius_px=cfg["r"], sigma_range=sr, range_mode=cfg["mode"], separable=cfg["separable"], border=cfg["border"]))
+    got = bilateral_upsample_blur(ao_h, depth_h, depth_f,
+                                  params=BlurParams(radius_px=cfg["r"], sigma_range=sr, range_mode=cfg["mode"],
+                                                    separable=cfg["separable"], border=cfg["border"]))
     want = ref_upsample(ao_h, depth_h, depth_f, r=cfg["r"], sigma_range=sr, mode=cfg["mode"],
                         separable=cfg["separable"], border=cfg["border"])
     assert got.dtype == np.float64 and got.shape == shape
@@ -117,7 +123,9 @@ def test_upsample_matches_reference(cfg, shape):
 def test_upsample_matches_reference_tiny_and_wide(separable, border, shape):
     for r, sr in ((1, 0.05), (7, 0.05), (4, math.inf)):
         ao_h, depth_h, depth_f = _upsample_scene(shape, seed=r + sum(shape), bg_fraction=0.25)
-        got = bilateral_upsample_blur(ao_h, depth_h, depth_f, params=BlurParams(radius_px=r, sigma_range=sr, separable=separable, border=border))
+        got = bilateral_upsample_blur(ao_h, depth_h, depth_f,
+                                      params=BlurParams(radius_px=r, sigma_range=sr, separable=separable,
+                                                        border=border))
         want = ref_upsample(ao_h, depth_h, depth_f, r=r, sigma_range=sr, separable=separable, border=border)
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
 
@@ -130,7 +138,8 @@ def test_upsample_fallback_rule():
     depth_h = np.array([[30.0, 20.0], [40.0, 30.0]])
     ao_h = np.array([[0.1, 0.7], [0.3, 0.9]])
     for sep in (True, False):
-        out = bilateral_upsample_blur(ao_h, depth_h, depth_f, params=BlurParams(radius_px=2, sigma_range=0.01, separable=sep))
+        out = bilateral_upsample_blur(ao_h, depth_h, depth_f,
+                                      params=BlurParams(radius_px=2, sigma_range=0.01, separable=sep))
         np.testing.assert_array_equal(out, np.full((4, 4), 0.7))
         bg_h = np.full((2, 2), np.nan)
         out = bilateral_upsample_blur(ao_h, bg_h, depth_f, params=BlurParams(radius_px=2, separable=sep))
@@ -138,7 +147,9 @@ def test_upsample_fallback_rule():
     # Ties in depth go to the nearer centre: taps 2 and 4 at |dz| = 1 from depth 3.
     depth_f = np.full((2, 4), 3.0)
     depth_h = np.array([[2.0, 4.0]])
-    out = bilateral_upsample_blur(np.array([[0.2, 0.6]]), depth_h, depth_f, params=BlurParams(radius_px=1, sigma_range=1e-3, range_mode="absolute", separable=False))
+    out = bilateral_upsample_blur(np.array([[0.2, 0.6]]), depth_h, depth_f,
+                                  params=BlurParams(radius_px=1, sigma_range=1e-3, range_mode="absolute",
+                                                    separable=False))
     np.testing.assert_array_equal(out, [[0.2, 0.2, 0.6, 0.6]] * 2)
 
 
@@ -154,7 +165,9 @@ def test_constant_ao_stays_constant(separable, border, mode):
     c = 0.37
     _, depth = _random_scene((40, 33), seed=5, bg_fraction=0.2, lo=1.0, hi=4.0)
     ao = np.full(depth.shape, c)
-    out = cross_bilateral_blur(ao, depth, params=BlurParams(radius_px=5, sigma_range=0.05, range_mode=mode, separable=separable, border=border))
+    out = cross_bilateral_blur(ao, depth,
+                               params=BlurParams(radius_px=5, sigma_range=0.05, range_mode=mode, separable=separable,
+                                                 border=border))
     valid = np.isfinite(depth) & (depth > 0)
     np.testing.assert_allclose(out[valid], c, rtol=0, atol=4 * 121 * EPS64)
     assert np.all(out[~valid] == 1.0)
@@ -165,7 +178,8 @@ def test_constant_ao_stays_constant(separable, border, mode):
     hh, wh = half_resolution_shape(depth.shape)
     depth_h = 1.0 + 3.0 * np.random.default_rng(6).random((hh, wh))
     depth_h[::3, ::3] = np.inf
-    out = bilateral_upsample_blur(np.full((hh, wh), c), depth_h, depth_f, params=BlurParams(radius_px=3, range_mode=mode, separable=separable, border=border))
+    out = bilateral_upsample_blur(np.full((hh, wh), c), depth_h, depth_f,
+                                  params=BlurParams(radius_px=3, range_mode=mode, separable=separable, border=border))
     np.testing.assert_allclose(out[valid], c, rtol=0, atol=4 * 121 * EPS64)
     assert np.all(out[~valid] == 1.0)
 
@@ -189,16 +203,23 @@ def test_relative_mode_is_scale_invariant(separable):
     ao, depth = _random_scene((17, 14), seed=8, lo=1.0, hi=3.0)
     base = cross_bilateral_blur(ao, depth, params=BlurParams(radius_px=3, separable=separable))
     # A power of two scales every intermediate exactly: bit-identical results.
-    np.testing.assert_array_equal(cross_bilateral_blur(ao, depth * 8.0, params=BlurParams(radius_px=3, separable=separable)), base)
-    np.testing.assert_allclose(cross_bilateral_blur(ao, depth * 3.7, params=BlurParams(radius_px=3, separable=separable)), base,
+    np.testing.assert_array_equal(cross_bilateral_blur(ao, depth * 8.0,
+                                                       params=BlurParams(radius_px=3, separable=separable)), base)
+    np.testing.assert_allclose(cross_bilateral_blur(ao, depth * 3.7,
+                                                    params=BlurParams(radius_px=3, separable=separable)), base,
                                rtol=0, atol=1e-12)
     # Absolute mode is invariant when sigma_range scales with the depth.
-    a1 = cross_bilateral_blur(ao, depth, params=BlurParams(radius_px=3, sigma_range=0.1, range_mode="absolute", separable=separable))
-    a2 = cross_bilateral_blur(ao, depth * 3.7, params=BlurParams(radius_px=3, sigma_range=0.37, range_mode="absolute", separable=separable))
+    a1 = cross_bilateral_blur(ao, depth,
+                              params=BlurParams(radius_px=3, sigma_range=0.1, range_mode="absolute",
+                                                separable=separable))
+    a2 = cross_bilateral_blur(ao, depth * 3.7,
+                              params=BlurParams(radius_px=3, sigma_range=0.37, range_mode="absolute",
+                                                separable=separable))
     np.testing.assert_allclose(a2, a1, rtol=0, atol=1e-12)
     ao_h, depth_h, depth_f = _upsample_scene((15, 12), seed=9)
     u1 = bilateral_upsample_blur(ao_h, depth_h, depth_f, params=BlurParams(radius_px=3, separable=separable))
-    u2 = bilateral_upsample_blur(ao_h, depth_h * 3.7, depth_f * 3.7, params=BlurParams(radius_px=3, separable=separable))
+    u2 = bilateral_upsample_blur(ao_h, depth_h * 3.7, depth_f * 3.7,
+                                 params=BlurParams(radius_px=3, separable=separable))
     np.testing.assert_allclose(u2, u1, rtol=0, atol=1e-12)
 
 
@@ -217,9 +238,13 @@ def test_plain_gaussian_matches_scipy_ndimage(separable):
     def sep(x, mode):
         return ndimage.correlate1d(ndimage.correlate1d(x, k, axis=1, mode=mode), k, axis=0, mode=mode)
 
-    out = cross_bilateral_blur(ao, depth, params=BlurParams(radius_px=r, sigma_spatial=sigma, sigma_range=math.inf, separable=separable))
+    out = cross_bilateral_blur(ao, depth,
+                               params=BlurParams(radius_px=r, sigma_spatial=sigma, sigma_range=math.inf,
+                                                 separable=separable))
     np.testing.assert_allclose(out, sep(ao, "nearest"), rtol=0, atol=1e-12)
-    out = cross_bilateral_blur(ao, depth, params=BlurParams(radius_px=r, sigma_spatial=sigma, sigma_range=math.inf, separable=separable, border="skip"))
+    out = cross_bilateral_blur(ao, depth,
+                               params=BlurParams(radius_px=r, sigma_spatial=sigma, sigma_range=math.inf,
+                                                 separable=separable, border="skip"))
     want = sep(ao, "constant") / sep(np.ones_like(ao), "constant")
     np.testing.assert_allclose(out, want, rtol=0, atol=1e-12)
 
@@ -323,7 +348,8 @@ def test_upsample_edge_preserved_and_leaks_without_range(separable, edge, z_far)
     far = depth_f > 1.0
     assert np.abs(out[far] - 1.0).max() <= _edge_bound(g_far, n, s_min)
     assert np.abs(out[~far] - 0.2).max() <= _edge_bound(g_near, n, s_min)
-    leaky = bilateral_upsample_blur(ao_h, depth_h, depth_f, params=BlurParams(radius_px=r, sigma_range=math.inf, separable=separable))
+    leaky = bilateral_upsample_blur(ao_h, depth_h, depth_f,
+                                    params=BlurParams(radius_px=r, sigma_range=math.inf, separable=separable))
     assert np.abs(leaky[far] - 1.0).max() > 0.1
 
 
@@ -336,8 +362,10 @@ def test_separable_equals_exact_for_plain_gaussian_without_background():
     # factorise (also for "skip": the valid taps form a rectangle), so the two forms are equal.
     ao, depth = _random_scene((21, 17), seed=12, bg_fraction=0.0)
     for border in ("nearest", "skip"):
-        a = cross_bilateral_blur(ao, depth, params=BlurParams(radius_px=5, sigma_range=math.inf, border=border, separable=True))
-        b = cross_bilateral_blur(ao, depth, params=BlurParams(radius_px=5, sigma_range=math.inf, border=border, separable=False))
+        a = cross_bilateral_blur(ao, depth,
+                                 params=BlurParams(radius_px=5, sigma_range=math.inf, border=border, separable=True))
+        b = cross_bilateral_blur(ao, depth,
+                                 params=BlurParams(radius_px=5, sigma_range=math.inf, border=border, separable=False))
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
 
 
@@ -591,7 +619,7 @@ _DEPTHS = st.one_of(
 _OPTIONS = st.fixed_dictionaries(
     dict(
         radius_px=st.integers(0, 3),
-        sigma_spatial=st.one_of(st.none(), st.sampled_from([1e-3, 0.7, 50.0])),
+        sigma_spatial=st.one_of(st.none(), st.sampled_from([0.05, 0.7, 50.0])),  # 0.05: MIN_SIGMA_SPATIAL
         sigma_range=st.sampled_from([1e-300, 1e-3, 0.05, 3.0, 1e300, math.inf]),
         range_mode=st.sampled_from(["relative", "absolute"]),
         separable=st.booleans(),
@@ -639,3 +667,81 @@ def test_property_upsample_output_in_unit_interval(data, shape, opts):
     dtype = opts.pop("dtype")
     out = bilateral_upsample_blur(ao_h.reshape(hshape), depth_h, depth_f, BlurParams(**opts), dtype=dtype)
     _check(out, shape, dtype, _background(depth_f, dtype))
+
+
+# --------------------------------------------------------------------------------------------------
+# Kernels wider than the image (issue 14, "Resources"): the taps that can matter, summed exactly
+
+
+@pytest.mark.parametrize("separable", [True, False])
+@pytest.mark.parametrize("border", ["nearest", "skip"])
+@pytest.mark.parametrize("shape", [(1, 1), (1, 4), (3, 1), (2, 3), (5, 7)])
+def test_kernel_wider_than_the_image_matches_reference(separable, border, shape):
+    # r from just past the image to 4x it: the offsets beyond the image are merged into the edge
+    # tap ("nearest") or dropped ("skip"); the slow loops visit every one of the 2 r + 1 offsets.
+    for r, ss, sr in ((max(shape), None, 0.05), (9, None, math.inf), (23, 1.3, 0.2), (23, None, 0.05)):
+        ao, depth = _random_scene(shape, seed=r + sum(shape))
+        got = cross_bilateral_blur(ao, depth,
+                                   params=BlurParams(radius_px=r, sigma_spatial=ss, sigma_range=sr,
+                                                     separable=separable, border=border))
+        want = ref_blur(ao, depth, r=r, sigma_s=ss, sigma_range=sr, separable=separable, border=border)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+        ao_h, depth_h, depth_f = _upsample_scene(shape, seed=r + sum(shape), bg_fraction=0.25)
+        got = bilateral_upsample_blur(ao_h, depth_h, depth_f,
+                                      params=BlurParams(radius_px=r, sigma_spatial=ss, sigma_range=sr,
+                                                        separable=separable, border=border))
+        want = ref_upsample(ao_h, depth_h, depth_f, r=r, sigma_s=ss, sigma_range=sr, separable=separable,
+                            border=border)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("separable", [True, False])
+@pytest.mark.parametrize("border", ["nearest", "skip"])
+def test_largest_radius_costs_no_more_taps_than_the_image(monkeypatch, separable, border):
+    # radius_px = MAX_BLUR_RADIUS (65536) on a 6x8 image: every pass evaluates at most
+    # 2 * (size - 1) + 1 offsets per axis (before: 131073 per axis, 1.7e10 for the exact filter).
+    import hbao_ref.blur as blur
+    from hbao_ref.params import MAX_BLUR_RADIUS
+
+    seen = []
+    real = blur._accumulate
+
+    def counting(taps, *args):
+        taps = list(taps)
+        seen.append(len(taps))
+        return real(taps, *args)
+
+    monkeypatch.setattr(blur, "_accumulate", counting)
+    ao, depth = _random_scene((6, 8), seed=5)
+    out = cross_bilateral_blur(ao, depth,
+                               params=BlurParams(radius_px=MAX_BLUR_RADIUS, separable=separable, border=border))
+    assert np.all(np.isfinite(out)) and np.all((out >= 0) & (out <= 1))
+    assert max(seen) <= (2 * 7 + 1) * (1 if separable else 2 * 5 + 1)
+    seen.clear()
+    ao_h, depth_h, depth_f = _upsample_scene((6, 8), seed=5)
+    out = bilateral_upsample_blur(ao_h, depth_h, depth_f,
+                                  params=BlurParams(radius_px=MAX_BLUR_RADIUS, separable=separable, border=border))
+    assert np.all(np.isfinite(out)) and np.all((out >= 0) & (out <= 1))
+    assert max(seen) <= (2 * 7 + 1) * (1 if separable else 2 * 5 + 1)
+
+
+def test_radius_and_sigma_bounds_are_rejected_naming_them():
+    from hbao_ref.params import MAX_BLUR_RADIUS, MIN_SIGMA_SPATIAL
+
+    ao, depth = _random_scene((4, 5), seed=1)
+    for kw, name in [(dict(radius_px=MAX_BLUR_RADIUS + 1), "radius_px"), (dict(radius_px=10**20), "radius_px"),
+                     (dict(radius_px=1e20), "radius_px"), (dict(sigma_spatial=1e-200), "sigma_spatial"),
+                     (dict(sigma_spatial=5e-324), "sigma_spatial"),
+                     (dict(sigma_spatial=MIN_SIGMA_SPATIAL * 0.99), "sigma_spatial")]:
+        with pytest.raises(ValueError, match=name):
+            BlurParams(**kw)
+        with pytest.raises(ValueError, match=name), pytest.warns(DeprecationWarning):  # the 0.1 keyword form
+            cross_bilateral_blur(ao, depth, **kw)
+    # The bound itself is accepted and filters: the upsampling's nearest tap (0.5 px) still has
+    # a weight in float32, so no pixel whose own block is valid falls back.
+    ao_h, depth_h, depth_f = _upsample_scene((6, 8), seed=2, bg_fraction=0.0)
+    sharp = BlurParams(sigma_spatial=MIN_SIGMA_SPATIAL, sigma_range=math.inf, radius_px=3)
+    got = bilateral_upsample_blur(ao_h, depth_h, depth_f, sharp, dtype=np.float32)
+    nearest = bilateral_upsample_blur(ao_h, depth_h, depth_f, BlurParams(radius_px=0, sigma_range=math.inf),
+                                      dtype=np.float32)
+    np.testing.assert_allclose(got, nearest, rtol=0, atol=1e-6)

@@ -34,6 +34,7 @@ from importlib import resources
 
 import numpy as np
 
+from .._errstate import own_errstate
 from ..camera import Camera
 from ..noise import check_noise, noise_texture
 from ..params import BlurParams, HBAOParams
@@ -217,6 +218,7 @@ class GLSLHBAO:
                 r.release()
 
 
+@own_errstate
 def run_glsl_hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=None, noise=None) -> np.ndarray:
     """Run the GLSL port of :func:`hbao_ref.hbao` and return the ``(H, W)`` float32 accessibility.
 
@@ -230,6 +232,7 @@ def run_glsl_hbao(depth, camera: Camera, params: HBAOParams | None = None, *, no
     return GLSLHBAO().run(depth, camera, params, normals=normals, noise=noise)
 
 
+@own_errstate
 def run_glsl_blur(ao, depth, params: BlurParams | None = None, *, background_depth=math.inf,
                   **deprecated) -> np.ndarray:
     """Run the GLSL port of :func:`hbao_ref.blur.cross_bilateral_blur`; returns ``(H, W)`` float32.
