@@ -545,7 +545,7 @@ def _run_tiles(fn, tiles, workers, progress=False):
     """Run ``fn`` over independent tiles in a thread pool (:mod:`hbao_ref.parallel`), with a progress bar."""
     bar = _progress_bar(progress, len(tiles), "hbao")
     try:
-        run_parallel(fn, tiles, workers, None if bar is None else (lambda: bar.update(1)))
+        run_parallel(fn, tiles, workers, on_done=None if bar is None else (lambda: bar.update(1)))
     finally:
         if bar is not None:
             bar.close()

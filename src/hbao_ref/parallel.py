@@ -24,7 +24,7 @@ def resolve_workers(workers) -> int:
     return int(workers)
 
 
-def run_parallel(fn, items, workers: int, on_done=None) -> None:
+def run_parallel(fn, items, workers: int, *, on_done=None) -> None:
     """Call ``fn(item)`` for every item, in ``workers`` threads; ``on_done()`` after each (progress)."""
     items = list(items)
     if workers <= 1 or len(items) <= 1:

@@ -53,7 +53,7 @@ def load_scene(name: str):
     return depth, cf.camera, normals
 
 
-def load_truth(name: str, kind: str = "truth_uniform"):
+def load_truth(name: str, *, kind: str = "truth_uniform"):
     """A committed truth image of a bundled scene: ``(A, stderr or None, metadata dict)``.
 
     ``kind`` names the files ``data/<name>/<kind>.exr`` and ``.json`` (e.g.

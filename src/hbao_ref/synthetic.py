@@ -24,7 +24,7 @@ def _rays(cam: Camera):
 
 
 @own_errstate
-def sphere_scene(width: int = 640, height: int = 480, *, fovy_deg: float = 60.0, sky_fraction: float = 0.0,
+def sphere_scene(width: int, height: int, *, fovy_deg: float = 60.0, sky_fraction: float = 0.0,
                  seed: int = 0):
     """A floor with a grid of spheres and boxes on it, a back wall, seen from above.
 
