@@ -10,14 +10,14 @@ tangent. Run: python bench/naive_slice_tangent.py
 import math, sys, numpy as np
 import os
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), '..', 'tests'))
-import reference_loop as rl
+from reference import estimator as rl
 from scenes import plane_depth, tilted_normal
 from hbao_ref import Camera, HBAOParams, hbao
 cam = Camera.perspective(60.0, 64, 48)
 orig = rl.sample_term
 def naive_factory():
     state = {}
-    def term(P, n, V, S, R, bias):
+    def term(P, n, V, S, R, bias, mode="angle"):
         D = rl._sub(S, P); d2 = rl._dot(D, D)
         if d2 == 0: return None
         r = math.sqrt(d2)/R
@@ -30,7 +30,7 @@ def naive_factory():
     return term, state
 term, state = naive_factory()
 # patch: hbao_pixel computes dx,dy; wrap math.cos to capture? simpler: re-implement direction capture
-src = open(os.path.join(os.path.dirname(__file__), '..', 'tests', 'reference_loop.py')).read().replace("dx, dy = math.cos(theta), -math.sin(theta)", "dx, dy = math.cos(theta), -math.sin(theta); STATE['dir'] = (dx, -dy)").replace("term = sample_term(", "term = NAIVE(")
+src = open(os.path.join(os.path.dirname(__file__), '..', 'tests', 'reference', 'estimator.py')).read().replace("dx, dy = math.cos(theta), -math.sin(theta)", "dx, dy = math.cos(theta), -math.sin(theta); STATE['dir'] = (dx, -dy)").replace("term = sample_term(", "term = NAIVE(")
 ns = {}; exec(compile(src, 'naive', 'exec'), ns); ns['STATE'] = state; ns['NAIVE'] = term
 for tilt in [0, 30, 60, 80, 85]:
     n = tilted_normal(tilt, 37.0)

@@ -200,6 +200,21 @@ def _write_json(path: Path, obj) -> None:
     path.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n", encoding="utf-8")
 
 
+#: The port-convention switches of issue 13, with their defaults. A case at these defaults writes its
+#: params.json without them, so the files written before the switches existed stay byte for byte
+#: (HBAOParams.from_json fills the defaults back in).
+_SWITCH_DEFAULTS = dict(angle_bias_mode="angle", tangent="slice", snapping="sample", step_count="floor",
+                        sky_depth=None, contrast=1.0)
+
+
+def _params_dict(params: HBAOParams) -> dict:
+    d = params.to_dict()
+    for k, v in _SWITCH_DEFAULTS.items():
+        if d[k] == v:
+            del d[k]
+    return d
+
+
 def _noise_of(params: HBAOParams) -> np.ndarray:
     """The texture the estimator reads: noise_texture(size, seed), or one zero texel for noise='none'."""
     return np.zeros((1, 1, 2)) if params.noise == "none" else noise_texture(params.noise_size, params.seed)
@@ -224,7 +239,7 @@ def write_case(root: Path, case: dict) -> Path:
         write_exr(d / "normals.exr", {"N.X": normals[..., 0], "N.Y": normals[..., 1], "N.Z": normals[..., 2]})
     save_camera(d / "camera.json", cam)
     params: HBAOParams = case["params"]
-    _write_json(d / "params.json", params.to_dict())
+    _write_json(d / "params.json", _params_dict(params))
     if case["blur"] is not None:
         _write_json(d / "blur.json", case["blur"].to_dict())
     tex = _noise_of(params)

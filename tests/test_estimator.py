@@ -10,7 +10,7 @@ import pytest
 import hbao_ref
 from hbao_ref import Camera, HBAOParams, converged_hbao, hbao, noise_texture
 
-from reference_loop import hbao_loop, hbao_pixel, reconstructed_normal
+from reference.estimator import hbao_loop, hbao_pixel, reconstructed_normal
 from scenes import plane_depth, random_normals, random_scene, tilted_normal
 
 # ----------------------------------------------------------------------------- slow loop equality

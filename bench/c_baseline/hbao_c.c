@@ -3,7 +3,7 @@
  * in about 1.3-1.5 s on this machine class"). Built and timed by bench/c_baseline.py, which also
  * checks that it computes what hbao_ref computes. Not used by the package.
  *
- * Same steps as tests/reference_loop.py (docs/algorithm.md): perspective camera, given normals,
+ * Same steps as tests/reference/estimator.py (docs/algorithm.md): perspective camera, given normals,
  * the caller's per-pixel noise (rotation fraction, jitter), clamp off-screen, angle bias on the
  * angle, quadratic falloff; then the separable cross bilateral blur (relative range sigma,
  * border "nearest"). Everything in double. */

@@ -330,6 +330,19 @@ def _resolve_noise(params: HBAOParams, noise) -> np.ndarray | None:
     return noise_texture(params.noise_size, params.seed)
 
 
+#: Switches of HBAOParams the fast path does not evaluate yet (the slow loop does).
+_PENDING = {"angle_bias_mode": "angle", "tangent": "slice", "snapping": "sample", "step_count": "floor",
+            "sky_depth": None, "contrast": 1.0}
+
+
+def _check_implemented(params: HBAOParams):
+    for name, default in _PENDING.items():
+        if getattr(params, name) != default:
+            raise ValueError(f"{name}={getattr(params, name)!r} is not implemented by hbao() yet")
+    if params.offscreen == "edge_depth":
+        raise ValueError("offscreen='edge_depth' is not implemented by hbao() yet")
+
+
 def _check_dtype(dtype):
     dt = np.dtype(dtype)
     if dt not in (np.dtype(np.float32), np.dtype(np.float64)):
@@ -383,6 +396,7 @@ def hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=Non
     if not isinstance(params, HBAOParams):
         raise ValueError(f"params must be an HBAOParams, got {type(params).__name__}")
     dt = _check_dtype(dtype)
+    _check_implemented(params)
     noise_tile = _resolve_noise(params, noise)
     prep = prepare(depth, camera, radius=params.radius, normals=normals, background_depth=params.background_depth,
                    max_radius_px=params.max_radius_px, dtype=dt)

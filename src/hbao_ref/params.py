@@ -16,10 +16,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["HBAOParams", "BlurParams"]
+__all__ = ["HBAOParams", "BlurParams", "PRESETS"]
 
 FALLOFFS = ("quadratic", "none")
-OFFSCREEN = ("clamp", "skip")
+OFFSCREEN = ("clamp", "skip", "edge_depth")
+ANGLE_BIAS_MODES = ("angle", "tangent")
+TANGENTS = ("slice", "direction")
+SNAPPINGS = ("sample", "step")
+STEP_COUNTS = ("floor", "sdk")
 NOISE = ("texture", "none")
 BORDERS = ("nearest", "skip")
 
@@ -117,9 +121,15 @@ class HBAOParams(_JSONMixin):
     falloff : {"quadratic", "none"}
         Per-sample attenuation ``W(r) = 1 - r^2`` or ``W = 1``.
     max_radius_px : float or None
-        Optional clamp of the projected radius in pixels (>= 1).
-    offscreen : {"clamp", "skip"}
-        Samples off the image: clamped to the edge texel, or ignored.
+        Optional limit of the projected radius in pixels (>= 1): with
+        ``step_count="floor"`` the radius is clamped to it; with ``"sdk"`` the
+        step count is cut instead, as the SDK's ``MaxRadiusPixels``
+        (docs/porting.md).
+    offscreen : {"clamp", "skip", "edge_depth"}
+        Samples off the image: clamped to the edge texel (its own point),
+        ignored, or (``"edge_depth"``, a clamp-to-edge fetch) unprojected at
+        their own off-screen texel with the edge texel's depth; the last also
+        applies to the neighbours of normal and tangent reconstruction.
     noise : {"texture", "none"}
         Per-pixel rotation and jitter from :func:`hbao_ref.noise_texture`, or
         none (rotation 0, jitter 0).
@@ -130,7 +140,32 @@ class HBAOParams(_JSONMixin):
         Seed of the noise texture.
     background_depth : float
         Depth at or beyond which a pixel is background (default ``inf``).
+    angle_bias_mode : {"angle", "tangent"}
+        ``"angle"``: the horizon starts at ``sin(min(t + bias, 90 deg))``;
+        ``"tangent"`` (the DX11 sample's ``TanAngleBias``):
+        ``tan h0 = tan t + tan(bias)``.
+    tangent : {"slice", "direction"}
+        ``"slice"``: the tangent of each sample's own slice (the plane of V and
+        D); ``"direction"`` (the SDK's normal mode): one tangent per direction,
+        ``T = dx dPdu + dy dPdv`` from ``min_diff`` tangents, with the SDK's
+        update rule on raw elevations.
+    snapping : {"sample", "step"}
+        ``"sample"``: each sample snapped to its texel from the pixel centre;
+        ``"step"`` (the SDK): the jitter offset and the step vector rounded to
+        whole texels, then accumulated.
+    step_count : {"floor", "sdk"}
+        ``"floor"``: ``min(steps, floor(R_px))`` samples; ``"sdk"``: the SDK's
+        ``min(steps, R_px)`` without flooring, cut by ``max_radius_px``.
+    sky_depth : float or None
+        ``None``: background never occludes; a depth (> 0): background texels
+        read as geometry at that depth (a depth buffer cleared to the far
+        plane), for samples and for normal and tangent reconstruction.
+        Background pixels themselves still output 1.
+    contrast : float
+        Output ``clamp(1 - contrast (1 - A), 0, 1)`` (>= 0; the SDK's
+        ``1 - ao Contrast``); 1 leaves ``A`` as it is.
 
+    Presets of the SDK and the DX11 sample: :meth:`preset` (docs/porting.md).
     Conventions: ``docs/conventions.md``; algorithm: ``docs/algorithm.md``.
     """
 
@@ -145,6 +180,12 @@ class HBAOParams(_JSONMixin):
     noise_size: int = 4
     seed: int = 0
     background_depth: float = math.inf
+    angle_bias_mode: str = "angle"
+    tangent: str = "slice"
+    snapping: str = "sample"
+    step_count: str = "floor"
+    sky_depth: float | None = None
+    contrast: float = 1.0
 
     def __post_init__(self):
         s = object.__setattr__
@@ -160,6 +201,55 @@ class HBAOParams(_JSONMixin):
         s(self, "noise_size", _integer("noise_size", self.noise_size))
         s(self, "seed", _integer("seed", self.seed, lo=0))
         s(self, "background_depth", _number("background_depth", self.background_depth, lo=0.0, lo_open=True, allow_inf=True))
+        s(self, "angle_bias_mode", _choice("angle_bias_mode", self.angle_bias_mode, ANGLE_BIAS_MODES))
+        s(self, "tangent", _choice("tangent", self.tangent, TANGENTS))
+        s(self, "snapping", _choice("snapping", self.snapping, SNAPPINGS))
+        s(self, "step_count", _choice("step_count", self.step_count, STEP_COUNTS))
+        if self.sky_depth is not None:
+            s(self, "sky_depth", _number("sky_depth", self.sky_depth, lo=0.0, lo_open=True))
+        s(self, "contrast", _number("contrast", self.contrast, lo=0.0))
+
+    @classmethod
+    def preset(cls, name: str, **overrides) -> "HBAOParams":
+        """The settings of a named port (:data:`PRESETS`), with ``overrides`` applied on top.
+
+        ``"sdk_normal"``: the DX10 SDK sample's normal mode; ``"sdk_quality"``:
+        its quality mode (the tangent recomputed at each snapped sample);
+        ``"dx11"``: the DX11 HBAO sample. Which switch each sets, and why:
+        docs/porting.md. Unknown names raise ``ValueError`` listing the known ones.
+
+        >>> HBAOParams.preset("dx11").angle_bias_mode
+        'tangent'
+        >>> HBAOParams.preset("sdk_normal", radius=0.5).radius
+        0.5
+        """
+        if name not in PRESETS:
+            raise ValueError(f"preset must be one of {', '.join(map(repr, PRESETS))}, got {name!r}")
+        return cls(**{**PRESETS[name]["params"], **overrides})
+
+
+#: The named presets of :meth:`HBAOParams.preset`: name -> ``{"params": fields, "source": what it follows}``.
+#: A new port is one more entry (docs/porting.md, "Presets"): only the fields it changes from the defaults.
+PRESETS = {
+    "sdk_normal": {
+        "source": "NVIDIA DX10 SDK HorizonBasedAOEngine.fx, AccumulatedHorizonOcclusion (normal quality), "
+                  "host defaults of HorizonBasedAOEngine.cpp",
+        "params": dict(directions=16, steps=8, angle_bias_deg=30.0, angle_bias_mode="angle", tangent="direction",
+                       snapping="step", offscreen="edge_depth", step_count="sdk",
+                       contrast=1.4 / (1.0 - math.sin(math.radians(30.0)))),
+    },
+    "sdk_quality": {
+        "source": "NVIDIA DX10 SDK HorizonBasedAOEngine.fx, AccumulatedHorizonOcclusion_Quality",
+        "params": dict(directions=16, steps=8, angle_bias_deg=30.0, angle_bias_mode="tangent", tangent="slice",
+                       snapping="sample", offscreen="edge_depth", step_count="sdk",
+                       contrast=1.4 / (1.0 - math.sin(math.radians(30.0)))),
+    },
+    "dx11": {
+        "source": "NVIDIA DX11 HBAO sample (HorizonOcclusion, ComputeSteps, BiasedTangent), SAMPLE_FIRST_STEP 0",
+        "params": dict(directions=8, steps=6, angle_bias_deg=30.0, angle_bias_mode="tangent", tangent="direction",
+                       snapping="step", offscreen="edge_depth", step_count="sdk", noise_size=4, contrast=1.0),
+    },
+}
 
 
 @dataclass(frozen=True)
