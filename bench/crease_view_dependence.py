@@ -80,8 +80,8 @@ def main():
         sel = fg & (prim < 2).reshape(H, W) & (to_border > rpx + 2) & (a > 0.05) & (a < 0.9)
         pix = np.argwhere(sel)
         pix = pix[np.random.default_rng(0).choice(len(pix), min(400, len(pix)), replace=False)]
-        conv = hbao_ref.converged_hbao(depth, cam, radius=R, angle_bias_deg=0, falloff="quadratic", normals=normals,
-                                       pixels=pix)
+        conv = hbao_ref.converged_hbao(depth, cam, hbao_ref.HBAOParams(radius=R, angle_bias_deg=0.0),
+                                       normals=normals, pixels=pix)
         rt, _ = raytraced_ao(tri, P[pix[:, 0], pix[:, 1]], normals[pix[:, 0], pix[:, 1]], radius=R,
                              falloff="quadratic", samples=512, replicas=8)
         closed = wall_accessibility(a[pix[:, 0], pix[:, 1]], weighting="uniform", falloff="quadratic")

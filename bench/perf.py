@@ -243,7 +243,8 @@ def main(argv=None):
     if not args.quick and not args.only:
         dd, cc, nn = sphere_scene(640, 480)
         case("640x480 converged_hbao, 256 directions, float64", rows, 1,
-             lambda: hbao_ref.converged_hbao(dd, cc, radius=RADIUS, normals=nn), stage="converged")
+             lambda: hbao_ref.converged_hbao(dd, cc, hbao_ref.HBAOParams(radius=RADIUS, angle_bias_deg=0.0),
+                                                     normals=nn), stage="converged")
     mem = []
     if not args.quick and not args.only:
         import tempfile

@@ -244,9 +244,10 @@ def check_cached_converged(sc, n=300) -> dict:
     out = {}
     for stem in ("converged_b30", "converged_b0"):
         A, _, meta = sc.truths[stem]
-        now = hbao_ref.converged_hbao(sc.depth, sc.camera, radius=meta["radius"], angle_bias_deg=meta["angle_bias_deg"],
-                                      falloff=meta["falloff"], directions=meta["directions"], normals=sc.normals,
-                                      pixels=pix)
+        now = hbao_ref.converged_hbao(sc.depth, sc.camera,
+                                      hbao_ref.HBAOParams(radius=meta["radius"], angle_bias_deg=meta["angle_bias_deg"],
+                                                          falloff=meta["falloff"]),
+                                      directions=meta["directions"], normals=sc.normals, pixels=pix)
         d = float(np.abs(now - A[pix[:, 0], pix[:, 1]]).max())
         if d > 1e-5:
             raise SystemExit(f"{sc.name}: data/{sc.name}/{stem}.exr is stale (max difference {d:.2e} at {len(pix)} "

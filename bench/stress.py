@@ -136,8 +136,7 @@ def scenario_bad_depth(n_cases, seed=0):
             elif which == 2:
                 a = render(d, cam, p, normals=normals, dtype=dt, resolution="half")
             else:
-                a = converged_hbao(d, cam, radius=p.radius, directions=8, angle_bias_deg=p.angle_bias_deg,
-                                   max_radius_px=30.0, normals=normals, background_depth=p.background_depth, dtype=dt)
+                a = converged_hbao(d, cam, p.replace(max_radius_px=30.0), directions=8, normals=normals, dtype=dt)
             bad += check_output(a, d, p.background_depth, dt) > 0
         except Exception:  # a warning (turned into an error) or any exception is a violation
             bad += 1
@@ -249,7 +248,7 @@ def degenerate_sizes_violations():
                         except Exception:
                             bad += 1
             try:
-                bad += check_output(converged_hbao(d, cam, radius=1e6, directions=16, max_radius_px=50.0), d, np.inf,
+                bad += check_output(converged_hbao(d, cam, HBAOParams(radius=1e6, max_radius_px=50.0), directions=16), d, np.inf,
                                     np.float64) > 0
             except Exception:
                 bad += 1
@@ -311,18 +310,18 @@ def converged_beyond_image_samples():
     import hbao_ref.estimator as est
 
     calls = [0]
-    orig = est._Slice.update
+    orig = est._TileConstants.sample
 
     def counting(self, *a, **k):
         calls[0] += 1
         return orig(self, *a, **k)
 
-    est._Slice.update = counting
+    est._TileConstants.sample = counting
     try:
         cam = Camera.perspective(60, 4, 4)
-        converged_hbao(1 + 0.1 * np.random.default_rng(0).random((4, 4)), cam, radius=2000.0 / cam.fy, directions=4)
+        converged_hbao(1 + 0.1 * np.random.default_rng(0).random((4, 4)), cam, HBAOParams(radius=2000.0 / cam.fy, angle_bias_deg=0.0), directions=4)
     finally:
-        est._Slice.update = orig
+        est._TileConstants.sample = orig
     return calls[0] / 4
 
 
@@ -375,7 +374,7 @@ def invalid_param_violations():
         bad += expect(lambda: HBAOParams.from_dict(dict(kw)), name)
         bad += expect(lambda: HBAOParams().replace(**kw), name)
         if {"radius", "angle_bias_deg", "falloff"} & set(kw):  # converged_hbao's keyword API
-            bad += expect(lambda: converged_hbao(d, cam, **{"radius": 1.0, **kw}), name)
+            bad += expect(lambda: converged_hbao(d, cam, HBAOParams(**{"radius": 1.0, **kw})), name)
     for kw, name in INVALID_BLUR:
         bad += expect(lambda: BlurParams(**kw), name)
         from hbao_ref import cross_bilateral_blur

@@ -339,18 +339,18 @@ def _stats(a32, a64, fg):
 def _snapped_texels(depth, cam, params, normals, dtype):
     """Every sample's snapped texel (flat index), keyed by (first pixel of tile, call), for one dtype.
 
-    Wraps ``estimator._Slice.update`` (which receives the continuous sample position ``(x, y)``
+    Wraps ``estimator._TileConstants.sample`` (which receives the continuous sample position ``(x, y)``
     and snaps it to ``floor`` of the position clamped to the image).
     """
     from hbao_ref import estimator
 
     got = {}
-    orig = estimator._Slice.update
+    orig = estimator._TileConstants.sample
     calls = {}
 
     def update(self, n, ox, oy, *args, **kwargs):
         # The texel the estimator snaps to: (i, j) + floor(0.5 + offset), clamped (docs/algorithm.md).
-        W, H = self.W, self.H
+        W, H = self.width, self.height
         col = np.clip(self.col[:n] + np.floor(ox + 0.5), 0, W - 1).astype(np.int64)
         row = np.clip(self.row[:n] + np.floor(oy + 0.5), 0, H - 1).astype(np.int64)
         key = int(self.idx[0])
@@ -359,13 +359,13 @@ def _snapped_texels(depth, cam, params, normals, dtype):
         got[(key, c)] = (self.idx[:n].copy(), row * W + col)
         return orig(self, n, ox, oy, *args, **kwargs)
 
-    estimator._Slice.update = update
+    estimator._TileConstants.sample = update
     tile = estimator.TILE
     estimator.TILE = 16384  # the same tiles in both precisions, so calls pair up
     try:
         hbao_ref.hbao(depth, cam, params, normals=normals, dtype=dtype, workers=1)
     finally:
-        estimator._Slice.update = orig
+        estimator._TileConstants.sample = orig
         estimator.TILE = tile
     return got
 

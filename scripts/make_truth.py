@@ -163,16 +163,15 @@ def _converged_job(name: str, out: str, stem: str, bias: float, falloff: str, ra
     load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
     c0 = time.process_time()
-    A = hbao_ref.converged_hbao(depth, cam, radius=radius, angle_bias_deg=bias, falloff=falloff,
-                                directions=CONVERGED_DIRECTIONS, normals=normals)
+    params = hbao_ref.HBAOParams(radius=radius, angle_bias_deg=bias, falloff=falloff)
+    A = hbao_ref.converged_hbao(depth, cam, params, directions=CONVERGED_DIRECTIONS, normals=normals)
     seconds = time.perf_counter() - t0
     cpu = time.process_time() - c0
     # convergence check: random foreground pixels at 4x the directions
     rng = np.random.default_rng(0)
     idx = np.argwhere(fg)
     pix = idx[np.sort(rng.choice(len(idx), min(CHECK_PIXELS, len(idx)), replace=False))]
-    ref = hbao_ref.converged_hbao(depth, cam, radius=radius, angle_bias_deg=bias, falloff=falloff,
-                                  directions=CHECK_DIRECTIONS, normals=normals, pixels=pix)
+    ref = hbao_ref.converged_hbao(depth, cam, params, directions=CHECK_DIRECTIONS, normals=normals, pixels=pix)
     diff = A[pix[:, 0], pix[:, 1]] - ref
     path = Path(out) / f"{stem}.exr"
     io.write_exr(path, {"Y": A})

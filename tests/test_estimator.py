@@ -122,8 +122,8 @@ def test_converged_cliff_infinite_radius():
     H, d = 20.0, 200
     depth, cam, normals = cliff_scene(2001, 300, 250, H)
     pix = np.array([[1000, 250 - d]])
-    A = converged_hbao(depth, cam, radius=1e5, falloff="none", directions=64, normals=normals,
-                       offscreen="skip", max_radius_px=1100, pixels=pix)
+    A = converged_hbao(depth, cam, HBAOParams(radius=1e5, angle_bias_deg=0.0, falloff="none", offscreen="skip",
+                                              max_radius_px=1100), directions=64, normals=normals, pixels=pix)
     assert abs(A[0] - cliff_A_infinite(H, d)) < 2e-3
     assert A[0] < 0.975  # and it is not trivially 1
 
@@ -135,7 +135,8 @@ def test_converged_cliff_finite_radius(H, R):
     ds = np.array([200, 210, 230, 250])
     depth, cam, normals = cliff_scene(2 * int(R) + 21, edge + int(R) + 20, edge, H)
     pix = np.stack([np.full(ds.size, R + 10), edge - ds], axis=1).astype(int)
-    A = converged_hbao(depth, cam, radius=R, falloff="none", normals=normals, pixels=pix)
+    A = converged_hbao(depth, cam, HBAOParams(radius=R, angle_bias_deg=0.0, falloff="none"), normals=normals,
+                       pixels=pix)
     expected = np.array([cliff_A_finite(H, d + 0.5, R) for d in ds])
     assert np.max(np.abs(A - expected)) < 2e-3
     assert np.min(expected) < 0.95
@@ -156,8 +157,8 @@ def pit_scene(rho=200, margin=40, ground=1000.0):
 
 def test_converged_pit():
     depth, cam, normals, c = pit_scene()
-    A = converged_hbao(depth, cam, radius=400.0, falloff="none", directions=64, normals=normals,
-                       pixels=np.array([[c, c]]))
+    A = converged_hbao(depth, cam, HBAOParams(radius=400.0, angle_bias_deg=0.0, falloff="none"), directions=64,
+                       normals=normals, pixels=np.array([[c, c]]))
     assert abs(A[0] - (1 - 1 / math.sqrt(2))) < 2e-3
 
 

@@ -113,8 +113,7 @@ def test_any_depth_image_through_the_pipeline(case, resolution, blur_radius):
 @given(cases())
 def test_any_depth_image_converged(case):
     d, cam, p, normals, dt = case
-    a = converged_hbao(d, cam, radius=p.radius, directions=8, angle_bias_deg=p.angle_bias_deg, normals=normals,
-                       max_radius_px=20.0, background_depth=p.background_depth, dtype=dt)
+    a = converged_hbao(d, cam, p.replace(max_radius_px=20.0), directions=8, normals=normals, dtype=dt)
     assert_valid(a, d, p.background_depth, dt)
 
 
@@ -157,11 +156,11 @@ def test_converged_radius_beyond_image_is_cheap(monkeypatch):
     import hbao_ref.estimator as est
 
     calls = []
-    orig = est._Slice.update
-    monkeypatch.setattr(est._Slice, "update", lambda self, *a, **k: (calls.append(1), orig(self, *a, **k))[1])
+    orig = est._TileConstants.sample
+    monkeypatch.setattr(est._TileConstants, "sample", lambda self, *a, **k: (calls.append(1), orig(self, *a, **k))[1])
     cam = Camera.perspective(60, 4, 4)
     d = 1 + 0.1 * np.random.default_rng(0).random((4, 4))
-    a = converged_hbao(d, cam, radius=2000.0 / cam.fy, directions=4)  # R_px ~ 2000 at depth 1
+    a = converged_hbao(d, cam, HBAOParams(radius=2000.0 / cam.fy, angle_bias_deg=0.0), directions=4)  # R_px ~ 2000 at depth 1
     assert_valid(a, d)
     # Past the image every sample is the same clamped texel: about W + H samples per direction suffice.
     assert len(calls) <= 4 * 2 * (4 + 4), len(calls)
@@ -307,8 +306,8 @@ def test_degenerate_sizes_and_params(shape, ortho):
             assert_valid(hbao(d, cam, p, dtype=dt), d, dtype=dt)
             for res in ("full", "half"):
                 assert_valid(render(d, cam, p, dtype=dt, resolution=res), d, dtype=dt)
-    assert_valid(converged_hbao(d, cam, radius=1e-9), d)
-    assert_valid(converged_hbao(d, cam, radius=3.0, max_radius_px=1.0, directions=7), d)
+    assert_valid(converged_hbao(d, cam, HBAOParams(radius=1e-9)), d)
+    assert_valid(converged_hbao(d, cam, HBAOParams(radius=3.0, max_radius_px=1.0), directions=7), d)
 
 
 def test_radius_under_a_pixel_everywhere_is_unoccluded():
@@ -401,7 +400,7 @@ def test_bad_depth_arrays_are_rejected_naming_depth(bad):
 def test_bool_depth_rejected_everywhere():
     b = np.ones((4, 4), bool)
     with pytest.raises(ValueError, match="depth"):
-        converged_hbao(b, Camera.perspective(60, 4, 4), radius=1.0)
+        converged_hbao(b, Camera.perspective(60, 4, 4), HBAOParams(radius=1.0))
     with pytest.raises(ValueError, match="depth"):
         downsample_depth(b)
     with pytest.raises(ValueError, match="depth"):
@@ -436,8 +435,8 @@ def test_invalid_hbao_params_name_the_parameter(kwargs, name):
         HBAOParams.from_dict(dict(kwargs))
     with pytest.raises(ValueError, match=name):
         HBAOParams().replace(**kwargs)
-    if {"radius", "angle_bias_deg", "falloff"} & set(kwargs):  # the keyword API of converged_hbao
-        with pytest.raises(ValueError, match=name):
+    if {"radius", "angle_bias_deg", "falloff"} & set(kwargs):  # converged_hbao's deprecated keyword API
+        with pytest.raises(ValueError, match=name), pytest.warns(DeprecationWarning):
             converged_hbao(np.ones((3, 3)), Camera.perspective(60, 3, 3), **{"radius": 1.0, **kwargs})
 
 

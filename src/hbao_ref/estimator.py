@@ -10,17 +10,33 @@ and integrate the rise of the horizon with the seed's per-sample attenuation::
 
 ``phi(S)`` is the elevation of ``D = S - P`` above the eye-space XY plane
 (``sin phi = D.z / |D|``) and ``t(S)`` the elevation of the tangent plane in
-the vertical slice through ``D`` (the tangent plane cut by that slice), so
-every sample is compared with the tangent in the direction it really lies in.
-On a plane ``D`` lies in the tangent plane and ``a(S) = 0`` exactly (up to
-rounding): snapping alone creates no occlusion. When every sample lies on the
-nominal slice, ``t(S) = t`` and this is the seed's recurrence word for word.
-See docs/algorithm.md for the derivation and the sources of each step;
-conventions (frames, pixel centres, noise layout) are in docs/conventions.md.
+the sample's own slice: the plane through ``P`` spanned by the view vector
+``V`` and ``D`` (the plane that holds the eye, ``P`` and ``S``), cut by the
+tangent plane, ``T = (n.V) D - (n.D) V``. So every sample is compared with the
+tangent in the direction it really lies in. On a plane ``D`` lies in the
+tangent plane and ``a(S) = 0`` exactly (up to rounding): snapping alone
+creates no occlusion. When every sample lies on the nominal slice,
+``t(S) = t`` and this is the seed's recurrence word for word.
+
+The port conventions of :class:`~hbao_ref.HBAOParams` (``angle_bias_mode``,
+``tangent="direction"`` with the SDK's update rule, ``snapping="step"``,
+``offscreen="edge_depth"``, ``step_count="sdk"``, ``sky_depth``,
+``contrast``) switch single steps to NVIDIA's SDK forms; the defaults are the
+above, bit for bit. See docs/algorithm.md for the derivation and the source of
+each step and switch; conventions (frames, pixel centres, noise layout) are in
+docs/conventions.md; the slow twin is tests/reference/estimator.py.
 
 Vectorisation: Python loops run over tiles of pixels, directions and steps,
 never over pixels; each tile is sorted by its step count so that the pixels
 still marching at step ``j`` are a prefix of the tile.
+
+References
+----------
+- L. Bavoil, M. Sainz and R. Dimitrov, "Image-Space Horizon-Based Ambient
+  Occlusion", SIGGRAPH 2008 talks (the seed; shared/SEED_DIGEST.md).
+- L. Bavoil and M. Sainz, NVIDIA DirectX 10 SDK sample "Horizon-Based Ambient
+  Occlusion", ``HorizonBasedAOEngine.fx`` (normal and quality modes), and its
+  DirectX 11 successor (the HBAO sample's ``HorizonOcclusion``/``ComputeSteps``).
 """
 
 from __future__ import annotations
@@ -32,7 +48,7 @@ import numpy as np
 
 from .camera import Camera
 from .geometry import background_mask, check_depth
-from .pixels import normals_at, positions_at, view_at
+from .pixels import direction_tangents_at, normals_at, positions_at, view_at
 from .noise import check_noise, noise_texture, tile_noise
 from .parallel import resolve_workers, run_parallel
 from .params import HBAOParams, is_real_dtype
@@ -70,11 +86,13 @@ class Prepared:
     The march reads one buffer: the linear depth divided by the eye-space
     radius, ``d' = d / R``, in the working dtype. A sample's offset
     ``D' = (S - P) / R`` is rebuilt from its integer texel offset and the depth
-    difference (see :meth:`_Slice.update`), so ``|D'| = r`` directly, the
+    difference (see :meth:`_TileConstants.sample`), so ``|D'| = r`` directly, the
     march is invariant to the scale of depth, and float32 loses nothing to the
     cancellation of two large positions. Background texels hold ``far``, a
     depth so large that every offset to them is outside the radius: they never
-    occlude.
+    occlude (or, with ``sky_depth``, that depth over R). ``edge_depth`` and
+    ``sky_depth`` are the fetch rules of the neighbours of normal and tangent
+    reconstruction (:func:`hbao_ref.pixels.positions_at`).
     """
 
     camera: Camera
@@ -85,14 +103,23 @@ class Prepared:
     radius: float  # R
     depth_r: np.ndarray  # (H*W,) d / R in the working dtype; ``far`` at background
     far: float  # the bound of depth_r
+    edge_depth: bool = False  # offscreen="edge_depth": off-screen neighbours take the edge texel's depth
+    sky_depth: float | None = None  # background neighbours read at this depth (None: unused)
 
     def geometry_at(self, idx):
         """Positions, view vectors and normals used at flat pixels ``idx``: column triples of ``(K,)`` float64."""
         rows, cols = np.divmod(idx, self.camera.width)
         P = positions_at(self.depth, self.background, self.camera, rows, cols)
         V = view_at(P, self.camera)
-        n = normals_at(self.depth, self.background, self.camera, idx, self.given_normals, P, V)
+        n = normals_at(self.depth, self.background, self.camera, idx, self.given_normals, P, V,
+                       edge_depth=self.edge_depth, sky_depth=self.sky_depth)
         return P, V, n
+
+    def tangents_at(self, idx, n, P):
+        """The SDK's ``dPdu``, ``dPdv`` at flat pixels ``idx`` (:func:`hbao_ref.pixels.direction_tangents_at`)."""
+        return direction_tangents_at(self.depth, self.background, self.camera, idx, n, P,
+                                     given=self.given_normals is not None, edge_depth=self.edge_depth,
+                                     sky_depth=self.sky_depth)
 
 
 #: Bound of |X'|, |Y'|, |Z'| (eye-space coordinates in units of R) in the march:
@@ -112,8 +139,13 @@ def _check_normals(normals, shape):
 
 
 def prepare(depth, camera: Camera, *, radius: float, normals=None, background_depth: float = math.inf,
-            max_radius_px: float | None = None, dtype=np.float64) -> Prepared:
-    """Steps 1-3: validate, find the background, project the radius. See :func:`hbao`."""
+            max_radius_px: float | None = None, dtype=np.float64, edge_depth: bool = False,
+            sky_depth: float | None = None) -> Prepared:
+    """Steps 1-3: validate, find the background, project the radius. See :func:`hbao`.
+
+    ``max_radius_px`` clamps the radius (pass None for ``step_count="sdk"``, which
+    cuts the step count instead); ``edge_depth``, ``sky_depth``: the fetch rules.
+    """
     if not isinstance(camera, Camera):
         raise ValueError(f"camera must be a hbao_ref.Camera, got {type(camera).__name__}")
     if camera.height * camera.width >= 2**31:
@@ -143,25 +175,64 @@ def prepare(depth, camera: Camera, *, radius: float, normals=None, background_de
     far = COORD_BOUND / (1.0 + spread)
     with np.errstate(over="ignore"):
         dr = np.where(bg, far, np.minimum(d / radius, far))
+        if sky_depth is not None:  # background texels read as geometry at sky_depth
+            dr = np.where(bg, min(sky_depth / radius, far), dr)
     return Prepared(camera, d.reshape(-1), bg.reshape(-1), given, rpx, float(radius), dr.reshape(-1).astype(dtype),
-                    far)
+                    far, bool(edge_depth), sky_depth)
 
 
-class _Slice:
-    """Per-pixel constants of one tile for the sample update (prefix-sliceable)."""
+def _prepare(depth, camera, params: HBAOParams, normals, dt) -> Prepared:
+    """:func:`prepare` with the settings of ``params``."""
+    return prepare(depth, camera, radius=params.radius, normals=normals, background_depth=params.background_depth,
+                   max_radius_px=params.max_radius_px if params.step_count == "floor" else None, dtype=dt,
+                   edge_depth=params.offscreen == "edge_depth", sky_depth=params.sky_depth)
 
-    def __init__(self, prep: Prepared, idx: np.ndarray, dtype, bias_deg: float, falloff: str, offscreen: str):
+
+def _round(x):
+    """Round half away from zero (the shaders' ``round`` in the SDK's snap_uv_offset), elementwise."""
+    return np.copysign(np.floor(np.abs(x) + 0.5), x)
+
+
+def sample_counts(radius_px, jitter, params: HBAOParams):
+    """Step 3's samples per direction (int64) and step length in pixels (float64), by ``params.step_count``.
+
+    ``"floor"``: ``n = min(steps, floor(R_px))``, ``step = R_px / (n + 1)``, 0 samples when ``R_px < 1``.
+    ``"sdk"`` (the SDK's ``ComputeSteps``): ``n = min(steps, R_px)``, ``step = R_px / (n + 1)``; with
+    ``M = max_radius_px``, where ``M / step < n``: ``n = max(floor(M / step + jitter), 1)``,
+    ``step = M / n``; ``floor(n)`` samples, none where ``R_px <= 1``.
+    """
+    r = np.asarray(radius_px, dtype=np.float64)
+    if params.step_count == "floor":
+        ns = np.minimum(params.steps, np.floor(r)).astype(np.int64)
+        return ns, r / (ns + 1)
+    n = np.minimum(float(params.steps), r)
+    step = r / (n + 1)
+    M = params.max_radius_px
+    if M is not None:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            q = M / step
+            cut = q < n
+            n = np.where(cut, np.maximum(np.floor(q + jitter), 1.0), n)
+            step = np.where(cut, M / n, step)
+    ns = np.where(r > 1, np.floor(n), 0).astype(np.int64)
+    return ns, step
+
+
+class _TileConstants:
+    """Per-pixel constants of one tile for the sample update (prefix-sliceable): the march's state-free part."""
+
+    def __init__(self, prep: Prepared, idx: np.ndarray, dtype, params: HBAOParams):
         cam = prep.camera
         R = prep.radius
-        self.W, self.H = cam.width, cam.height
+        self.width, self.height = cam.width, cam.height
         self.dtype = dtype
         self.idx = idx
-        col = (idx % self.W).astype(dtype)
-        row = (idx // self.W).astype(dtype)
+        col = (idx % self.width).astype(dtype)
+        row = (idx // self.width).astype(dtype)
         self.col, self.row = col, row
         # The flat index row * W + col is exact in the working dtype up to 2^24 (float32) pixels;
         # above, it is formed in integers (float32 would round odd indices to their neighbours).
-        self.float_index = self.W * self.H <= 2.0 ** (np.finfo(dtype).nmant + 1)
+        self.float_index = self.width * self.height <= 2.0 ** (np.finfo(dtype).nmant + 1)
         # Unprojection in units of R: X' = (x - cx)(ax d' + bx'), Y' = -(y - cy)(ay d' + by').
         ax, bx, ay, by = cam.unproject_coefficients()
         self.ortho = cam.ortho
@@ -170,28 +241,80 @@ class _Slice:
         self.dp = prep.depth_r[idx]
         self.kx = ((col.astype(np.float64) + 0.5 - cam.cx) * ax).astype(dtype)
         self.ky = ((row.astype(np.float64) + 0.5 - cam.cy) * ay).astype(dtype)
-        _, V, nrm = prep.geometry_at(idx)
-        self.nx, self.ny, self.nz = (c.astype(dtype) for c in nrm)
-        self.vx, self.vy, self.vz = (c.astype(dtype) for c in V)
-        c = nrm[0] * V[0] + nrm[1] * V[1] + nrm[2] * V[2]  # n . V >= 0 (normals face the camera)
-        self.c = c.astype(dtype)
+        P, V, nrm = prep.geometry_at(idx)
+        self.direction = params.tangent == "direction"
+        if self.direction:
+            # One tangent per direction from the SDK's dPdu, dPdv (step 5); no per-sample slice.
+            tu, tv = prep.tangents_at(idx, nrm, P)
+            self.tu = tuple(c.astype(dtype) for c in tu)
+            self.tv = tuple(c.astype(dtype) for c in tv)
+        else:
+            self.nx, self.ny, self.nz = (c.astype(dtype) for c in nrm)
+            self.vx, self.vy, self.vz = (c.astype(dtype) for c in V)
+            c = nrm[0] * V[0] + nrm[1] * V[1] + nrm[2] * V[2]  # n . V >= 0 (normals face the camera)
+            self.c = c.astype(dtype)
+        bias_deg = params.angle_bias_deg
         b = math.radians(bias_deg)
         self.cos_b = dtype(math.cos(b))
         self.sin_b = dtype(math.sin(b))
+        self.tan_b = dtype(math.tan(b))
         self.biased = bias_deg != 0.0
-        self.quadratic = falloff == "quadratic"
-        self.clamp = offscreen == "clamp"
+        self.tangent_bias = params.angle_bias_mode == "tangent"
+        self.quadratic = params.falloff == "quadratic"
+        self.clamp = params.offscreen == "clamp"
+        self.edge = params.offscreen == "edge_depth"
         self.tiny = dtype(np.finfo(dtype).tiny)
         self.depth_r = prep.depth_r
 
-    def update(self, n: int, ox: np.ndarray, oy: np.ndarray, a_max: np.ndarray, wao: np.ndarray, record=None,
-               active=None):
+    def _biased_sine(self, Tz, Txy2, inv_T):
+        """sin h0 of the tangent (Tz, |Txy|) by angle_bias_mode; ``inv_T = 1 / |T|`` (step 5)."""
+        if self.tangent_bias:
+            # tan h0 = tan t + tan b:  sin h0 = (Tz + tan b |Txy|) / sqrt(|Txy|^2 + (Tz + tan b |Txy|)^2)
+            num = np.sqrt(Txy2)
+            num *= self.tan_b
+            num += Tz
+            return num / np.sqrt(Txy2 + num * num + self.tiny)
+        sin_t = Tz * inv_T
+        if not self.biased:
+            return sin_t
+        cos_t = np.sqrt(Txy2) * inv_T  # cos t = |T.xy| / |T| >= 0 (t in [-90, 90] deg)
+        sin_tb = sin_t * self.cos_b
+        sin_tb += cos_t * self.sin_b  # sin(t + b) = sin t cos b + cos t sin b
+        return sin_tb
+
+    def horizon(self, ux: np.ndarray, uy: np.ndarray):
+        """``tangent="direction"``: ``(sin h0, defined)`` of one direction, step vector ``(ux, uy)`` px (y down).
+
+        ``T = ux dPdu + (-uy) dPdv`` (dPdv points up), ``tan t = T.z / |T.xy|``, the
+        horizon starting at ``t + bias`` by ``angle_bias_mode`` (``t + bias >= 90 deg``:
+        ``sin h0 = 1``). Undefined where ``T = 0`` (no sample counts there).
+        """
+        up = -uy
+        Tx = ux * self.tu[0]
+        Tx += up * self.tv[0]
+        Ty = ux * self.tu[1]
+        Ty += up * self.tv[1]
+        Tz = ux * self.tu[2]
+        Tz += up * self.tv[2]
+        Txy2 = Tx * Tx
+        Txy2 += Ty * Ty
+        T2 = Txy2 + Tz * Tz
+        inv_T = 1 / np.sqrt(T2 + self.tiny)
+        h0 = self._biased_sine(Tz, Txy2, inv_T)
+        if not self.tangent_bias:
+            h0 = np.where(Tz * inv_T >= self.cos_b, self.dtype(1), h0)
+        return h0, T2 > 0
+
+    def sample(self, n: int, ox: np.ndarray, oy: np.ndarray, a_max: np.ndarray, wao: np.ndarray, record=None,
+               active=None, horizon=None):
         """Evaluate one sample for the first ``n`` pixels at offset ``(ox, oy)`` pixels from their centres.
 
         Updates ``a_max`` and ``wao`` (length ``n`` views) in place. ``active``
         (optional mask) excludes pixels that do not take this sample.
+        ``horizon``: with ``tangent="direction"``, the direction's ``(sin h0, defined)``
+        from :meth:`horizon`; the update is then the SDK's (step 6).
         """
-        W, H = self.W, self.H
+        W, H = self.width, self.height
         # Snap to the texel containing (j + 0.5 + ox, i + 0.5 + oy): floor(j + 0.5 + ox) = j + floor(0.5 + ox)
         # exactly, and the right-hand side never rounds the absolute coordinate (float32: fewer texel flips).
         colf = np.floor(ox + 0.5)
@@ -199,19 +322,27 @@ class _Slice:
         rowf = np.floor(oy + 0.5)
         rowf += self.row[:n]
         ok = None
-        if not self.clamp:
-            ok = (colf >= 0) & (colf < W) & (rowf >= 0) & (rowf < H)
-        np.clip(colf, 0, W - 1, out=colf)  # clamped to the image (offscreen="clamp"; "skip" masks them)
-        np.clip(rowf, 0, H - 1, out=rowf)
+        if self.edge:
+            # offscreen="edge_depth": the texel keeps its own (off-screen) centre, with the edge texel's depth.
+            dcol = colf - self.col[:n]
+            drow = rowf - self.row[:n]
+            np.clip(colf, 0, W - 1, out=colf)
+            np.clip(rowf, 0, H - 1, out=rowf)
+        else:
+            if not self.clamp:
+                ok = (colf >= 0) & (colf < W) & (rowf >= 0) & (rowf < H)
+            np.clip(colf, 0, W - 1, out=colf)  # clamped to the image (offscreen="clamp"; "skip" masks them)
+            np.clip(rowf, 0, H - 1, out=rowf)
         if self.float_index:
             s = (rowf * W + colf).astype(np.intp)  # np.take's native index type
         else:
             s = rowf.astype(np.intp)
             s *= W
             s += colf.astype(np.intp)
-        dcol = colf - self.col[:n]
-        drow = rowf - self.row[:n]
-        g = np.take(self.depth_r, s)  # the sample's d' (background: far)
+        if not self.edge:
+            dcol = colf - self.col[:n]
+            drow = rowf - self.row[:n]
+        g = np.take(self.depth_r, s)  # the sample's d' (background: far, or sky_depth / R)
         # D' = (S - P) / R from the texel offset and the depth difference:
         #   D'x = dcol (ax g + bx') - kx D'z,  D'y = -drow (ay g + by') + ky D'z,  D'z = d'_P - g
         Dz = self.dp[:n] - g
@@ -228,38 +359,39 @@ class _Slice:
         r2 += Dz * Dz
         # sin(phi) = D.z / |D|   (+ tiny: no division by zero; it changes no r2 above 1e-30)
         sin_phi = Dz / np.sqrt(r2 + self.tiny)
-        # The tangent in the sample's slice (the plane through P spanned by its view vector V and D):
-        #   T = (n.V) D - (n.D) V,   sin t = T.z / |T|
-        nD = self.nx[:n] * Dx
-        nD += self.ny[:n] * Dy
-        nD += self.nz[:n] * Dz
-        c = self.c[:n]
-        Tx = c * Dx
-        Tx -= nD * self.vx[:n]
-        Ty = c * Dy
-        Ty -= nD * self.vy[:n]
-        Tz = c * Dz
-        Tz -= nD * self.vz[:n]
-        Txy2 = Tx * Tx
-        Txy2 += Ty * Ty
-        T2 = Tz * Tz
-        T2 += Txy2
-        inv_T = 1 / np.sqrt(T2 + self.tiny)
-        sin_t = Tz * inv_T
-        # Counts only inside the radius (r < 1), with a defined tangent (|T| > 0), and
-        # (bias) while t + bias < 90 deg: beyond, sin(t + bias) is clamped to 1 and a <= 0.
-        valid = (r2 < 1) & (T2 > 0)
+        if horizon is not None:
+            # The SDK's rule: the horizon h starts at h0; a sample counts when tan S > tan h, i.e.
+            # sin S - sin h0 > a_max (a_max = sin h - sin h0), and adds W(r)(sin S - sin h).
+            sin_tb = horizon[0][:n]
+            valid = (r2 < 1) & (r2 > 0) & horizon[1][:n]
+        else:
+            # The tangent in the sample's slice (the plane through P spanned by its view vector V and D):
+            #   T = (n.V) D - (n.D) V,   sin t = T.z / |T|
+            nD = self.nx[:n] * Dx
+            nD += self.ny[:n] * Dy
+            nD += self.nz[:n] * Dz
+            c = self.c[:n]
+            Tx = c * Dx
+            Tx -= nD * self.vx[:n]
+            Ty = c * Dy
+            Ty -= nD * self.vy[:n]
+            Tz = c * Dz
+            Tz -= nD * self.vz[:n]
+            Txy2 = Tx * Tx
+            Txy2 += Ty * Ty
+            T2 = Tz * Tz
+            T2 += Txy2
+            inv_T = 1 / np.sqrt(T2 + self.tiny)
+            # Counts only inside the radius (r < 1), with a defined tangent (|T| > 0), and
+            # (bias, "angle") while t + bias < 90 deg: beyond, sin(t + bias) is clamped to 1 and a <= 0.
+            valid = (r2 < 1) & (T2 > 0)
+            if self.biased and not self.tangent_bias:
+                valid &= Tz * inv_T <= self.cos_b
+            sin_tb = self._biased_sine(Tz, Txy2, inv_T)
         if ok is not None:
             valid &= ok
         if active is not None:
             valid &= active
-        if self.biased:
-            valid &= sin_t <= self.cos_b
-            cos_t = np.sqrt(Txy2) * inv_T  # cos t = |T.xy| / |T| >= 0 (t in [-90, 90] deg)
-            sin_tb = sin_t * self.cos_b
-            sin_tb += cos_t * self.sin_b  # sin(t + b) = sin t cos b + cos t sin b
-        else:
-            sin_tb = sin_t
         # if a > a_max: WAO += W(r) (a - a_max); a_max = a
         delta = sin_phi - sin_tb  # a
         delta -= a_max
@@ -330,19 +462,6 @@ def _resolve_noise(params: HBAOParams, noise) -> np.ndarray | None:
     return noise_texture(params.noise_size, params.seed)
 
 
-#: Switches of HBAOParams the fast path does not evaluate yet (the slow loop does).
-_PENDING = {"angle_bias_mode": "angle", "tangent": "slice", "snapping": "sample", "step_count": "floor",
-            "sky_depth": None, "contrast": 1.0}
-
-
-def _check_implemented(params: HBAOParams):
-    for name, default in _PENDING.items():
-        if getattr(params, name) != default:
-            raise ValueError(f"{name}={getattr(params, name)!r} is not implemented by hbao() yet")
-    if params.offscreen == "edge_depth":
-        raise ValueError("offscreen='edge_depth' is not implemented by hbao() yet")
-
-
 def _check_dtype(dtype):
     dt = np.dtype(dtype)
     if dt not in (np.dtype(np.float32), np.dtype(np.float64)):
@@ -396,10 +515,8 @@ def hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=Non
     if not isinstance(params, HBAOParams):
         raise ValueError(f"params must be an HBAOParams, got {type(params).__name__}")
     dt = _check_dtype(dtype)
-    _check_implemented(params)
     noise_tile = _resolve_noise(params, noise)
-    prep = prepare(depth, camera, radius=params.radius, normals=normals, background_depth=params.background_depth,
-                   max_radius_px=params.max_radius_px, dtype=dt)
+    prep = _prepare(depth, camera, params, normals, dt)
     workers = resolve_workers(workers)
     if return_stages:
         if pixels is not None:
@@ -444,13 +561,13 @@ def _new_stages(prep: Prepared, params: HBAOParams, noise_tile, dt):
     st["positions"] = np.stack(P, axis=-1).reshape(H, W, 3)
     st["normals"] = np.stack(nrm, axis=-1).reshape(H, W, 3)
     st["radius_px"] = prep.radius_px.copy()
-    st["steps"] = np.minimum(params.steps, np.floor(prep.radius_px)).astype(np.int64)
     if noise_tile is None:
         st["rotation"] = np.zeros((H, W))
         st["jitter"] = np.zeros((H, W))
     else:
         i, j = np.mgrid[0:H, 0:W]
         st["rotation"], st["jitter"] = tile_noise(noise_tile, i, j)
+    st["steps"] = sample_counts(prep.radius_px, st["jitter"], params)[0]
     return st
 
 
@@ -481,10 +598,17 @@ def _hbao_prepared(prep: Prepared, params: HBAOParams, noise_tile, dt, sel=None,
     rpx = prep.radius_px.reshape(-1)
     out = np.ones(H * W if sel is None else sel.size, dtype=dt)
 
+    sdk_counts = params.step_count == "sdk"
+    step_snap = params.snapping == "step"
+    contrast = None if params.contrast == 1.0 else dt(params.contrast)
+
     def tile(item):
         pos, idx = _tile_positions(item, W, sel)
-        # Step 3: R_px < 1 -> nothing to sample (A = 1); steps = min(steps, floor(R_px)).
-        ns = np.minimum(steps, np.floor(rpx[idx])).astype(np.int64)
+        jit64 = None
+        if sdk_counts:  # the SDK's step count depends on the jitter (its dithered cut)
+            jit64 = np.zeros(idx.size) if noise_tile is None else tile_noise(noise_tile, idx // W, idx % W)[1]
+        # Step 3: no samples (A = 1) when R_px < 1 (or, "sdk", <= 1); samples per direction and step length.
+        ns, step64 = sample_counts(rpx[idx], jit64, params)
         if COMPACT:
             # Skip the pixels with nothing to march, and sort the rest by step count (descending,
             # stable) so the pixels still marching at step j are a prefix of the tile.
@@ -495,9 +619,10 @@ def _hbao_prepared(prep: Prepared, params: HBAOParams, noise_tile, dt, sel=None,
         if keep.size == 0:
             return
         pos, idx, ns = pos[keep], idx[keep], ns[keep]
-        sl = _Slice(prep, idx, dt, params.angle_bias_deg, params.falloff, params.offscreen)
-        counts = [int(np.count_nonzero(ns > j)) if COMPACT else idx.size for j in range(steps)]
-        step_px = (rpx[idx] / (ns + 1)).astype(dt)
+        tc = _TileConstants(prep, idx, dt, params)
+        jmax = int(ns.max())  # no step beyond the largest step count of the tile
+        counts = [int(np.count_nonzero(ns > j)) if COMPACT else idx.size for j in range(jmax)]
+        step_px = step64[keep].astype(dt)
         if noise_tile is None:
             rot = np.zeros(idx.size, dt)
             jit = np.zeros(idx.size, dt)
@@ -510,27 +635,40 @@ def _hbao_prepared(prep: Prepared, params: HBAOParams, noise_tile, dt, sel=None,
             # screen step (dx, dy) = (cos, -sin), times the step length
             dx = np.cos(theta) * step_px
             dy = -np.sin(theta) * step_px
+            if step_snap:
+                # snapping="step": the jitter offset and the step vector each rounded to whole texels;
+                # sample j at round(s dx) + (j + 1) round(dx).
+                jx, jy = _round(jit * dx), _round(jit * dy)
+                dx, dy = _round(dx), _round(dy)
+            horizon = tc.horizon(dx, dy) if tc.direction else None
             a_max = np.zeros(idx.size, dt)
             wao = np.zeros(idx.size, dt)
             record = None if stages is None else _horizon_recorder(stages, idx, k)
-            for j in range(steps):
+            for j in range(jmax):
                 n = counts[j]
                 if n == 0:
                     break
-                m = dt(j + 1) + jit[:n]  # sample j at (j + 1 + s) * step_px
-                sl.update(n, m * dx[:n], m * dy[:n], a_max[:n], wao[:n], record, None if COMPACT else ns > j)
+                if step_snap:
+                    ox, oy = jx[:n] + dt(j + 1) * dx[:n], jy[:n] + dt(j + 1) * dy[:n]
+                else:
+                    m = dt(j + 1) + jit[:n]  # sample j at (j + 1 + s) * step_px
+                    ox, oy = m * dx[:n], m * dy[:n]
+                tc.sample(n, ox, oy, a_max[:n], wao[:n], record, None if COMPACT else ns > j, horizon)
             if stages is not None:
                 stages["wao"][idx, k] = wao
                 stages["a_max"][idx, k] = a_max
             total += wao
-        out[pos] = np.clip(1 - total / dt(N), 0, 1)
+        if contrast is None:
+            out[pos] = np.clip(1 - total / dt(N), 0, 1)
+        else:  # step 8 with the SDK's contrast: 1 - contrast (1 - A)
+            out[pos] = np.clip(1 - contrast * (total / dt(N)), 0, 1)
 
     _run_tiles(tile, _tile_plan((H, W), sel, _tile_pixels(dt), workers), workers, progress)
     return out
 
 
 def _horizon_recorder(stages, idx, k):
-    """A callback for :meth:`_Slice.update` that keeps the sines of the sample that set the horizon."""
+    """A callback for :meth:`_TileConstants.sample` that keeps the sines of the sample that set the horizon."""
 
     def record(n, rises, sin_phi, sin_tb):
         where = idx[:n][rises]
@@ -563,51 +701,116 @@ def _run_tiles(fn, tiles, workers, progress=False):
             bar.close()
 
 
-def converged_hbao(depth, camera: Camera, *, radius: float, angle_bias_deg: float = 0.0, falloff: str = "quadratic",
-                   directions: int = 256, normals=None, offscreen: str = "clamp", background_depth: float = math.inf,
-                   max_radius_px: float | None = None, pixels=None, dtype=np.float64, progress: bool = False,
-                   workers: int | None = None):
+_UNSET = object()
+#: The keywords converged_hbao took before it took an HBAOParams (deprecated; removed in the next release),
+#: with the defaults they had then (angle_bias_deg was 0 there, 30 in HBAOParams).
+_CONVERGED_KEYWORDS = dict(radius=_UNSET, angle_bias_deg=0.0, falloff="quadratic", offscreen="clamp",
+                           background_depth=math.inf, max_radius_px=None)
+#: With offscreen="edge_depth" off-screen samples keep moving (their own centres), so the converged march
+#: cannot stop where the image ends: it goes to R_px, which must then stay below this (pixels).
+CONVERGED_EDGE_LIMIT_PX = 1e5
+#: The settings of HBAOParams that have no converged meaning and that converged_hbao ignores (see its docstring).
+CONVERGED_IGNORES = ("directions", "steps", "noise", "noise_size", "seed", "snapping", "step_count")
+
+
+def _converged_params(params, old) -> HBAOParams:
+    given = {k: v for k, v in old.items() if v is not _UNSET}
+    if not given:
+        params = HBAOParams() if params is None else params
+        if not isinstance(params, HBAOParams):
+            raise ValueError(f"params must be an HBAOParams, got {type(params).__name__}")
+        return params
+    if params is not None:
+        raise ValueError(f"converged_hbao: pass the settings in params, not also as keywords "
+                         f"({', '.join(sorted(given))})")
+    import warnings
+
+    warnings.warn(f"converged_hbao({', '.join(f'{k}=' for k in sorted(given))}...) is deprecated: pass "
+                  f"params=HBAOParams(...) instead (these keywords are removed in the next release)",
+                  DeprecationWarning, stacklevel=3)
+    if "radius" not in given:
+        raise ValueError("converged_hbao: radius is required with the deprecated keywords")
+    kw = {k: v for k, v in _CONVERGED_KEYWORDS.items() if v is not _UNSET}
+    kw.update(given)
+    return HBAOParams(**kw)
+
+
+def converged_hbao(depth, camera: Camera, params: HBAOParams | None = None, *, directions: int = 256, normals=None,
+                   pixels=None, dtype=np.float64, progress: bool = False, workers: int | None = None,
+                   radius=_UNSET, angle_bias_deg=_UNSET, falloff=_UNSET, offscreen=_UNSET, background_depth=_UNSET,
+                   max_radius_px=_UNSET):
     """The continuous limit of :func:`hbao`: no noise, a sample at every texel, many directions.
 
     Direction ``k`` of ``N`` is at angle ``2 pi k / N`` (no rotation); along it
     the march visits one sample per texel column (or row, whichever axis the
     direction is closer to) at distances ``m / max(|cos|, |sin|)``,
     ``m = 1, 2, ...`` while the distance is ``<= R_px``. Everything else
-    (snapping, tangent, bias, falloff, background, off-screen rule) is the
-    sampled estimator's, so the difference between the two is the sampled
-    estimator's sampling error. See docs/algorithm.md.
+    (snapping to the texel, tangent, bias, falloff, background, off-screen
+    rule) is the sampled estimator's, so the difference between the two is the
+    sampled estimator's sampling error. See docs/algorithm.md.
+
+    Which settings of ``params`` have a converged meaning:
+
+    - honoured: ``radius``, ``angle_bias_deg``, ``angle_bias_mode``, ``falloff``,
+      ``tangent`` (``"direction"``: one tangent per direction along ``(cos, -sin)``,
+      and the SDK's update rule), ``offscreen`` (all three), ``sky_depth``,
+      ``background_depth``, ``contrast``, and ``max_radius_px``, which always
+      clamps the radius here;
+    - ignored, having no converged meaning (:data:`CONVERGED_IGNORES`):
+      ``directions`` (the keyword sets them), ``steps``, the noise
+      (``noise``, ``noise_size``, ``seed``), ``snapping`` (the march above
+      defines where the samples are) and ``step_count`` (``"sdk"`` only changes
+      how a finite number of steps is chosen; the limit marches to ``R_px``).
 
     Parameters
     ----------
     depth, camera, normals
         As for :func:`hbao` (docs/conventions.md).
-    radius, angle_bias_deg, falloff, offscreen, background_depth, max_radius_px
-        As the fields of :class:`HBAOParams`.
+    params : HBAOParams, optional
+        Estimator settings (default ``HBAOParams()``), read as above.
     directions : int
         Number of directions (default 256).
     pixels : (K, 2) int array_like, optional
         ``(row, col)`` of the pixels to evaluate; returns a ``(K,)`` array.
         Default: every pixel, an ``(H, W)`` array.
+    dtype : float32 or float64
+        Working and output dtype.
     progress : bool
         Show a progress bar over directions (when standard error is a terminal).
     workers : int, optional
         Threads over tiles (default: the number of CPUs); the result does not depend on it.
+    radius, angle_bias_deg, falloff, offscreen, background_depth, max_radius_px
+        Deprecated (one release): the settings as keywords, with the old
+        defaults (``angle_bias_deg=0``); they raise a ``DeprecationWarning``.
 
     Returns
     -------
     ndarray of ``dtype``
         Ambient accessibility in ``[0, 1]``.
+
+    Conventions: docs/conventions.md.
+
+    >>> import numpy as np
+    >>> from hbao_ref import Camera, HBAOParams
+    >>> a = converged_hbao(np.full((8, 8), 5.0), Camera.perspective(60, 8, 8), HBAOParams(radius=1.0), directions=8)
+    >>> bool(np.all(a > 1 - 1e-9))  # a plane facing the camera occludes nothing
+    True
     """
-    p = HBAOParams(radius=radius, directions=directions, steps=1, angle_bias_deg=angle_bias_deg, falloff=falloff,
-                   max_radius_px=max_radius_px, offscreen=offscreen, noise="none", background_depth=background_depth)
+    old = dict(radius=radius, angle_bias_deg=angle_bias_deg, falloff=falloff, offscreen=offscreen,
+               background_depth=background_depth, max_radius_px=max_radius_px)
+    base = _converged_params(params, old)
+    p = base.replace(directions=directions, steps=1, noise="none", snapping="sample", step_count="floor")
     dt = _check_dtype(dtype)
-    prep = prepare(depth, camera, radius=p.radius, normals=normals, background_depth=p.background_depth,
-                   max_radius_px=p.max_radius_px, dtype=dt)
+    prep = _prepare(depth, camera, p, normals, dt)
     H, W = camera.shape
     rpx = prep.radius_px.reshape(-1)
     sel = None if pixels is None else _check_pixels(pixels, camera.shape)
     out = np.ones(H * W if sel is None else sel.size, dtype=dt)
     N = p.directions
+    if p.offscreen == "edge_depth" and rpx.size and rpx.max() > CONVERGED_EDGE_LIMIT_PX:
+        raise ValueError(f"converged_hbao with offscreen='edge_depth' marches every texel out to R_px, here up to "
+                         f"{rpx.max():.3g} px; set max_radius_px <= {CONVERGED_EDGE_LIMIT_PX:g}")
+    contrast = None if p.contrast == 1.0 else dt(p.contrast)
     workers = resolve_workers(workers)
     plan = _tile_plan((H, W), sel, _tile_pixels(dt), workers)
     bar = _progress_bar(progress, N * len(plan), "converged_hbao", unit="dir")
@@ -623,7 +826,7 @@ def converged_hbao(depth, camera: Camera, *, radius: float, angle_bias_deg: floa
                 bar.update(N)
             return
         pos, idx, r = pos[keep], idx[keep], r[keep]
-        sl = _Slice(prep, idx, dt, p.angle_bias_deg, p.falloff, p.offscreen)
+        tc = _TileConstants(prep, idx, dt, p)
         total = np.zeros(idx.size, dt)
         for k in range(N):
             theta = 2 * math.pi * k / N
@@ -634,13 +837,18 @@ def converged_hbao(depth, camera: Camera, *, radius: float, angle_bias_deg: floa
             # is the same clamped texel (offscreen="clamp") or is ignored ("skip"), so it changes
             # nothing: stop there. (A coordinate that moves less than 1/4 texel over the whole
             # radius never leaves its texel.) Without this a radius larger than the image marches
-            # R_px samples per direction, up to MAX_RADIUS_PX = 1e15.
-            reach = 0.0
-            for v, size in ((c, W), (s, H)):
-                if r.size and abs(v) * r[0] >= 0.25:
-                    reach = max(reach, size / abs(v))
-            m_max = min(m_max, int(math.floor(reach / unit)) + 1)
+            # R_px samples per direction, up to MAX_RADIUS_PX = 1e15. With "edge_depth" the samples
+            # keep moving off the image (their own centres), so the march goes on to R_px.
+            if not tc.edge:
+                reach = 0.0
+                for v, size in ((c, W), (s, H)):
+                    if r.size and abs(v) * r[0] >= 0.25:
+                        reach = max(reach, size / abs(v))
+                m_max = min(m_max, int(math.floor(reach / unit)) + 1)
             counts = np.searchsorted(-r, -(np.arange(1, m_max + 1) * unit), side="right")
+            horizon = None
+            if tc.direction:
+                horizon = tc.horizon(np.full(idx.size, dt(c), dtype=dt), np.full(idx.size, dt(s), dtype=dt))
             a_max = np.zeros(idx.size, dt)
             wao = np.zeros(idx.size, dt)
             for m in range(1, m_max + 1):
@@ -649,11 +857,14 @@ def converged_hbao(depth, camera: Camera, *, radius: float, angle_bias_deg: floa
                     break
                 dist = dt(m * unit)
                 ox = np.full(n, dist * dt(c), dtype=dt)
-                sl.update(n, ox, np.full(n, dist * dt(s), dtype=dt), a_max[:n], wao[:n])
+                tc.sample(n, ox, np.full(n, dist * dt(s), dtype=dt), a_max[:n], wao[:n], horizon=horizon)
             total += wao
             if bar is not None:
                 bar.update(1)
-        out[pos] = np.clip(1 - total / dt(N), 0, 1)
+        if contrast is None:
+            out[pos] = np.clip(1 - total / dt(N), 0, 1)
+        else:
+            out[pos] = np.clip(1 - contrast * (total / dt(N)), 0, 1)
 
     try:
         _run_tiles(tile, plan, workers)

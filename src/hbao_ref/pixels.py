@@ -25,7 +25,7 @@ import numpy as np
 
 from .camera import Camera
 
-__all__ = ["positions_at", "view_at", "reconstructed_normals_at", "normals_at"]
+__all__ = ["positions_at", "view_at", "reconstructed_normals_at", "normals_at", "direction_tangents_at"]
 
 #: Given normals shorter than this are degenerate and replaced by reconstructed ones.
 MIN_NORMAL_LENGTH = 1e-6
@@ -93,19 +93,38 @@ def _scale(vs, m):
     return [tuple(np.ldexp(c, -e) for c in v) for v in vs]
 
 
-def positions_at(depth: np.ndarray, background: np.ndarray, camera: Camera, rows, cols):
+def positions_at(depth: np.ndarray, background: np.ndarray, camera: Camera, rows, cols, *, edge_depth=False,
+                 sky_depth=None):
     """Eye-space positions ``(X, Y, Z)`` (three ``(K,)`` float64 arrays) of pixels ``(rows, cols)``.
 
     NaN where the pixel is background or outside the image. ``depth`` and
-    ``background`` are the flat ``(H*W,)`` float64 depth and mask.
+    ``background`` are the flat ``(H*W,)`` float64 depth and mask. The fetch
+    rules of ``HBAOParams`` (docs/algorithm.md, step 7): ``edge_depth`` gives a
+    texel outside the image its own centre and the depth of the clamped edge
+    texel; ``sky_depth`` gives background texels that depth.
     """
     W, H = camera.width, camera.height
     rows = np.asarray(rows)
     cols = np.asarray(cols)
     inside = (rows >= 0) & (rows < H) & (cols >= 0) & (cols < W)
-    j = np.where(inside, rows * W + cols, 0)
-    ok = inside & ~background[j]
-    d = np.where(ok, depth[j], np.nan)
+    if not edge_depth and sky_depth is None:
+        j = np.where(inside, rows * W + cols, 0)
+        ok = inside & ~background[j]
+        d = np.where(ok, depth[j], np.nan)
+    else:
+        if edge_depth:
+            j = np.clip(rows, 0, H - 1) * W + np.clip(cols, 0, W - 1)
+            ok = np.ones(j.shape, dtype=bool)
+        else:
+            j = np.where(inside, rows * W + cols, 0)
+            ok = inside
+        bg = background[j]
+        if sky_depth is None:
+            ok = ok & ~bg
+            d = np.where(ok, depth[j], np.nan)
+        else:
+            d = np.where(ok, np.where(bg, sky_depth, depth[j]), np.nan)
+            ok = ok & np.isfinite(d)
     ax, bx, ay, by = camera.unproject_coefficients()
     # Saturating, as geometry.eye_positions: a finite depth near DBL_MAX gives +/-DBL_MAX, not inf.
     with np.errstate(over="ignore", invalid="ignore"):
@@ -148,18 +167,24 @@ def _min_diff(Q, Qa, Qb):
     return tuple(np.where(ok, c, 0.0) for c in out), ok
 
 
-def reconstructed_normals_at(depth, background, camera: Camera, idx, P=None, V=None):
+#: The four neighbours of the tangent basis, (row, col) offsets: right, left, up, down.
+_NEIGHBOURS = ((0, 1), (0, -1), (-1, 0), (1, 0))
+
+
+def reconstructed_normals_at(depth, background, camera: Camera, idx, P=None, V=None, *, edge_depth=False,
+                             sky_depth=None):
     """Face normals (SDK ``min_diff``) of flat pixels ``idx`` — geometry.reconstruct_normals at those pixels.
 
-    Returns a column triple; NaN at background pixels.
+    Returns a column triple; NaN at background pixels. ``edge_depth`` and
+    ``sky_depth``: the neighbour fetch rules of :func:`positions_at`.
     """
     rows, cols = np.divmod(np.asarray(idx), camera.width)
     if P is None:
         P = positions_at(depth, background, camera, rows, cols)
     if V is None:
         V = view_at(P, camera)
-    stencil = [P] + [positions_at(depth, background, camera, rows + dr, cols + dc)
-                     for dr, dc in ((0, 1), (0, -1), (-1, 0), (1, 0))]  # P, right, left, up, down
+    stencil = [P] + [positions_at(depth, background, camera, rows + dr, cols + dc, edge_depth=edge_depth,
+                                  sky_depth=sky_depth) for dr, dc in _NEIGHBOURS]  # P, right, left, up, down
     m = _absmax(*stencil)
     if _needs_scaling(m):
         stencil = _scale(stencil, m)
@@ -184,11 +209,13 @@ def _face_camera(n, V, P):
     return tuple(np.where(bg, np.nan, c * sign) for c in n)
 
 
-def normals_at(depth, background, camera: Camera, idx, normals=None, P=None, V=None):
+def normals_at(depth, background, camera: Camera, idx, normals=None, P=None, V=None, *, edge_depth=False,
+               sky_depth=None):
     """The normals the estimator uses at flat pixels ``idx`` (geometry.reconstruct_normals over those pixels).
 
     ``normals`` is the caller's ``(H, W, 3)`` array (validated by the caller)
-    or None. Returns a column triple; NaN at background pixels.
+    or None. Returns a column triple; NaN at background pixels. ``edge_depth``,
+    ``sky_depth``: the neighbour fetch rules of :func:`positions_at`.
     """
     idx = np.asarray(idx)
     if P is None:
@@ -196,8 +223,9 @@ def normals_at(depth, background, camera: Camera, idx, normals=None, P=None, V=N
         P = positions_at(depth, background, camera, rows, cols)
     if V is None:
         V = view_at(P, camera)
+    rules = dict(edge_depth=edge_depth, sky_depth=sky_depth)
     if normals is None:
-        return reconstructed_normals_at(depth, background, camera, idx, P, V)
+        return reconstructed_normals_at(depth, background, camera, idx, P, V, **rules)
     flat = np.asarray(normals).reshape(-1, 3)
     a = tuple(flat[idx, k].astype(np.float64) for k in range(3))
     finite = np.isfinite(a[0]) & np.isfinite(a[1]) & np.isfinite(a[2])
@@ -216,8 +244,54 @@ def normals_at(depth, background, camera: Camera, idx, normals=None, P=None, V=N
     if not good.all():
         bad = ~good
         sub = reconstructed_normals_at(depth, background, camera, idx[bad], tuple(c[bad] for c in P),
-                                       tuple(c[bad] for c in V))
+                                       tuple(c[bad] for c in V), **rules)
         n = tuple(np.where(bad, 0.0, c) for c in n)
         for c, s in zip(n, sub):
             c[bad] = s
     return _face_camera(n, V, P)
+
+
+def _plane_points(camera: Camera, rows, cols, n, P):
+    """Points of the tangent planes (normals ``n`` through ``P``) on the view rays of texels ``(rows, cols)``.
+
+    The SDK's ``tangent_eye_pos``: the ray's point scaled onto the plane where
+    the plane faces the ray (``N . ray < 0``); NaN elsewhere.
+    """
+    ax, bx, ay, by = camera.unproject_coefficients()
+    kx = cols + 0.5 - camera.cx
+    ky = -(rows + 0.5 - camera.cy)
+    base = (kx * bx, ky * by, np.zeros(np.shape(kx)))  # the ray at depth 0
+    ray = (kx * ax, ky * ay, -np.ones(np.shape(kx)))  # per unit depth
+    A = _dot(n, ray)
+    ok = A < 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = np.where(ok, (_dot(n, P) - _dot(n, base)) / np.where(ok, A, -1.0), np.nan)
+    return tuple(b + d * r for b, r in zip(base, ray))
+
+
+def direction_tangents_at(depth, background, camera: Camera, idx, n, P, *, given: bool, edge_depth=False,
+                          sky_depth=None):
+    """The SDK's screen-aligned tangent basis ``dPdu`` (per texel right), ``dPdv`` (per texel up) at pixels ``idx``.
+
+    ``tangent="direction"`` (docs/algorithm.md, step 5): ``T = dx dPdu + dy dPdv``.
+    Depth only (``given`` false): ``min_diff`` of the neighbours as
+    :func:`positions_at` fetches them; an axis with no usable neighbour takes
+    the tangent-plane points (:func:`_plane_points`) of the normal ``n`` used.
+    With given normals: every neighbour is its tangent-plane point where the ray
+    faces the plane, else its fetched point (the SDK's normal-and-depth path).
+    An axis with neither is 0. Returns two column triples (float64).
+    """
+    rows, cols = np.divmod(np.asarray(idx), camera.width)
+    fetched = [positions_at(depth, background, camera, rows + dr, cols + dc, edge_depth=edge_depth,
+                            sky_depth=sky_depth) for dr, dc in _NEIGHBOURS]
+    planar = [_plane_points(camera, rows + dr, cols + dc, n, P) for dr, dc in _NEIGHBOURS]
+    if given:
+        nb = [_where(np.isfinite(q[2]), q, f) for q, f in zip(planar, fetched)]
+        tu, _ = _min_diff(P, nb[0], nb[1])
+        tv, _ = _min_diff(P, nb[2], nb[3])
+        return tu, tv
+    tu, ok_u = _min_diff(P, fetched[0], fetched[1])
+    tv, ok_v = _min_diff(P, fetched[2], fetched[3])
+    pu, _ = _min_diff(P, planar[0], planar[1])
+    pv, _ = _min_diff(P, planar[2], planar[3])
+    return _where(ok_u, tu, pu), _where(ok_v, tv, pv)
