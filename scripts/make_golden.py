@@ -188,6 +188,23 @@ def cases():
     out.append(_case("12_nonsquare_pixels", "fx = 1.2 fy and an off-centre principal point (R_px uses fy); "
                      "quadratic falloff, bias 10 deg, no blur", "perspective_nonsquare",
                      HBAOParams(radius=r_p, angle_bias_deg=10.0, **P), blur=None))
+    # One case per preset of HBAOParams.preset (docs/porting.md, "Presets"): the SDK's conventions on the
+    # same scene. The sky above the back wall reads at sky_depth in two of them (a depth buffer cleared
+    # to a far plane 6.5 units away).
+    out.append(_case("13_preset_sdk_normal", "HBAOParams.preset('sdk_normal'): the DX10 SDK's normal mode (one "
+                     "tangent per direction, SDK update rule, step snapping, edge_depth, SDK step counts, contrast "
+                     "2.8), 8 directions, sky_depth 6.5, reconstructed normals, no blur", "perspective",
+                     HBAOParams.preset("sdk_normal", radius=r_p, directions=8, sky_depth=6.5), blur=None,
+                     normals="reconstructed"))
+    out.append(_case("14_preset_sdk_quality", "HBAOParams.preset('sdk_quality'): the DX10 SDK's quality mode "
+                     "(per-sample tangent, tangent bias, edge_depth, SDK step counts, contrast 2.8), 8 directions, "
+                     "max_radius_px 3 (cuts the step count), given normals, blur", "perspective",
+                     HBAOParams.preset("sdk_quality", radius=r_p, directions=8, max_radius_px=3.0), blur=BLUR))
+    out.append(_case("15_preset_dx11", "HBAOParams.preset('dx11'): the DX11 HBAO sample (tangent bias, one "
+                     "tangent per direction, step snapping, edge_depth, SDK step counts with MaxRadiusPixels 4), "
+                     "sky_depth 6.5, orthographic, reconstructed normals, no blur", "orthographic",
+                     HBAOParams.preset("dx11", radius=r_o, max_radius_px=4.0, sky_depth=6.5), blur=None,
+                     normals="reconstructed"))
     return out
 
 

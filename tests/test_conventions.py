@@ -401,3 +401,67 @@ def test_stages_under_the_sdk_rule():
     assert np.all(st["wao"] <= st["a_max"] + 1e-15)
     np.testing.assert_allclose(ao, np.clip(1 - p.contrast * st["wao"].mean(axis=-1), 0, 1), atol=1e-15)
     np.testing.assert_array_equal(ao, hbao(d, cam, p))
+
+
+# ---------------------------------------------------------------------------------------------
+# The command line
+# ---------------------------------------------------------------------------------------------
+
+
+def test_cli_switch_flags_and_preset(tmp_path):
+    from pathlib import Path
+
+    import OpenEXR
+
+    from hbao_ref import render
+    from hbao_ref.cli import main
+    from hbao_ref.io import load_camera, read_depth, read_normals
+
+    d = Path(__file__).resolve().parents[1] / "data" / "bunny"
+    out = tmp_path / "ao.exr"
+    rc = main(["ao", "--depth", str(d / "depth.exr"), "--normals", str(d / "normals.exr"), "--camera",
+               str(d / "camera.json"), "--radius", "0.25", "--preset", "sdk_normal", "--angle-bias-mode", "tangent",
+               "--sky-depth", "2.5", "--contrast", "1.5", "--max-radius-px", "12", "--offscreen", "edge_depth",
+               "--no-blur", "-o", str(out), "--quiet"])
+    assert rc == 0
+    with OpenEXR.File(str(out), separate_channels=True) as f:
+        got = np.asarray(f.parts[0].channels["Y"].pixels)
+    cam = load_camera(d / "camera.json").camera
+    depth = read_depth(d / "depth.exr", camera=cam)
+    normals = read_normals(d / "normals.exr", depth=depth, camera=cam)
+    p = HBAOParams.preset("sdk_normal", radius=0.25, angle_bias_mode="tangent", sky_depth=2.5, contrast=1.5,
+                          max_radius_px=12.0)
+    want = render(depth, cam, p, normals=normals, blur=None)
+    np.testing.assert_allclose(got, want, atol=1e-6)
+    assert np.max(np.abs(want - render(depth, cam, HBAOParams(radius=0.25), normals=normals, blur=None))) > 0.05
+    # each flag alone reaches its field
+    for flags, field, value in [(["--tangent", "direction"], "tangent", "direction"),
+                                (["--snapping", "step"], "snapping", "step"),
+                                (["--step-count", "sdk"], "step_count", "sdk")]:
+        from hbao_ref.cli import _params_from_args, build_parser
+
+        args = build_parser().parse_args(["ao", "--depth", "x.exr", "--fovy", "60", "-o", "y.exr"] + flags)
+        assert getattr(_params_from_args(args), field) == value
+
+
+@pytest.mark.parametrize("flags,words", [(["--contrast", "-1"], ["contrast"]), (["--sky-depth", "0"], ["sky_depth"]),
+                                         (["--tangent", "diagonal"], ["--tangent"]),
+                                         (["--preset", "hbao_plus"], ["--preset"]),
+                                         (["--preset", "dx11", "--params", "p.json"], ["--preset", "--params"])])
+def test_cli_bad_switch_values_exit_2(tmp_path, capsys, flags, words):
+    from pathlib import Path
+
+    from hbao_ref.cli import main
+
+    d = Path(__file__).resolve().parents[1] / "data" / "bunny"
+    (tmp_path / "p.json").write_text("{}")
+    out = tmp_path / "ao.exr"
+    try:
+        rc = main(["ao", "--depth", str(d / "depth.exr"), "--camera", str(d / "camera.json"), "-o", str(out)]
+                  + [str(tmp_path / f) if f.endswith(".json") else f for f in flags])
+    except SystemExit as e:  # argparse's own choice errors
+        rc = e.code
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert all(w in err for w in words), err
+    assert not out.exists()

@@ -95,10 +95,21 @@ def test_cases_cover_the_parameter_space():
     assert seen["ortho"] == {False, True}
     assert seen["falloff"] == {"none", "quadratic"}
     assert {0.0, 30.0} <= seen["bias"]
-    assert seen["offscreen"] == {"clamp", "skip"}
+    assert {"clamp", "skip", "edge_depth"} <= seen["offscreen"]
     assert seen["resolution"] == {"full", "half"}
     assert seen["blur"] == {False, True}
     assert seen["normals"] == {False, True}
+
+
+
+def test_there_is_a_case_per_preset():
+    from hbao_ref.params import PRESETS
+
+    for name in PRESETS:
+        d = [c for c in case_dirs() if c.name.endswith(f"_preset_{name}")]
+        assert len(d) == 1, name
+        p = HBAOParams.from_json((d[0] / "params.json").read_text())
+        assert all(getattr(p, k) == v for k, v in PRESETS[name]["params"].items() if k != "directions"), name
 
 
 @pytest.mark.parametrize("case", [p.name for p in case_dirs()])
@@ -124,7 +135,10 @@ def test_case_files_and_stage_layout(case):
     total = np.zeros((H, W))
     for k in range(N):  # in direction order, as the estimator sums (np.sum would sum pairwise)
         total += st["wao"][..., k]
-    np.testing.assert_array_equal(st["ao"], np.clip(1 - total / N, 0, 1))
+    if p.contrast == 1.0:
+        np.testing.assert_array_equal(st["ao"], np.clip(1 - total / N, 0, 1))
+    else:  # step 8 with the SDK's contrast (the preset cases)
+        np.testing.assert_array_equal(st["ao"], np.clip(1 - p.contrast * (total / N), 0, 1))
     assert st["blurred_ao"].shape == load_camera(d / "camera.json").camera.shape
     idx = json.loads((d / "stages" / "stages.json").read_text())
     assert all(e is None or e["exact"] for e in idx["stages"].values())

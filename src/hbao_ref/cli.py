@@ -40,17 +40,37 @@ class CLIError(ValueError):
 # ----------------------------------------------------------------------------- arguments
 
 def _add_estimator_args(p: argparse.ArgumentParser):
+    from .params import ANGLE_BIAS_MODES, PRESETS, SNAPPINGS, STEP_COUNTS, TANGENTS
+
     d = HBAOParams()
     g = p.add_argument_group("estimator (HBAOParams; docs/algorithm.md)")
     g.add_argument("--params", metavar="JSON", help="HBAOParams JSON file; the options below override its fields")
+    g.add_argument("--preset", choices=tuple(PRESETS),
+                   help="a port's settings (docs/porting.md, 'Presets'); the options below override them "
+                        "(not with --params)")
     g.add_argument("--radius", type=float, help=f"eye-space AO radius R, depth units (default {d.radius})")
     g.add_argument("--directions", type=int, help=f"directions per pixel (default {d.directions})")
     g.add_argument("--steps", type=int, help=f"samples per direction (default {d.steps})")
     g.add_argument("--bias", dest="angle_bias_deg", type=float, metavar="DEG",
                    help=f"angle bias in degrees, [0, 90) (default {d.angle_bias_deg})")
     g.add_argument("--falloff", choices=FALLOFFS, help=f"W(r) = 1 - r^2 or 1 (default {d.falloff})")
-    g.add_argument("--max-radius-px", type=float, help="clamp of the projected radius, pixels (default: none)")
+    g.add_argument("--max-radius-px", type=float,
+                   help="limit of the projected radius, pixels: clamps it (--step-count floor) or cuts the step "
+                        "count as the SDK's MaxRadiusPixels (--step-count sdk) (default: none)")
     g.add_argument("--offscreen", choices=OFFSCREEN, help=f"off-screen samples (default {d.offscreen})")
+    g.add_argument("--angle-bias-mode", choices=ANGLE_BIAS_MODES,
+                   help=f"bias added to the angle, or tan(bias) to tan t (DX11 TanAngleBias) "
+                        f"(default {d.angle_bias_mode})")
+    g.add_argument("--tangent", choices=TANGENTS,
+                   help=f"per-sample slice tangent, or one SDK tangent per direction (default {d.tangent})")
+    g.add_argument("--snapping", choices=SNAPPINGS,
+                   help=f"snap each sample, or round the jitter offset and step vector (SDK) (default {d.snapping})")
+    g.add_argument("--step-count", choices=STEP_COUNTS,
+                   help=f"min(steps, floor(R_px)), or the SDK's ComputeSteps (default {d.step_count})")
+    g.add_argument("--sky-depth", type=float, metavar="DEPTH",
+                   help="background texels read as geometry at this depth (default: background never occludes)")
+    g.add_argument("--contrast", type=float,
+                   help=f"output clamp(1 - contrast (1 - A), 0, 1) (default {d.contrast})")
     g.add_argument("--noise", choices=NOISE, help=f"per-pixel rotation and jitter (default {d.noise})")
     g.add_argument("--noise-size", type=int, help=f"noise tile size (default {d.noise_size})")
     g.add_argument("--seed", type=int, help=f"noise seed (default {d.seed})")
@@ -147,13 +167,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _params_from_args(args) -> HBAOParams:
     base = {}
+    preset = getattr(args, "preset", None)
     if getattr(args, "params", None):
+        if preset:
+            raise CLIError("--preset and --params cannot be combined: a params file sets every field")
         base = _read_json(args.params, "--params")
-    p = HBAOParams.from_dict(base) if base else HBAOParams()
     over = {k: getattr(args, k) for k in ("radius", "directions", "steps", "angle_bias_deg", "falloff",
                                            "max_radius_px", "offscreen", "noise", "noise_size", "seed",
-                                           "background_depth") if getattr(args, k, None) is not None}
+                                           "background_depth", "angle_bias_mode", "tangent", "snapping",
+                                           "step_count", "sky_depth", "contrast") if getattr(args, k, None) is not None}
     try:
+        if preset:
+            return HBAOParams.preset(preset, **over)
+        p = HBAOParams.from_dict(base) if base else HBAOParams()
         return p.replace(**over)
     except ValueError as e:
         raise CLIError(f"estimator parameter: {e}") from None
