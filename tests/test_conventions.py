@@ -142,7 +142,7 @@ def test_float32_agrees_with_float64(name):
     e = np.abs(a32.astype(np.float64) - a64)
     # float32 rounding moves values by ~1e-7; a sample within float32 rounding of a texel edge may
     # snap to the neighbouring texel (docs/tolerances.md), so allow a few such pixels.
-    assert np.percentile(e, 95) < 1e-5
+    assert np.percentile(e, 99) < 1e-5  # measured: at most 6.3e-7 (sdk_normal)
     assert np.mean(e > 1e-4) <= 0.02
 
 

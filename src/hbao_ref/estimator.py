@@ -193,7 +193,7 @@ def _round(x):
     return np.copysign(np.floor(np.abs(x) + 0.5), x)
 
 
-def sample_counts(radius_px, jitter, params: HBAOParams):
+def _sample_counts(radius_px, jitter, params: HBAOParams):
     """Step 3's samples per direction (int64) and step length in pixels (float64), by ``params.step_count``.
 
     ``"floor"``: ``n = min(steps, floor(R_px))``, ``step = R_px / (n + 1)``, 0 samples when ``R_px < 1``.
@@ -385,9 +385,17 @@ class _TileConstants:
             # Counts only inside the radius (r < 1), with a defined tangent (|T| > 0), and
             # (bias, "angle") while t + bias < 90 deg: beyond, sin(t + bias) is clamped to 1 and a <= 0.
             valid = (r2 < 1) & (T2 > 0)
-            if self.biased and not self.tangent_bias:
-                valid &= Tz * inv_T <= self.cos_b
-            sin_tb = self._biased_sine(Tz, Txy2, inv_T)
+            if self.tangent_bias:
+                sin_tb = self._biased_sine(Tz, Txy2, inv_T)
+            else:  # the default, written out (no call, sin t computed once: the hot path)
+                sin_t = Tz * inv_T
+                if self.biased:
+                    valid &= sin_t <= self.cos_b
+                    cos_t = np.sqrt(Txy2) * inv_T  # cos t = |T.xy| / |T| >= 0 (t in [-90, 90] deg)
+                    sin_tb = sin_t * self.cos_b
+                    sin_tb += cos_t * self.sin_b  # sin(t + b) = sin t cos b + cos t sin b
+                else:
+                    sin_tb = sin_t
         if ok is not None:
             valid &= ok
         if active is not None:
@@ -482,7 +490,8 @@ def hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=Non
     camera : Camera
         The camera that produced ``depth`` (``camera.shape == depth.shape``).
     params : HBAOParams, optional
-        Estimator parameters (defaults: ``HBAOParams()``).
+        Estimator parameters (defaults: ``HBAOParams()``), the port-convention
+        switches included (``HBAOParams.preset``; docs/porting.md, section 6).
     normals : (H, W, 3) array_like, optional
         Unit eye-space normals facing the camera; cleaned by the rule in
         docs/conventions.md. ``None``: face normals reconstructed from depth.
@@ -567,7 +576,7 @@ def _new_stages(prep: Prepared, params: HBAOParams, noise_tile, dt):
     else:
         i, j = np.mgrid[0:H, 0:W]
         st["rotation"], st["jitter"] = tile_noise(noise_tile, i, j)
-    st["steps"] = sample_counts(prep.radius_px, st["jitter"], params)[0]
+    st["steps"] = _sample_counts(prep.radius_px, st["jitter"], params)[0]
     return st
 
 
@@ -608,7 +617,7 @@ def _hbao_prepared(prep: Prepared, params: HBAOParams, noise_tile, dt, sel=None,
         if sdk_counts:  # the SDK's step count depends on the jitter (its dithered cut)
             jit64 = np.zeros(idx.size) if noise_tile is None else tile_noise(noise_tile, idx // W, idx % W)[1]
         # Step 3: no samples (A = 1) when R_px < 1 (or, "sdk", <= 1); samples per direction and step length.
-        ns, step64 = sample_counts(rpx[idx], jit64, params)
+        ns, step64 = _sample_counts(rpx[idx], jit64, params)
         if COMPACT:
             # Skip the pixels with nothing to march, and sort the rest by step count (descending,
             # stable) so the pixels still marching at step j are a prefix of the tile.
