@@ -188,6 +188,23 @@ def cases():
     out.append(_case("12_nonsquare_pixels", "fx = 1.2 fy and an off-centre principal point (R_px uses fy); "
                      "quadratic falloff, bias 10 deg, no blur", "perspective_nonsquare",
                      HBAOParams(radius=r_p, angle_bias_deg=10.0, **P), blur=None))
+    # One case per preset of HBAOParams.preset (docs/porting.md, "Presets"): the SDK's conventions on the
+    # same scene. The sky above the back wall reads at sky_depth in two of them (a depth buffer cleared
+    # to a far plane 6.5 units away).
+    out.append(_case("13_preset_sdk_normal", "HBAOParams.preset('sdk_normal'): the DX10 SDK's normal mode (one "
+                     "tangent per direction, SDK update rule, step snapping, edge_depth, SDK step counts, contrast "
+                     "2.8), 8 directions, sky_depth 6.5, reconstructed normals, no blur", "perspective",
+                     HBAOParams.preset("sdk_normal", radius=r_p, directions=8, sky_depth=6.5), blur=None,
+                     normals="reconstructed"))
+    out.append(_case("14_preset_sdk_quality", "HBAOParams.preset('sdk_quality'): the DX10 SDK's quality mode "
+                     "(per-sample tangent, tangent bias, edge_depth, SDK step counts, contrast 2.8), 8 directions, "
+                     "max_radius_px 3 (cuts the step count), given normals, blur", "perspective",
+                     HBAOParams.preset("sdk_quality", radius=r_p, directions=8, max_radius_px=3.0), blur=BLUR))
+    out.append(_case("15_preset_dx11", "HBAOParams.preset('dx11'): the DX11 HBAO sample (tangent bias, one "
+                     "tangent per direction, step snapping, edge_depth, SDK step counts with MaxRadiusPixels 4), "
+                     "sky_depth 6.5, orthographic, reconstructed normals, no blur", "orthographic",
+                     HBAOParams.preset("dx11", radius=r_o, max_radius_px=4.0, sky_depth=6.5), blur=None,
+                     normals="reconstructed"))
     return out
 
 
@@ -198,6 +215,21 @@ def cases():
 
 def _write_json(path: Path, obj) -> None:
     path.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+
+
+#: The port-convention switches of issue 13, with their defaults. A case at these defaults writes its
+#: params.json without them, so the files written before the switches existed stay byte for byte
+#: (HBAOParams.from_json fills the defaults back in).
+_SWITCH_DEFAULTS = dict(angle_bias_mode="angle", tangent="slice", snapping="sample", step_count="floor",
+                        sky_depth=None, contrast=1.0)
+
+
+def _params_dict(params: HBAOParams) -> dict:
+    d = params.to_dict()
+    for k, v in _SWITCH_DEFAULTS.items():
+        if d[k] == v:
+            del d[k]
+    return d
 
 
 def _noise_of(params: HBAOParams) -> np.ndarray:
@@ -224,7 +256,7 @@ def write_case(root: Path, case: dict) -> Path:
         write_exr(d / "normals.exr", {"N.X": normals[..., 0], "N.Y": normals[..., 1], "N.Z": normals[..., 2]})
     save_camera(d / "camera.json", cam)
     params: HBAOParams = case["params"]
-    _write_json(d / "params.json", params.to_dict())
+    _write_json(d / "params.json", _params_dict(params))
     if case["blur"] is not None:
         _write_json(d / "blur.json", case["blur"].to_dict())
     tex = _noise_of(params)
@@ -324,18 +356,18 @@ def _stats(a32, a64, fg):
 def _snapped_texels(depth, cam, params, normals, dtype):
     """Every sample's snapped texel (flat index), keyed by (first pixel of tile, call), for one dtype.
 
-    Wraps ``estimator._Slice.update`` (which receives the continuous sample position ``(x, y)``
+    Wraps ``estimator._TileConstants.sample`` (which receives the continuous sample position ``(x, y)``
     and snaps it to ``floor`` of the position clamped to the image).
     """
     from hbao_ref import estimator
 
     got = {}
-    orig = estimator._Slice.update
+    orig = estimator._TileConstants.sample
     calls = {}
 
     def update(self, n, ox, oy, *args, **kwargs):
         # The texel the estimator snaps to: (i, j) + floor(0.5 + offset), clamped (docs/algorithm.md).
-        W, H = self.W, self.H
+        W, H = self.width, self.height
         col = np.clip(self.col[:n] + np.floor(ox + 0.5), 0, W - 1).astype(np.int64)
         row = np.clip(self.row[:n] + np.floor(oy + 0.5), 0, H - 1).astype(np.int64)
         key = int(self.idx[0])
@@ -344,13 +376,13 @@ def _snapped_texels(depth, cam, params, normals, dtype):
         got[(key, c)] = (self.idx[:n].copy(), row * W + col)
         return orig(self, n, ox, oy, *args, **kwargs)
 
-    estimator._Slice.update = update
+    estimator._TileConstants.sample = update
     tile = estimator.TILE
     estimator.TILE = 16384  # the same tiles in both precisions, so calls pair up
     try:
         hbao_ref.hbao(depth, cam, params, normals=normals, dtype=dtype, workers=1)
     finally:
-        estimator._Slice.update = orig
+        estimator._TileConstants.sample = orig
         estimator.TILE = tile
     return got
 
