@@ -543,14 +543,10 @@ def test_image_too_large_is_rejected_before_reading(tmp_path, monkeypatch, fmt):
 
 
 def test_memory_error_while_reading_becomes_input_error(good_exr, monkeypatch):
-    real = hio._exr_channels
-
-    def exhausted(path, *, header_only=False):
-        if header_only:
-            return real(path, header_only=True)
+    def exhausted(path, names, *, header=None):
         raise MemoryError
 
-    monkeypatch.setattr(hio.images, "_exr_channels", exhausted)  # where read_image looks it up
+    monkeypatch.setattr(hio.images, "read_channels", exhausted)  # where read_image decodes the pixels
     with pytest.raises(hio.InputError, match="too large") as e:
         hio.read_depth(good_exr)
     assert str(good_exr) in str(e.value)

@@ -15,10 +15,7 @@ file formats: docs/io.md.
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
-from pathlib import Path
 
 import numpy as np
 
@@ -177,21 +174,9 @@ def _blur_from_args(args) -> BlurParams | None:
 
 
 def _read_json(path, what):
-    try:
-        with open(path, encoding="utf-8") as f:
-            return json.load(f)
-    except FileNotFoundError:
-        raise CLIError(f"{what}: file not found: {path}") from None
-    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise CLIError(f"{what}: cannot read JSON from {path}: {e}") from None
+    from .io import read_json
 
-
-def _check_output(path, what):
-    parent = Path(path).resolve().parent
-    if not parent.is_dir():
-        raise CLIError(f"{what}: output directory does not exist: {parent}")
-    if Path(path).is_dir():
-        raise CLIError(f"{what}: is a directory: {path}")
+    return read_json(path, f"{what} JSON file")  # any failure: InputError naming the file (exit 2)
 
 
 def _dtype(args):
@@ -199,6 +184,7 @@ def _dtype(args):
 
 
 def _compute_and_write(depth, cam, normals, params, blur, args, out_exr, out_png, dump_dir=None):
+    """Compute the AO and write the outputs into the open output transaction (committed by the caller)."""
     from .io import write_ao_exr, write_png
     from .pipeline import render
 
@@ -219,6 +205,21 @@ def _compute_and_write(depth, cam, normals, params, blur, args, out_exr, out_png
     return ao
 
 
+def _ao_inputs(args) -> list[tuple[str, str]]:
+    """``(option, path)`` of every file ``ao`` reads (outputs must be none of them)."""
+    from .io import parse_spec
+
+    out = []
+    for opt, v in (("--depth", args.depth), ("--normals", args.normals)):
+        if v:
+            out.append((opt, str(parse_spec(v)[0])))
+    for opt, v in (("--camera", args.camera), ("--params", getattr(args, "params", None)),
+                   ("--blur-params", getattr(args, "blur_params", None))):
+        if v:
+            out.append((opt, v))
+    return out
+
+
 def _summary(args, ao, depth, outputs):
     if args.quiet:
         return
@@ -231,14 +232,36 @@ def _summary(args, ao, depth, outputs):
 # ----------------------------------------------------------------------------- commands
 
 def cmd_ao(args) -> int:
+    from .io import output_transaction
+
+    # All or nothing (docs/stability.md, "The file contract"): every output is validated (and its
+    # temporary created) before any input is read, and renamed into place only when all are written.
+    with output_transaction() as tx:
+        for opt, path in _ao_inputs(args):
+            tx.add_input(path, opt)
+        tx.output(args.output, "--output")
+        if args.png:
+            tx.output(args.png, "--png")
+        if args.dump_stages:
+            tx.output(args.dump_stages, "--dump-stages", directory=True)
+        ao, depth = _ao(args)
+    _summary(args, ao, depth, [p for p in (args.output, args.png, args.dump_stages) if p])
+    return EXIT_OK
+
+
+def _normals_error(e, path: str) -> CLIError:
+    """The one message for ambiguous normals, whether or not --normals was given (issue 14)."""
+    first = e.candidates[0].split(",")[0].rsplit(".", 1)[0]
+    return CLIError(f"{e.kind} in {e.where}: ambiguous, candidates {', '.join(e.candidates)}; "
+                    f"pass --normals {path}:CHANNELS (e.g. --normals {path}:{first}) or --no-normals")
+
+
+def _ao(args):
+    """Read the inputs of ``ao``, compute, write into the open output transaction; ``(ao, depth)``."""
     from .camera import Camera
     from .io import _exr_names_quiet, find_normal_channels, load_camera, parse_spec, read_depth, read_image, read_normals
+    from .io.exr import AmbiguousChannels
 
-    _check_output(args.output, "--output")
-    if args.png:
-        _check_output(args.png, "--png")
-    if args.dump_stages and not Path(args.dump_stages).parent.resolve().is_dir():
-        raise CLIError(f"--dump-stages: parent directory does not exist: {args.dump_stages}")
     params = _params_from_args(args)
     blur = _blur_from_args(args)
     camfile = None
@@ -280,7 +303,9 @@ def cmd_ao(args) -> int:
                     spec = str(path)
                     blender = any(n.endswith("Normal.X") and "." in n[: -len("Normal.X")] for n in names)
                     encoding = encoding or ("world" if blender else "eye_gl")
-                except ValueError:
+                except AmbiguousChannels as e:  # loud, as with --normals: never reconstruct silently
+                    raise _normals_error(e, str(path)) from None
+                except ValueError:  # no normals in the depth file: reconstructed
                     spec = None
         if spec is not None:
             encoding = encoding or "eye_gl"
@@ -290,24 +315,30 @@ def cmd_ao(args) -> int:
                 if c2w is None:
                     raise CLIError(f"normals in {spec} are world-space ({encoding}): "
                                    "give --camera with a camera_to_world matrix")
-            normals = read_normals(spec, depth=depth, camera=cam, encoding=encoding, camera_to_world=c2w)
+            try:
+                normals = read_normals(spec, depth=depth, camera=cam, encoding=encoding, camera_to_world=c2w)
+            except AmbiguousChannels as e:
+                raise _normals_error(e, str(parse_spec(spec)[0])) from None
     ao = _compute_and_write(depth, cam, normals, params, blur, args, args.output, args.png, args.dump_stages)
-    _summary(args, ao, depth, [p for p in (args.output, args.png, args.dump_stages) if p])
-    return EXIT_OK
+    return ao, depth
 
 
 def cmd_demo(args) -> int:
-    out = Path(args.outdir)
-    if out.exists() and not out.is_dir():
-        raise CLIError(f"--outdir: not a directory: {out}")
-    params = _params_from_args(args)
-    if args.radius is None and not getattr(args, "params", None):
-        params = params.replace(radius=DEMO_RADIUS)
-    blur = _blur_from_args(args)
-    depth, cam, normals = load_scene(args.scene)
-    out.mkdir(parents=True, exist_ok=True)
-    exr, png = out / f"{args.scene}_ao.exr", out / f"{args.scene}_ao.png"
-    ao = _compute_and_write(depth, cam, normals, params, blur, args, exr, png)
+    from .io import output_transaction
+
+    with output_transaction() as tx:
+        out = tx.output_dir(args.outdir, "--outdir")  # made if missing; removed again if the run fails
+        exr, png = out / f"{args.scene}_ao.exr", out / f"{args.scene}_ao.png"
+        tx.output(exr, "--outdir EXR")
+        tx.output(png, "--outdir PNG")
+        for opt in ("params", "blur_params"):
+            tx.add_input(getattr(args, opt, None), "--" + opt.replace("_", "-"))
+        params = _params_from_args(args)
+        if args.radius is None and not getattr(args, "params", None):
+            params = params.replace(radius=DEMO_RADIUS)
+        blur = _blur_from_args(args)
+        depth, cam, normals = load_scene(args.scene)
+        ao = _compute_and_write(depth, cam, normals, params, blur, args, exr, png)
     _summary(args, ao, depth, [exr, png])
     return EXIT_OK
 

@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .io import InputError, read_exr, write_png
+from .io import InputError, output_transaction, parse_spec, read_exr, read_json, write_png
 from .io.images import _as_float_array, load_image  # load_image lives in hbao_ref.io (issue 17); re-exported here
 from .stages_io import INDEX_NAME, read_stages
 
@@ -359,11 +359,10 @@ def _load_params(src, cls, what):
         except ValueError as e:
             raise InputError(f"{what}: {e}") from None
     p = Path(os.fspath(src))
-    if not p.is_file():
-        raise InputError(f"{what} '{p}': no such file")
+    d = read_json(p, what)  # any failure of the file itself: InputError naming it
     try:
-        return cls.from_json(p.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, ValueError, TypeError) as e:
+        return cls.from_dict(d) if isinstance(d, dict) else cls.from_json(json.dumps(d))
+    except (ValueError, TypeError) as e:
         raise InputError(f"{what} '{p}': {e}") from None
 
 
@@ -414,11 +413,8 @@ class Recompute:
                 raise InputError(f"case directory '{d}': missing {f}")
         resolution = "full"
         if (d / "case.json").is_file():
-            try:
-                case = json.loads((d / "case.json").read_text(encoding="utf-8"))
-            except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-                raise InputError(f"case directory '{d}': case.json: {e}") from None
-            resolution = case.get("resolution", "full")
+            case = read_json(d / "case.json", f"case directory '{d}':")
+            resolution = case.get("resolution", "full") if isinstance(case, dict) else "full"
         opt = lambda f: d / f if (d / f).is_file() else None  # noqa: E731
         return cls(depth=d / "depth.exr", camera=d / "camera.json", params=d / "params.json",
                    normals=opt("normals.exr"), blur=opt("blur.json"), resolution=resolution,
@@ -638,35 +634,26 @@ def _recompute_from_args(args):
     return None
 
 
+def _compare_inputs(args, rc) -> list[tuple[str, object]]:
+    """``(option, path)`` of everything ``compare`` reads: no report may overwrite one of them."""
+    out = [("CANDIDATE", args.candidate), ("REFERENCE", args.reference), ("--mask", args.mask),
+           ("--recompute", args.recompute)]
+    if rc is not None:
+        out += [(f"--{k}", getattr(rc, k)) for k in ("depth", "camera", "normals", "params", "blur", "noise")]
+    return [(opt, parse_spec(v)[0] if isinstance(v, str) else v) for opt, v in out
+            if isinstance(v, (str, os.PathLike))]
+
+
 def run_compare(args) -> int:
-    """Run ``hbao-ref compare`` for parsed ``args``; returns the exit status (0 pass, 1 fail, 2 bad input)."""
+    """Run ``hbao-ref compare`` for parsed ``args``; returns the exit status (0 pass, 1 fail, 2 bad input).
+
+    The reports (``--heatmap``, ``--json``) are the outputs of one transaction
+    (:func:`hbao_ref.io.output_transaction`): validated first (neither may be an input or the
+    other), written together, all or nothing.
+    """
     try:
-        rc = _recompute_from_args(args)
-        if rc is not None and args.reference:
-            raise InputError("give either REFERENCE or --recompute/--depth, not both")
-        if rc is None and not args.reference:
-            raise InputError("give a REFERENCE file, or --recompute CASE_DIR, or --depth/--camera/--params")
-        cand_dir = Path(args.candidate).is_dir()
-        if cand_dir:
-            if rc is not None or not args.reference or not Path(args.reference).is_dir():
-                raise InputError("a stage-dump directory is compared with another stage-dump directory")
-            if not (Path(args.candidate) / INDEX_NAME).is_file():
-                raise InputError(f"'{args.candidate}': not a stage dump (no {INDEX_NAME})")
-            rep = compare_stages(args.candidate, args.reference, tolerance=args.tolerance,
-                                 max_fraction=args.max_fraction, worst=args.worst)
-            if args.json_out:
-                _write_json(args.json_out, {"stages": {k: v.to_dict() for k, v in rep.reports.items()},
-                                            "missing": rep.missing, "first_failure": rep.first_failure,
-                                            "passed": rep.passed, "exit_code": rep.exit_code})
-        else:
-            kw = dict(tolerance=args.tolerance, max_fraction=args.max_fraction, mask=args.mask,
-                      heatmap=args.heatmap, worst=args.worst)
-            if rc is not None:
-                rep = compare_files(args.candidate, recompute=rc, output=args.stage, **kw)
-            else:
-                rep = compare_files(args.candidate, args.reference, **kw)
-            if args.json_out:
-                _write_json(args.json_out, rep.to_dict())
+        with output_transaction() as tx:
+            rep = _run_compare(args, tx)
     except (InputError, ValueError, OSError) as e:
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
         print(f"hbao-ref compare: error: {msg}", file=sys.stderr)
@@ -674,6 +661,42 @@ def run_compare(args) -> int:
     if not args.quiet:
         print(rep.format())
     return rep.exit_code
+
+
+def _run_compare(args, tx):
+    rc = _recompute_from_args(args)
+    for opt, path in _compare_inputs(args, rc):
+        tx.add_input(path, opt)
+    if args.heatmap:
+        tx.output(args.heatmap, "--heatmap")
+    if args.json_out:
+        tx.output(args.json_out, "--json")
+    if rc is not None and args.reference:
+        raise InputError("give either REFERENCE or --recompute/--depth, not both")
+    if rc is None and not args.reference:
+        raise InputError("give a REFERENCE file, or --recompute CASE_DIR, or --depth/--camera/--params")
+    cand_dir = Path(args.candidate).is_dir()
+    if cand_dir:
+        if rc is not None or not args.reference or not Path(args.reference).is_dir():
+            raise InputError("a stage-dump directory is compared with another stage-dump directory")
+        if not (Path(args.candidate) / INDEX_NAME).is_file():
+            raise InputError(f"'{args.candidate}': not a stage dump (no {INDEX_NAME})")
+        rep = compare_stages(args.candidate, args.reference, tolerance=args.tolerance,
+                             max_fraction=args.max_fraction, worst=args.worst)
+        if args.json_out:
+            _write_json(args.json_out, {"stages": {k: v.to_dict() for k, v in rep.reports.items()},
+                                        "missing": rep.missing, "first_failure": rep.first_failure,
+                                        "passed": rep.passed, "exit_code": rep.exit_code})
+    else:
+        kw = dict(tolerance=args.tolerance, max_fraction=args.max_fraction, mask=args.mask,
+                  heatmap=args.heatmap, worst=args.worst)
+        if rc is not None:
+            rep = compare_files(args.candidate, recompute=rc, output=args.stage, **kw)
+        else:
+            rep = compare_files(args.candidate, args.reference, **kw)
+        if args.json_out:
+            _write_json(args.json_out, rep.to_dict())
+    return rep
 
 
 def _write_json(path, obj):

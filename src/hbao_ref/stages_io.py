@@ -33,8 +33,12 @@ float32 terms alone would keep only about 48 bits.
                            "meaning": "...", "step": "..."}, ...},
      "meta": {...}}
 
-The index is written last (and every file atomically), so a directory with a
-``stages.json`` holds a complete dump.
+The index is written last, and the whole directory is an output of the run's
+output transaction (``hbao_ref.io.output_transaction``): it is written under a
+temporary name and renamed into place with the run's other outputs, so a
+directory with a ``stages.json`` holds a complete dump. An existing directory
+may hold only a stage dump (empty, or its index and the files it lists), which
+is replaced as a whole.
 """
 
 from __future__ import annotations
@@ -48,7 +52,7 @@ from pathlib import Path
 import numpy as np
 
 from .estimator import STAGES
-from .io import InputError, _atomic_write, read_exr, write_exr
+from .io import InputError, _atomic_write, output_transaction, read_exr, read_json, write_exr
 from .params import is_real_dtype
 
 __all__ = [
@@ -232,11 +236,6 @@ def write_stages(directory, stages: Mapping[str, np.ndarray | None], *, meta: Ma
     d = Path(os.fspath(directory))
     if not isinstance(stages, Mapping) or not stages:
         raise InputError(f"cannot write stage dump '{d}': expected a non-empty mapping of stage names to arrays")
-    if d.exists() and not d.is_dir():
-        raise InputError(f"cannot write stage dump '{d}': it exists and is not a directory")
-    parent = d.parent if str(d.parent) else Path(".")
-    if not parent.is_dir():
-        raise InputError(f"cannot write stage dump '{d}': directory '{parent}' does not exist")
     # Validate everything before writing anything.
     plan = []
     for name, a in stages.items():
@@ -255,51 +254,56 @@ def write_stages(directory, stages: Mapping[str, np.ndarray | None], *, meta: Ma
         if np.issubdtype(arr.dtype, np.integer) and arr.size and np.max(np.abs(arr)) >= 2**24:
             raise InputError(f"cannot write stage dump '{d}': integer stage {name!r} has values beyond 2**24")
         plan.append((name, arr))
-    d.mkdir(exist_ok=True)
-    index = {}
-    for name, arr in plan:
-        if arr is None:
-            index[name] = None
-            continue
-        layout = _layout_of(name, arr)
-        n = 1 if arr.ndim == 2 else arr.shape[2]
-        names = stage_channels(layout, n)
-        planes = [arr] if arr.ndim == 2 else [arr[..., c] for c in range(n)]
-        chans = {}
-        exact, err = True, 0.0
-        for cname, p in zip(names, planes):
-            if p.dtype == np.float64:
-                hi, lo1, lo2, ok, e = split_float64(p)
-                chans[cname] = hi
-                chans[f"lo1.{cname}"] = lo1
-                chans[f"lo2.{cname}"] = lo2
-                exact &= ok
-                err = max(err, e)
-            else:
-                chans[cname] = p.astype(np.float32)
-        write_exr(d / f"{name}.exr", chans)
-        doc = STAGE_DOCS.get(name, (layout, "", ""))
-        index[name] = {
-            "file": f"{name}.exr",
-            "layout": layout,
-            "shape": list(arr.shape),
-            "dtype": str(arr.dtype),
-            "channels": names,
-            "exact": exact,
-            "max_error": err,
-            "meaning": doc[1],
-            "step": doc[2],
-        }
-    out = {"format": FORMAT, "version": VERSION, "stages": index}
-    if meta is not None:
-        out["meta"] = _jsonable(dict(meta))
-    text = json.dumps(out, indent=2) + "\n"
+    # The directory is an output of the open transaction (hbao_ref.io.output_transaction): written
+    # into a temporary directory and renamed into place with the run's other outputs, all or nothing.
+    # An existing directory may hold only a stage dump, which is replaced as a whole.
+    with output_transaction() as tx:
+        tmp = Path(tx.temp_for(d, "stage dump", directory=True))
+        index = {}
+        for name, arr in plan:
+            if arr is None:
+                index[name] = None
+                continue
+            layout = _layout_of(name, arr)
+            n = 1 if arr.ndim == 2 else arr.shape[2]
+            names = stage_channels(layout, n)
+            planes = [arr] if arr.ndim == 2 else [arr[..., c] for c in range(n)]
+            chans = {}
+            exact, err = True, 0.0
+            for cname, p in zip(names, planes):
+                if p.dtype == np.float64:
+                    hi, lo1, lo2, ok, e = split_float64(p)
+                    chans[cname] = hi
+                    chans[f"lo1.{cname}"] = lo1
+                    chans[f"lo2.{cname}"] = lo2
+                    exact &= ok
+                    err = max(err, e)
+                else:
+                    chans[cname] = p.astype(np.float32)
+            write_exr(tmp / f"{name}.exr", chans)
+            doc = STAGE_DOCS.get(name, (layout, "", ""))
+            index[name] = {
+                "file": f"{name}.exr",
+                "layout": layout,
+                "shape": list(arr.shape),
+                "dtype": str(arr.dtype),
+                "channels": names,
+                "exact": exact,
+                "max_error": err,
+                "meaning": doc[1],
+                "step": doc[2],
+            }
+        out = {"format": FORMAT, "version": VERSION, "stages": index}
+        if meta is not None:
+            out["meta"] = _jsonable(dict(meta))
+        text = json.dumps(out, indent=2) + "\n"
 
-    def write(tmp):
-        with open(tmp, "w", encoding="utf-8") as f:
-            f.write(text)
+        def write(tmp):
+            with open(tmp, "w", encoding="utf-8") as f:
+                f.write(text)
 
-    return _atomic_write(d / INDEX_NAME, write, "stage index")
+        _atomic_write(tmp / INDEX_NAME, write, "stage index")
+    return d / INDEX_NAME
 
 
 def _load_index(directory) -> tuple[Path, dict]:
@@ -309,10 +313,7 @@ def _load_index(directory) -> tuple[Path, dict]:
         raise InputError(f"stage dump '{d}': no such directory")
     if not p.is_file():
         raise InputError(f"stage dump '{d}': no {INDEX_NAME} (not a stage dump, or an incomplete one)")
-    try:
-        idx = json.loads(p.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise InputError(f"stage dump '{d}': cannot read {INDEX_NAME}: {e}") from None
+    idx = read_json(p, f"stage dump '{d}': index")
     if not isinstance(idx, dict) or idx.get("format") != FORMAT or not isinstance(idx.get("stages"), dict):
         raise InputError(f"stage dump '{d}': {INDEX_NAME} is not a {FORMAT!r} index")
     if idx.get("version") != VERSION:

@@ -9,7 +9,9 @@ documented in ``docs/io.md``.
 
 The package (laid out as ``skimage.io``):
 
-* :mod:`._files`: input checks, format sniffing, ``FILE:CHANNEL`` specs, size limits, atomic writes;
+* :mod:`._files`: input checks, format sniffing, ``FILE:CHANNEL`` specs, size limits, JSON files;
+* :mod:`._outputs`: the output transaction: every output of a run validated, written to
+  temporaries and renamed into place together (all or nothing);
 * :mod:`.exr`: OpenEXR reading and writing, channel discovery;
 * :mod:`.encodings`: depth and normal conversions, pure arrays in and out;
 * :mod:`.images`: depth / normal / compared images read and converted, AO and PNG written;
@@ -24,17 +26,19 @@ Every public name is re-exported here: ``from hbao_ref.io import read_depth``.
 * Every failure caused by a file or a parameter raises :class:`InputError`
   (a ``ValueError``) whose message names the file and the channel or the
   parameter.
-* Every write is atomic: the data go to a temporary file in the destination's
-  directory which is then ``os.replace``-d onto the destination; on any
-  failure the temporary file is removed and an existing destination is left
-  untouched.
+* Every write is atomic, and the outputs of one run are all or nothing
+  (:func:`output_transaction`, ``docs/stability.md``): the data go to
+  temporaries in the destinations' directories, which are renamed into place
+  only when every output has been written; on any failure or interruption the
+  temporaries are removed and existing outputs are left untouched. No output
+  may be an input, another output or a non-regular file.
 """
 
 from ._files import (  # noqa: F401  (private names: used by hbao_ref.cli, stages_io, comparison and tests)
     BYTES_PER_PIXEL,
+    JSON_MAX_DIGITS,
     MAX_PIXELS,
     InputError,
-    _atomic_write,
     _check_file,
     _check_image_size,
     _physical_memory,
@@ -42,6 +46,16 @@ from ._files import (  # noqa: F401  (private names: used by hbao_ref.cli, stage
     _where,
     _exr_names_quiet,
     parse_spec,
+    read_json,
+)
+from ._outputs import (  # noqa: F401  (_atomic_write: used by stages_io and comparison)
+    NAME_MAX,
+    TMP_PREFIX,
+    OutputTransaction,
+    Terminated,
+    _atomic_write,
+    output_transaction,
+    sweep_stale,
 )
 from .camera_file import CameraFile, load_camera, save_camera
 from .encodings import (
@@ -81,4 +95,12 @@ __all__ = [
     "load_camera",
     "save_camera",
     "load_image",
+    "read_json",
+    "output_transaction",
+    "OutputTransaction",
+    "Terminated",
+    "sweep_stale",
+    "TMP_PREFIX",
+    "NAME_MAX",
+    "JSON_MAX_DIGITS",
 ]

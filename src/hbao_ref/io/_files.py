@@ -1,14 +1,15 @@
-"""Files as files: input checks, format sniffing, input specs, size limits and atomic writes.
+"""Files as files: input checks, format sniffing, input specs, size limits, JSON files.
 
 Part of :mod:`hbao_ref.io` (``docs/io.md``): everything here is about the file, not its pixels.
-:class:`InputError` is the one error every reader and writer of the package raises.
+:class:`InputError` is the one error every reader and writer of the package raises. Outputs
+(atomic, all or nothing) are :mod:`._outputs`.
 """
 
 from __future__ import annotations
 
+import json
 import os
-import secrets
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from pathlib import Path
 
 _EXR_MAGIC = b"\x76\x2f\x31\x01"
@@ -63,44 +64,38 @@ def _where(path, channel=None) -> str:
 
 
 # =============================================================================================
-# Atomic writes
+# JSON files
 # =============================================================================================
 
+#: Integers longer than this (in digits) are refused in JSON files: beyond float64's range (1.8e308).
+JSON_MAX_DIGITS = 309
 
-def _atomic_write(path, write: Callable[[str], None], what: str) -> Path:
-    """Call ``write(tmp)`` for a fresh temporary file next to ``path``, then replace ``path`` with it.
 
-    On any exception the temporary file is removed and ``path`` is untouched.
-    """
-    path = Path(os.fspath(path))
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise InputError(f"cannot write {what} {_where(path)}: directory '{parent}' does not exist")
-    if path.is_dir():
-        raise InputError(f"cannot write {what} {_where(path)}: it is a directory")
-    # Keep the real suffix last: writers that pick a format by extension see the right one.
-    tmp = parent / f".{path.stem}.{secrets.token_hex(6)}.tmp{path.suffix}"
+def _parse_int(s: str) -> int:
+    digits = len(s.lstrip("-"))
+    if digits > JSON_MAX_DIGITS:
+        raise ValueError(f"an integer with {digits} digits (at most {JSON_MAX_DIGITS} are accepted)")
+    return int(s)
+
+
+def read_json(path, what: str = "JSON file"):
+    """Read a JSON file; every failure (missing, empty, undecodable, malformed, nested too deeply,
+    an integer too long) is an :class:`InputError` naming ``what`` and the file."""
+    path = _check_file(path, what)
     try:
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    except OSError as e:
-        raise InputError(f"cannot write {what} {_where(path)}: {e.strerror or e}") from e
-    os.close(fd)
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"{what} {_where(path)}: cannot be read: {e}") from None
+    if not text.strip():
+        raise InputError(f"{what} {_where(path)}: empty file")
     try:
-        write(str(tmp))
-        if not tmp.is_file() or tmp.stat().st_size == 0:
-            raise InputError(f"cannot write {what} {_where(path)}: the writer produced no data")
-        os.replace(tmp, path)
-    except BaseException as e:
-        try:
-            tmp.unlink()
-        except FileNotFoundError:
-            pass
-        if isinstance(e, InputError):
-            raise
-        if isinstance(e, (OSError, RuntimeError, TypeError, ValueError)):
-            raise InputError(f"cannot write {what} {_where(path)}: {e}") from e
-        raise
-    return path
+        return json.loads(text, parse_int=_parse_int)
+    except json.JSONDecodeError as e:
+        raise InputError(f"{what} {_where(path)}: malformed JSON at line {e.lineno}, column {e.colno}: {e.msg}") from None
+    except RecursionError:
+        raise InputError(f"{what} {_where(path)}: JSON nested too deeply") from None
+    except (ValueError, OverflowError, MemoryError) as e:
+        raise InputError(f"{what} {_where(path)}: unusable JSON: {e}") from None
 
 
 # =============================================================================================

@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from ..camera import Camera
-from ._files import InputError, _atomic_write, _check_file, _where
+from ._files import InputError, _check_file, _where, read_json
+from ._outputs import _atomic_write
 from .encodings import _camera_to_world, _matrix
 
 # =============================================================================================
@@ -235,16 +236,7 @@ def load_camera(path) -> CameraFile:
         ``(0, 180)``); the message names the file and the key.
     """
     path = _check_file(path, "camera file")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as e:
-        raise InputError(f"camera file {_where(path)}: cannot be read: {e}") from e
-    if not text.strip():
-        raise InputError(f"camera file {_where(path)}: empty file")
-    try:
-        d = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise InputError(f"camera file {_where(path)}: malformed JSON at line {e.lineno}, column {e.colno}: {e.msg}") from None
+    d = read_json(path, "camera file")
     return _camera_from_dict(d, path)
 
 

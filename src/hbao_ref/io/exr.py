@@ -9,15 +9,18 @@ from __future__ import annotations
 
 import contextlib
 import io
+import os
+import sys
+import tempfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-import os
 
 import numpy as np
 
 from ..params import is_real_dtype
-from ._files import InputError, _atomic_write, _check_file, _sniff, _where
+from ._files import InputError, _check_file, _sniff, _where
+from ._outputs import _atomic_write
 
 
 # =============================================================================================
@@ -108,6 +111,57 @@ def _box(b) -> tuple[tuple[int, int], tuple[int, int]]:
     return (int(lo[0]), int(lo[1])), (int(hi[0]), int(hi[1]))
 
 
+@contextlib.contextmanager
+def _library_output():
+    """Capture what the OpenEXR library says during a read, as ``[stdout text, stderr text]``.
+
+    The bindings print warnings on ``sys.stdout``; the C library writes its messages (up to 16
+    lines for a truncated file) straight to file descriptor 2, which ``contextlib.redirect_stderr``
+    cannot catch. So fd 2 itself is pointed at a temporary file (``os.dup2``) for the duration and
+    restored after; the caller reports one line naming the file. fd 2 is process-wide: another
+    thread writing to stderr meanwhile is captured too.
+    """
+    said: list[str] = []
+    chatter = io.StringIO()
+    saved = sink = None
+    with contextlib.suppress(Exception):
+        sys.stderr.flush()
+    try:
+        sink = tempfile.TemporaryFile()
+        saved = os.dup(2)
+        os.dup2(sink.fileno(), 2)
+    except OSError:  # pragma: no cover - no fd 2 to redirect
+        saved = None
+    try:
+        with contextlib.redirect_stdout(chatter):
+            yield said
+    finally:
+        err = ""
+        if saved is not None:
+            os.dup2(saved, 2)
+            os.close(saved)
+            sink.seek(0)
+            err = sink.read(1 << 16).decode("utf-8", "replace")
+        if sink is not None:
+            sink.close()
+        said[:] = [chatter.getvalue(), err]
+
+
+def _library_says(said: list[str], path: Path) -> str:
+    """The library's first stderr message, as a short suffix for an error (empty when it said nothing)."""
+    lines = [ln.strip() for ln in (said[1] if len(said) > 1 else "").splitlines() if ln.strip()]
+    if not lines:
+        return ""
+    first = lines[0]
+    for prefix in (f"{path}: ", f"{os.fspath(path)}:"):
+        if first.startswith(prefix):
+            first = first[len(prefix):].strip()
+    if len(first) > 160:
+        first = first[:157] + "..."
+    more = f" (+{len(lines) - 1} more line(s))" if len(lines) > 1 else ""
+    return f" [OpenEXR: {first}{more}]"
+
+
 def _exr_channels(path: Path, *, header_only: bool = False) -> dict[str, _ExrChannel]:
     """All channels of all parts of an EXR file, keyed by their names in this file."""
     import OpenEXR
@@ -117,17 +171,22 @@ def _exr_channels(path: Path, *, header_only: bool = False) -> dict[str, _ExrCha
         raise InputError(f"EXR file {_where(path)}: not an OpenEXR file")
     expected = _exr_expected_parts(path)
     # The bindings print "Warning: Exception raised reading pixel data ..." on sys.stdout (and
-    # may then return a File with no parts): capture it and make it part of the error.
-    chatter = io.StringIO()
-    try:
-        with contextlib.redirect_stdout(chatter):
+    # may then return a File with no parts), the C library its messages on fd 2: both are
+    # captured (_library_output) and the error is one line naming the file.
+    failure = None
+    with _library_output() as said:
+        try:
             f = OpenEXR.File(str(path), separate_channels=True, header_only=header_only)
             parts = list(f.parts)
-    except Exception as e:  # the bindings raise RuntimeError / ValueError for corrupt files
-        raise InputError(f"EXR file {_where(path)}: cannot be read (truncated or corrupt?): {e}") from e
-    said = " ".join(chatter.getvalue().split())
-    if said:
-        raise InputError(f"EXR file {_where(path)}: truncated or corrupt: {said}")
+        except Exception as e:  # the bindings raise RuntimeError / ValueError for corrupt files
+            failure = e
+    if failure is not None:
+        raise InputError(
+            f"EXR file {_where(path)}: cannot be read (truncated or corrupt?): {failure}{_library_says(said, path)}"
+        ) from failure
+    stdout_said = " ".join(said[0].split())
+    if stdout_said:
+        raise InputError(f"EXR file {_where(path)}: truncated or corrupt: {stdout_said}{_library_says(said, path)}")
     if len(parts) != expected:
         raise InputError(
             f"EXR file {_where(path)}: truncated or corrupt: its header lists {expected} part(s) "
@@ -207,6 +266,82 @@ def read_exr(path) -> dict[str, np.ndarray]:
     return {k: c.pixels for k, c in _exr_channels(Path(os.fspath(path))).items()}
 
 
+def _decoded(chans: dict[str, _ExrChannel], names: list[str]) -> list[_ExrChannel]:
+    """The channels :func:`read_channels` decodes to get ``names``: those alone where it can, else all."""
+    import OpenEXR
+
+    sel = [chans[n] for n in names]
+    single = len({c.part for c in chans.values()}) == 1
+    if single and hasattr(OpenEXR, "InputFile") and all(c.sampling == (1, 1) for c in sel):
+        return sel
+    return list(chans.values())
+
+
+_EXR_DTYPES = {0: np.uint32, 1: np.float16, 2: np.float32}  # Imath.PixelType: UINT, HALF, FLOAT
+
+
+def read_channels(path, names: Iterable[str], *, header: dict | None = None) -> dict[str, np.ndarray]:
+    """Read only the named channels of an OpenEXR file (keys as :func:`read_exr` names them).
+
+    A single-part file is read channel by channel through the bindings' ``InputFile.channel``,
+    so only the channels asked for are decoded: memory is bounded by what is used, not by the
+    file's other channels. The ``File`` API of the bindings cannot select channels, so a
+    multipart file (or bindings without ``InputFile``) is decoded whole, as :func:`read_exr`
+    does (``docs/io.md``, "Memory").
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    names : iterable of str
+        Channel keys of this file.
+    header : dict, optional
+        The file's channels from a header-only read (``_exr_channels(path, header_only=True)``),
+        when the caller has it already.
+
+    Raises
+    ------
+    InputError
+        Missing, truncated, corrupt or non-EXR file; unknown channel names.
+    """
+    import OpenEXR
+
+    path = Path(os.fspath(path))
+    chans = header if header is not None else _exr_channels(path, header_only=True)
+    names = list(names)
+    for n in names:
+        if n not in chans:
+            raise InputError(f"EXR file {_where(path, n)}: no such channel; channels: {', '.join(sorted(chans))}")
+    sel = [chans[n] for n in names]
+    if len(_decoded(chans, names)) != len(sel):
+        full = _exr_channels(path)
+        return {n: full[n].pixels for n in names}
+    out: dict[str, np.ndarray] = {}
+    failure = None
+    with _library_output() as said:
+        try:
+            f = OpenEXR.InputFile(str(path))
+            try:
+                if not f.isComplete():
+                    raise InputError("the file is incomplete (truncated)")
+                types = f.header()["channels"]
+                for c in sel:
+                    (x0, y0), (x1, y1) = c.data_window
+                    t = types[c.raw].type
+                    a = np.frombuffer(f.channel(c.raw, t), dtype=_EXR_DTYPES[int(t.v)])
+                    out[c.name] = a.reshape(y1 - y0 + 1, x1 - x0 + 1)
+            finally:
+                f.close()
+        except MemoryError:
+            raise
+        except Exception as e:  # OSError / TypeError / ValueError from the bindings
+            failure = e
+    if failure is not None:
+        raise InputError(
+            f"EXR file {_where(path)}: cannot be read (truncated or corrupt?): {failure}{_library_says(said, path)}"
+        ) from failure
+    return out
+
+
 def _as_exr_array(name, a, path, dtype):
     arr = np.asarray(a)
     if not is_real_dtype(arr.dtype):
@@ -275,11 +410,15 @@ _NORMAL_RULES = "'<prefix>.X/Y/Z' with the prefix ending in 'N', 'Normal' or 'No
 _XYZ_SETS = (("X", "Y", "Z"), ("x", "y", "z"), ("R", "G", "B"), ("r", "g", "b"))
 
 
+class AmbiguousChannels(InputError):
+    """More than one channel (or group of channels) fits the discovery rules: the caller must choose."""
+
+
 def _ambiguous(kind, where, cands, spec_hint):
     listed = ", ".join(cands)
-    return InputError(
-        f"{kind} in {where}: ambiguous, candidates {listed}; choose one with '{spec_hint}:CHANNEL'"
-    )
+    e = AmbiguousChannels(f"{kind} in {where}: ambiguous, candidates {listed}; choose one with '{spec_hint}:CHANNEL'")
+    e.kind, e.where, e.candidates = kind, where, list(cands)
+    return e
 
 
 def find_depth_channel(names: Iterable[str], *, source: str = "file") -> str:

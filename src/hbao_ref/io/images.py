@@ -18,9 +18,11 @@ import numpy as np
 
 from ..camera import Camera
 from ..params import is_real_dtype
-from ._files import _EXR_MAGIC, InputError, _atomic_write, _check_file, _check_image_size, _sniff, _where, parse_spec
+from . import _files
+from ._files import _EXR_MAGIC, BYTES_PER_PIXEL, InputError, _check_file, _check_image_size, _sniff, _where, parse_spec
+from ._outputs import _atomic_write
 from .encodings import BLENDER_BACKGROUND, DEPTH_ENCODINGS, NORMAL_ENCODINGS, _check_encoding, depth_to_linear, normals_to_eye, orient_normals
-from .exr import _exr_channels, _lookup, _resolve_normal_choice, find_depth_channel, find_normal_channels, read_exr, write_exr
+from .exr import _decoded, _exr_channels, _lookup, _resolve_normal_choice, read_channels, find_depth_channel, find_normal_channels, read_exr, write_exr
 
 # =============================================================================================
 # Generic image reading (EXR / PNG / TIFF)
@@ -61,6 +63,28 @@ def _unorm(a: np.ndarray, path: Path, what: str) -> tuple[np.ndarray, bool]:
     raise InputError(f"{what} {_where(path)}: unsupported pixel type {a.dtype} (use float, uint8 or uint16)")
 
 
+def _check_decode_size(decoded, what: str, where: str) -> None:
+    """InputError if decoding these EXR channels, then processing the image, cannot fit in memory.
+
+    Counted at 4 bytes per sample (float and uint; half takes 2), plus :data:`BYTES_PER_PIXEL`
+    per pixel of the image for the run itself (docs/io.md, "Memory").
+    """
+    mem = _files._physical_memory()
+    if mem is None or not decoded:
+        return
+    need = 0
+    for c in decoded:
+        (x0, y0), (x1, y1) = c.data_window
+        need += 4 * (y1 - y0 + 1) * (x1 - x0 + 1)
+    (x0, y0), (x1, y1) = decoded[0].data_window
+    run = BYTES_PER_PIXEL * (y1 - y0 + 1) * (x1 - x0 + 1)
+    if need + run > mem:
+        raise InputError(
+            f"{what} {where}: too large to read: decoding {len(decoded)} channel(s) takes about "
+            f"{need / 2**30:.1f} GiB and the run about {run / 2**30:.1f} GiB more, this machine has {mem / 2**30:.1f} GiB"
+        )
+
+
 def read_image(spec, *, kind: str = "depth") -> tuple[np.ndarray, str, bool]:
     """Read the depth (``(H, W)``) or normal (``(H, W, 3)``) samples named by ``spec``, unconverted.
 
@@ -91,14 +115,12 @@ def read_image(spec, *, kind: str = "depth") -> tuple[np.ndarray, str, bool]:
     fmt = _sniff(path, what)
     if fmt == "exr":
         # Robustness (docs/stability.md, "Files"): the size is checked from the header before any
-        # pixel is read, and a MemoryError while reading becomes an InputError naming the file.
-        for c in _exr_channels(path, header_only=True).values():
+        # pixel is read, only the channels used are decoded where the bindings allow it, the memory
+        # that decoding takes is bounded first, and a MemoryError becomes an InputError naming the file.
+        chans = _exr_channels(path, header_only=True)
+        for c in chans.values():
             (x0, y0), (x1, y1) = c.data_window
             _check_image_size(y1 - y0 + 1, x1 - x0 + 1, what, _where(path))
-        try:
-            chans = _exr_channels(path)
-        except MemoryError:
-            raise InputError(f"{what} {_where(path)}: too large to read into memory") from None
         if kind == "depth":
             name = _lookup(chans, choice, path, "depth channel").name if choice else find_depth_channel(chans, source=str(path))
             names = (name,)
@@ -114,11 +136,17 @@ def read_image(spec, *, kind: str = "depth") -> tuple[np.ndarray, str, bool]:
                     f"{what} {_where(path, c.name)}: data window {c.data_window} differs from display window "
                     f"{c.display_window}; crop/pad the image first"
                 )
-            if c.pixels.dtype.kind != "f":
-                raise InputError(f"{what} {_where(path, c.name)}: channel type {c.pixels.dtype} is not half or float")
-        if len({c.pixels.shape for c in sel}) > 1:
+        _check_decode_size(_decoded(chans, list(names)), what, _where(path))
+        try:
+            pixels = read_channels(path, names, header=chans)
+        except MemoryError:
+            raise InputError(f"{what} {_where(path)}: too large to read into memory") from None
+        for n in names:
+            if pixels[n].dtype.kind != "f":
+                raise InputError(f"{what} {_where(path, n)}: channel type {pixels[n].dtype} is not half or float")
+        if len({pixels[n].shape for n in names}) > 1:
             raise InputError(f"{what} {where}: channels have different sizes")
-        arrays = [c.pixels.astype(np.float64) for c in sel]
+        arrays = [pixels[n].astype(np.float64) for n in names]
         values = arrays[0] if kind == "depth" else np.stack(arrays, axis=-1)
         return values, where, False
     if choice is not None:
