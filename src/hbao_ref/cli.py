@@ -4,7 +4,8 @@ Subcommands:
 
 * ``hbao-ref ao``      depth (+ normals) EXR in, AO EXR (+ PNG) out;
 * ``hbao-ref demo``    the whole pipeline on a bundled scene;
-* ``hbao-ref compare`` a port's output against the reference, with an exit code.
+* ``hbao-ref compare`` a port's output against the reference, with an exit code;
+* ``hbao-ref batch``   ``ao`` over frame sequences on Dask's distributed, resumable (docs/batch.md).
 
 Exit codes: 0 success (compare: within tolerance), 1 compare beyond tolerance,
 2 bad input (one line on standard error naming the file, channel or
@@ -140,6 +141,15 @@ def build_parser() -> argparse.ArgumentParser:
     from .comparison import add_compare_arguments
 
     add_compare_arguments(cmp_)
+
+    batch = sub.add_parser("batch", help="ao over a frame sequence on a Dask cluster, resumable", description=(
+        "Run 'hbao-ref ao' on every frame of a sequence (patterns ####, %%04d), on Dask's distributed: a local "
+        "cluster of worker processes, or --scheduler tcp://host:8786. Each frame equals 'hbao-ref ao' on it with "
+        "the same options. Finished frames are recorded in a manifest and skipped when re-run unchanged. "
+        "Exit 0 when every frame was written, 2 when any failed (named). docs/batch.md."))
+    from .batch import add_batch_arguments
+
+    add_batch_arguments(batch)
     return p
 
 
@@ -318,13 +328,19 @@ def cmd_compare(args) -> int:
     return run_compare(args)
 
 
+def cmd_batch(args) -> int:
+    from .batch import cmd_batch as run
+
+    return run(args)
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help()
         return EXIT_BAD_INPUT
-    commands = {"ao": cmd_ao, "demo": cmd_demo, "compare": cmd_compare}
+    commands = {"ao": cmd_ao, "demo": cmd_demo, "compare": cmd_compare, "batch": cmd_batch}
     try:
         return commands[args.command](args)
     except (CLIError, ValueError) as e:  # io.InputError is a ValueError

@@ -1,0 +1,794 @@
+"""``hbao-ref batch``: AO of frame sequences on Dask's ``distributed``, resumable (issue 16; docs/batch.md).
+
+The engine is Dask's `distributed <https://distributed.dask.org>`_ scheduler,
+an optional dependency (``pip install 'hbao-ref[distributed]'``). Without a
+client this module starts a :class:`distributed.LocalCluster` of worker
+*processes* (the estimator holds the GIL between NumPy calls, so threads
+scale poorly: docs/performance.md) and shuts it down at the end; with one, it
+uses the caller's cluster (``dask scheduler`` / ``dask worker``).
+
+* **One frame = one ``hbao-ref ao``.** Each task runs :func:`hbao_ref.cli.cmd_ao`
+  itself, on an ``ao`` namespace whose fields are set from the batch's
+  :class:`~hbao_ref.params.HBAOParams`, :class:`~hbao_ref.params.BlurParams`
+  and input options, so a frame is bit for bit what ``hbao-ref ao`` writes for
+  it with the same options (tests/test_batch.py runs the real CLI to check).
+* **Frame patterns.** ``####`` (one ``#`` per digit, as Nuke, Houdini and
+  Blender write them) and printf ``%04d`` / ``%d``; every token in a pattern
+  is replaced by the frame number. ``%%`` is a literal ``%``.
+* **Outputs.** A frame's EXR and PNG are written through the project's atomic
+  writer (:func:`hbao_ref.io._atomic_write`): both go to temporaries, and are
+  renamed onto their names only once both are complete, so a failed frame
+  leaves the old outputs. The two renames are not one atomic step; a run
+  killed between them (microseconds) can leave a new PNG beside an old EXR,
+  and then the manifest does not list the frame, so the next run recomputes it.
+* **Manifest.** ``hbao-ref-batch.jsonl`` in the output directory: one JSON line
+  per finished frame, appended (and fsync-ed) as soon as the frame is written,
+  holding the SHA-256 of its parameters, options and input file contents (the
+  frame's *key*) and the SHA-256 of each output file. A re-run skips a frame
+  whose key is unchanged and whose outputs still hash to what the manifest
+  recorded, without opening them for writing; anything else is recomputed. A
+  torn last line (a run killed mid-append) is ignored, so killing a run loses
+  at most the frames in flight.
+* **Failures.** A frame that fails (corrupt EXR, size mismatch, ...) is reported
+  with the one-line reason ``hbao-ref ao`` would print; the other frames still
+  complete. A worker that dies is the scheduler's business: it re-runs the
+  worker's tasks elsewhere (``distributed.scheduler.allowed-failures`` times).
+
+Big single images: :func:`converged_bands` splits a converged truth
+(:func:`hbao_ref.converged_hbao`) into row bands over the cluster; the depth
+is scattered once to every worker (``broadcast=True``), each band computes
+only its own rows, and the result equals the single-process call bit for bit.
+
+Conventions: docs/conventions.md; file formats: docs/io.md.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import glob
+import hashlib
+import json
+import os
+import re
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .params import BlurParams, HBAOParams
+
+__all__ = ["FrameReport", "BatchReport", "run_batch", "converged_bands", "frame_path", "parse_frames",
+           "MANIFEST_NAME", "INSTALL_HINT"]
+
+#: File name of the manifest in the output directory.
+MANIFEST_NAME = "hbao-ref-batch.jsonl"
+#: What to run when ``distributed`` is missing.
+INSTALL_HINT = "pip install 'hbao-ref[distributed]'"
+
+# ----------------------------------------------------------------------------- frame patterns
+
+_TOKEN = re.compile(r"%%|#+|%(0\d+)?d")
+
+
+def has_frame_token(pattern: str) -> bool:
+    """True if ``pattern`` holds a frame token (``####`` or ``%04d``)."""
+    return any(m.group(0) != "%%" for m in _TOKEN.finditer(str(pattern)))
+
+
+def frame_path(pattern: str, frame: int) -> str:
+    """``pattern`` with every frame token replaced by ``frame``.
+
+    ``#`` runs pad to their length (``####`` -> ``0007``; a longer number is
+    written whole), ``%0Nd`` pads to ``N``, ``%d`` does not pad, ``%%`` is
+    ``%``. A pattern without a token is returned as it is.
+
+    >>> frame_path("ao.####.exr", 7), frame_path("ao_%03d.exr", 12), frame_path("a%%_#.exr", 3)
+    ('ao.0007.exr', 'ao_012.exr', 'a%_3.exr')
+    """
+    frame = int(frame)
+
+    def sub(m):
+        t = m.group(0)
+        if t == "%%":
+            return "%"
+        if t.startswith("#"):
+            return f"{frame:0{len(t)}d}"
+        return f"{frame:0{int(m.group(1))}d}" if m.group(1) else str(frame)
+
+    return _TOKEN.sub(sub, str(pattern))
+
+
+def parse_frames(text: str) -> list[int]:
+    """``"FIRST-LAST"`` (inclusive) or ``"N"`` to a list of frame numbers (>= 0).
+
+    >>> parse_frames("3-6"), parse_frames("12")
+    ([3, 4, 5, 6], [12])
+    """
+    m = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", str(text))
+    if not m:
+        raise ValueError(f"--frames: expected FIRST-LAST or N (non-negative integers), got {text!r}")
+    first = int(m.group(1))
+    last = int(m.group(2)) if m.group(2) is not None else first
+    if last < first:
+        raise ValueError(f"--frames: LAST ({last}) is before FIRST ({first})")
+    if last - first >= 10**7:
+        raise ValueError(f"--frames: {last - first + 1} frames is more than 10^7")
+    return list(range(first, last + 1))
+
+
+def discover_frames(pattern: str) -> list[int]:
+    """The frame numbers of the existing files that ``pattern`` names, sorted.
+
+    A file counts when :func:`frame_path` of its number gives its name back
+    (so ``####`` does not match ``12``). A ``:CHANNEL`` suffix of an input
+    spec is allowed.
+    """
+    candidates = [str(pattern)]
+    if ":" in str(pattern):
+        candidates.append(str(pattern).rsplit(":", 1)[0])
+    for pat in candidates:
+        if not has_frame_token(pat):
+            continue
+        rx, pos = "", 0  # the pattern as a regular expression, one group per token
+        for m in _TOKEN.finditer(pat):
+            rx += re.escape(pat[pos:m.start()]) + ("%" if m.group(0) == "%%" else r"(\d+)")
+            pos = m.end()
+        rx += re.escape(pat[pos:])
+        frames = set()
+        for name in _walk_glob(pat):
+            mm = re.fullmatch(rx, name)
+            nums = {int(x) for x in mm.groups()} if mm else set()
+            if len(nums) == 1 and frame_path(pat, next(iter(nums))) == name:
+                frames.add(nums.pop())
+        if frames:
+            return sorted(frames)
+    return []
+
+
+def _walk_glob(pat: str) -> list[str]:
+    # every token (not %%) becomes '*'; the literal parts are escaped for glob
+    out, pos = "", 0
+    for m in _TOKEN.finditer(pat):
+        out += glob.escape(pat[pos:m.start()]) + ("%" if m.group(0) == "%%" else "*")
+        pos = m.end()
+    out += glob.escape(pat[pos:])
+    return glob.glob(out)
+
+
+# ----------------------------------------------------------------------------- reports
+
+@dataclass(frozen=True)
+class FrameReport:
+    """What happened to one frame.
+
+    Attributes
+    ----------
+    frame : int
+    status : {"written", "skipped", "failed"}
+        ``"skipped"``: the manifest lists the frame with the same key and its
+        outputs are unchanged, so nothing was computed or touched.
+    outputs : tuple of str
+        The frame's output files (EXR, then PNG if any).
+    error : str or None
+        One line: why the frame failed.
+    seconds : float
+        Wall time of the frame on its worker (0 when skipped).
+    worker : str or None
+        Address of the worker that wrote it.
+    """
+
+    frame: int
+    status: str
+    outputs: tuple
+    error: str | None = None
+    seconds: float = 0.0
+    worker: str | None = None
+
+
+@dataclass(frozen=True)
+class BatchReport:
+    """Per-frame report of :func:`run_batch`, in frame order, and the wall time of the run."""
+
+    frames: tuple
+    seconds: float
+    manifest: str
+
+    def _with(self, status):
+        return [r.frame for r in self.frames if r.status == status]
+
+    @property
+    def written(self) -> list[int]:
+        return self._with("written")
+
+    @property
+    def skipped(self) -> list[int]:
+        return self._with("skipped")
+
+    @property
+    def failed(self) -> list[int]:
+        return self._with("failed")
+
+    @property
+    def ok(self) -> bool:
+        """True when no frame failed (the CLI's exit status 0)."""
+        return not self.failed
+
+    def summary(self) -> str:
+        """One line: counts, the rate, and the failed frames by number."""
+        n = len(self.frames)
+        s = (f"{n} frame{'s' * (n != 1)}: {len(self.written)} written, {len(self.skipped)} skipped (unchanged), "
+             f"{len(self.failed)} failed in {self.seconds:.1f} s")
+        if self.written and self.seconds > 0:
+            s += f" ({len(self.written) / self.seconds:.2f} frames/s)"
+        if self.failed:
+            s += "; failed frames: " + ", ".join(map(str, self.failed))
+        return s
+
+
+# ----------------------------------------------------------------------------- the frame task
+
+def _ao_fields(params: HBAOParams, blur: BlurParams | None, options: dict) -> dict:
+    """The fields of an ``hbao-ref ao`` namespace that give ``params``, ``blur`` and ``options``.
+
+    Every estimator and blur field is set explicitly (no ``--params`` file), so
+    :func:`hbao_ref.cli._params_from_args` on the worker rebuilds exactly
+    ``params`` and ``blur``.
+    """
+    f = {k: getattr(params, k) for k in ("radius", "directions", "steps", "angle_bias_deg", "falloff",
+                                          "max_radius_px", "offscreen", "noise", "noise_size", "seed",
+                                          "background_depth")}
+    f.update(params=None, blur_params=None, no_blur=blur is None, exact_blur=False)
+    if blur is not None:
+        f.update(radius_px=blur.radius_px, sigma_spatial=blur.sigma_spatial, sigma_range=blur.sigma_range,
+                 range_mode=blur.range_mode, border=blur.border, exact_blur=not blur.separable)
+    f.update(options)
+    return f
+
+
+def _ao_namespace(fields: dict):
+    """An ``ao`` namespace: the ``ao`` parser's defaults, then ``fields``."""
+    from .cli import build_parser
+
+    ns = build_parser().parse_args(["ao", "--depth", "-", "--fovy", "1", "-o", "-"])
+    for k, v in fields.items():
+        setattr(ns, k, v)
+    return ns
+
+
+def _sha256(path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _write_frame_outputs(compute, exr: str, png: str | None) -> None:
+    """Run ``compute(tmp_exr, tmp_png)`` and put both files in place only when both are complete.
+
+    Uses the project's atomic writer for each file (:mod:`hbao_ref.io`): the
+    PNG's temporary is renamed first, then the EXR's; any failure before
+    removes both temporaries and leaves the old outputs. (When io gains an
+    all-or-nothing output transaction for several files, this is the one
+    place to switch to it.)
+    """
+    from .io import _atomic_write
+
+    if png is None:
+        _atomic_write(exr, lambda te: compute(te, None), "EXR")
+    else:
+        _atomic_write(exr, lambda te: _atomic_write(png, lambda tp: compute(te, tp), "PNG"), "EXR")
+
+
+def _frame_task(frame: int, fields: dict, exr: str, png: str | None) -> dict:
+    """Compute one frame on a worker: ``hbao-ref ao`` (:func:`hbao_ref.cli.cmd_ao`) with ``fields``."""
+    from .cli import cmd_ao
+
+    t0 = time.perf_counter()
+    ns = _ao_namespace(fields)
+    ns.quiet, ns.dump_stages = True, None
+
+    def compute(tmp_exr, tmp_png):
+        ns.output, ns.png = tmp_exr, tmp_png
+        cmd_ao(ns)
+
+    try:
+        _write_frame_outputs(compute, exr, png)
+    except (ValueError, OSError) as e:  # CLIError and io.InputError are ValueErrors
+        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+        return {"frame": frame, "error": msg, "seconds": time.perf_counter() - t0}
+    except MemoryError:
+        return {"frame": frame, "error": "not enough memory for this image (try --resolution half or --float32)",
+                "seconds": time.perf_counter() - t0}
+    outputs = {p: _sha256(p) for p in (exr, png) if p}
+    return {"frame": frame, "error": None, "outputs": outputs, "seconds": time.perf_counter() - t0}
+
+
+# ----------------------------------------------------------------------------- manifest
+
+def _read_manifest(path: Path) -> dict:
+    """Entries by output EXR (relative to the manifest's directory); later lines win, torn lines are ignored."""
+    entries = {}
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except FileNotFoundError:
+        return entries
+    for line in data.split(b"\n"):
+        try:
+            e = json.loads(line)
+        except (ValueError, UnicodeDecodeError):
+            continue
+        if isinstance(e, dict) and isinstance(e.get("exr"), str) and isinstance(e.get("outputs"), dict):
+            entries[e["exr"]] = e
+    return entries
+
+
+def _rewrite_manifest(path: Path, entries: dict) -> None:
+    from .io import _atomic_write
+
+    text = "".join(json.dumps(e, sort_keys=True) + "\n" for e in entries.values())
+
+    def write(tmp):
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+
+    if not entries:
+        if path.exists():
+            path.unlink()
+        return
+    _atomic_write(path, write, "manifest")
+
+
+def _append_manifest(path: Path, entry: dict) -> None:
+    line = (json.dumps(entry, sort_keys=True) + "\n").encode()
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o666)
+    try:
+        os.write(fd, line)
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _rel(path, base: Path) -> str:
+    return os.path.relpath(os.path.abspath(path), os.path.abspath(base))
+
+
+def _outputs_unchanged(entry: dict, base: Path) -> bool:
+    for rel, digest in entry["outputs"].items():
+        p = base / rel
+        try:
+            if not p.is_file() or _sha256(p) != digest:
+                return False
+        except OSError:
+            return False
+    return True
+
+
+# ----------------------------------------------------------------------------- clients
+
+def _import_distributed():
+    try:
+        import distributed
+    except ImportError:
+        raise ImportError(f"hbao-ref batch needs Dask's distributed: {INSTALL_HINT}") from None
+    return distributed
+
+
+@contextlib.contextmanager
+def client_for(scheduler: str | None = None, workers: int | None = None):
+    """A ``distributed.Client``: connected to ``scheduler`` (``tcp://host:port``), or to a new
+    :class:`distributed.LocalCluster` of ``workers`` single-threaded worker processes (default: the
+    number of CPUs), shut down on exit."""
+    distributed = _import_distributed()
+    import logging
+
+    if scheduler is not None:
+        client = distributed.Client(scheduler)  # gives up after distributed.comm.timeouts.connect (30 s)
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    n = workers if workers is not None else (os.cpu_count() or 1)
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    # No dashboard; the scheduler's small HTTP server (health, metrics) on a free port, not 8787,
+    # which another cluster on this machine may hold. Localhost only.
+    cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                       dashboard_address=None, silence_logs=logging.ERROR,
+                                       scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
+    try:
+        client = distributed.Client(cluster)
+        try:
+            yield client
+        finally:
+            client.close()
+    finally:
+        cluster.close()
+
+
+# ----------------------------------------------------------------------------- the batch
+
+def _check_output_target(path: str, what: str, inputs: set) -> None:
+    p = Path(path)
+    parent = p.resolve().parent
+    if not parent.is_dir():
+        raise ValueError(f"{what} {path}: output directory does not exist: {parent}")
+    if os.path.lexists(p):
+        if p.is_symlink():
+            raise ValueError(f"{what} {path}: is a symbolic link; batch writes only regular files")
+        if not p.is_file():
+            raise ValueError(f"{what} {path}: not a regular file; refusing to replace it")
+    if os.path.realpath(p) in inputs:
+        raise ValueError(f"{what} {path}: is one of the inputs; refusing to overwrite it")
+
+
+def _input_path(spec: str | None) -> str | None:
+    if spec is None:
+        return None
+    from .io import parse_spec
+
+    try:
+        return str(parse_spec(spec)[0])
+    except ValueError:
+        return spec
+
+
+def run_batch(depth: str, output: str, *, frames=None, png: str | None = None, normals: str | None = None,
+              camera: str | None = None, fovy: float | None = None, ortho_height: float | None = None,
+              params: HBAOParams | None = None, blur: BlurParams | None = BlurParams(),
+              depth_encoding: str = "linear", near: float | None = None, far: float | None = None,
+              normal_encoding: str | None = None, no_normals: bool = False, resolution: str = "full",
+              float32: bool = False, threads: int = 1, client=None, scheduler: str | None = None,
+              workers: int | None = None, manifest: str | None = None, progress: bool = False,
+              on_failure=None) -> BatchReport:
+    """AO of a frame sequence, one ``hbao-ref ao`` per frame, on a Dask cluster; resumable.
+
+    Parameters
+    ----------
+    depth, normals, camera : str
+        Frame patterns (``####``, ``%04d``; see :func:`frame_path`) of the
+        inputs, with the meaning of ``hbao-ref ao``'s ``--depth``,
+        ``--normals`` and ``--camera``. ``camera`` without a token is one
+        camera for every frame. Exactly one of ``camera``, ``fovy``,
+        ``ortho_height``.
+    output, png : str
+        Patterns of the AO EXR and PNG preview of each frame. The manifest
+        goes in ``output``'s directory (which must exist and must not depend
+        on the frame) unless ``manifest`` names another file.
+    frames : iterable of int or str, optional
+        Frame numbers, or ``"FIRST-LAST"``; default: the frames whose depth
+        files exist.
+    params, blur
+        :class:`~hbao_ref.params.HBAOParams` (default ``HBAOParams()``) and
+        :class:`~hbao_ref.params.BlurParams` (``None``: no blur), as in
+        :func:`hbao_ref.render`.
+    depth_encoding, near, far, normal_encoding, no_normals, resolution, float32
+        As ``hbao-ref ao``'s options of the same names (docs/io.md).
+    threads : int
+        Threads per frame (``ao --workers``); the result does not depend on it.
+    client : distributed.Client, optional
+        The cluster to use (left open). Default: connect to ``scheduler``
+        (``tcp://host:port``, the CLI's ``--scheduler``) if given, else start
+        a ``LocalCluster`` of ``workers`` worker processes; either is only
+        done when some frame needs computing, and closed at the end.
+    progress : bool
+        A progress bar (frames done, rate, ETA) on standard error.
+    on_failure : callable, optional
+        Called with each failed :class:`FrameReport` as it fails.
+
+    Returns
+    -------
+    BatchReport
+        One :class:`FrameReport` per frame, in frame order.
+
+    Raises
+    ------
+    ValueError
+        Bad patterns, frames, parameters or output targets (before anything is
+        computed); per-frame failures are reported, not raised.
+    ImportError
+        ``distributed`` is not installed (:data:`INSTALL_HINT`).
+    """
+    from . import __version__
+
+    t_start = time.perf_counter()
+    params = HBAOParams() if params is None else params
+    if not isinstance(params, HBAOParams):
+        raise ValueError(f"params must be an HBAOParams, got {type(params).__name__}")
+    if blur is not None and not isinstance(blur, BlurParams):
+        raise ValueError(f"blur must be a BlurParams or None, got {type(blur).__name__}")
+    if sum(x is not None for x in (camera, fovy, ortho_height)) != 1:
+        raise ValueError("give exactly one of camera, fovy, ortho_height")
+    if frames is None:
+        frame_list = discover_frames(depth)
+        if not frame_list:
+            raise ValueError(f"--depth {depth}: no files match this frame pattern" if has_frame_token(depth)
+                             else f"--depth {depth}: not a frame pattern (#### or %04d); give --frames")
+    elif isinstance(frames, str):
+        frame_list = parse_frames(frames)
+    else:
+        frame_list = sorted({int(f) for f in frames})
+        if not frame_list or frame_list[0] < 0:
+            raise ValueError("frames must be non-negative frame numbers (at least one)")
+    if len(frame_list) > 1:
+        for what, pat in (("--output", output), ("--png", png)):
+            if pat is not None and not has_frame_token(pat):
+                raise ValueError(f"{what} {pat}: has no frame token (#### or %04d) but there are "
+                                 f"{len(frame_list)} frames")
+    if manifest is None:
+        out_dir = os.path.dirname(output) or "."
+        if has_frame_token(out_dir):
+            raise ValueError(f"--output {output}: the directory depends on the frame; give --manifest")
+        manifest_path = Path(out_dir) / MANIFEST_NAME
+    else:
+        manifest_path = Path(manifest)
+    if not manifest_path.parent.is_dir():
+        raise ValueError(f"--manifest {manifest_path}: directory does not exist")
+    base = manifest_path.parent
+    threads = int(threads)
+    if threads < 1:
+        raise ValueError(f"threads must be >= 1, got {threads}")
+
+    options = {"depth_encoding": depth_encoding, "near": near, "far": far, "normal_encoding": normal_encoding,
+               "no_normals": bool(no_normals), "fovy": fovy, "ortho_height": ortho_height,
+               "resolution": resolution, "float32": bool(float32)}
+    common = _ao_fields(params, blur, options)
+    _ao_namespace(common)  # fields the ao parser does not know would fail here, not on a worker
+
+    # Per frame: its inputs, outputs, fields and key.
+    jobs = []
+    all_inputs = set()
+    for f in frame_list:
+        spec = {"depth": frame_path(depth, f), "normals": None if normals is None else frame_path(normals, f),
+                "camera": None if camera is None else frame_path(camera, f)}
+        paths = {k: _input_path(v) for k, v in spec.items()}
+        for p in paths.values():
+            if p is not None and os.path.exists(p):
+                all_inputs.add(os.path.realpath(p))
+        exr = frame_path(output, f)
+        pngf = None if png is None else frame_path(png, f)
+        jobs.append((f, spec, paths, exr, pngf))
+    seen = set()
+    for f, spec, paths, exr, pngf in jobs:
+        for what, p in (("--output", exr), ("--png", pngf)):
+            if p is None:
+                continue
+            _check_output_target(p, what, all_inputs)
+            rp = os.path.realpath(p)
+            if rp in seen:
+                raise ValueError(f"{what} {p}: written twice (by two frames, or as both EXR and PNG)")
+            seen.add(rp)
+    if os.path.realpath(manifest_path) in seen | all_inputs:
+        raise ValueError(f"--manifest {manifest_path}: is an input or an output")
+
+    entries = _read_manifest(manifest_path)
+    _rewrite_manifest(manifest_path, entries)  # drops a torn last line and superseded entries
+
+    reports = {}
+    todo = []
+    for f, spec, paths, exr, pngf in jobs:
+        digests = {}
+        for role, p in paths.items():
+            if p is None:
+                continue
+            try:
+                digests[role] = _sha256(p)
+            except OSError:
+                digests[role] = None  # the frame will report it (hbao-ref ao's message)
+        fields = dict(common, depth=spec["depth"], normals=spec["normals"], camera=spec["camera"], workers=threads)
+        key_src = {"hbao_ref": __version__, "ao": {k: v for k, v in fields.items() if k != "workers"},
+                   "inputs": digests, "outputs": [_rel(exr, base)] + ([_rel(pngf, base)] if pngf else [])}
+        key = hashlib.sha256(json.dumps(key_src, sort_keys=True, default=str).encode()).hexdigest()
+        outs = (exr,) + ((pngf,) if pngf else ())
+        e = entries.get(_rel(exr, base))
+        if (e is not None and e.get("key") == key and None not in digests.values()
+                and sorted(e["outputs"]) == sorted(_rel(p, base) for p in outs) and _outputs_unchanged(e, base)):
+            reports[f] = FrameReport(f, "skipped", outs)
+            continue
+        todo.append((f, fields, exr, pngf, key, outs))
+
+    if todo:
+        with contextlib.ExitStack() as stack:
+            if client is None and scheduler is not None:
+                try:
+                    client = stack.enter_context(client_for(scheduler))
+                except (OSError, TimeoutError) as e:
+                    raise ValueError(f"--scheduler {scheduler}: cannot connect: {str(e).splitlines()[0]}") from None
+            elif client is None:
+                client = stack.enter_context(client_for(None, workers))
+            _run_frames(client, todo, base, manifest_path, reports, progress, on_failure)
+    report = BatchReport(tuple(reports[f] for f in frame_list), time.perf_counter() - t_start, str(manifest_path))
+    return report
+
+
+def _run_frames(client, todo, base, manifest_path, reports, progress, on_failure):
+    distributed = _import_distributed()
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(todo), desc="hbao-ref batch", unit="frame", file=sys.stderr, dynamic_ncols=True)
+    info = {}
+    futures = []
+    try:
+        for f, fields, exr, pngf, key, outs in todo:
+            fut = client.submit(_frame_task, f, fields, exr, pngf, key=f"hbao-frame-{f}-{key[:16]}", pure=False)
+            info[fut.key] = (f, key, outs)
+            futures.append(fut)
+        for fut in distributed.as_completed(futures):
+            f, key, outs = info[fut.key]
+            try:
+                res = fut.result()
+            except Exception as e:  # noqa: BLE001 - a crashed or killed task is a failed frame, not a crash
+                line = str(e).splitlines()[0] if str(e) else ""
+                res = {"frame": f, "error": f"{type(e).__name__}: {line}".rstrip(": "), "seconds": 0.0}
+            worker = None
+            with contextlib.suppress(Exception):
+                worker = next(iter(client.who_has(fut).get(fut.key, ())), None)
+            if res["error"] is None:
+                entry = {"frame": f, "exr": _rel(outs[0], base), "key": key,
+                         "outputs": {_rel(p, base): h for p, h in res["outputs"].items()},
+                         "seconds": round(res["seconds"], 4), "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ",
+                                                                                        time.gmtime())}
+                _append_manifest(manifest_path, entry)
+                reports[f] = FrameReport(f, "written", outs, None, res["seconds"], worker)
+            else:
+                reports[f] = FrameReport(f, "failed", outs, res["error"], res["seconds"], worker)
+                if on_failure is not None:
+                    on_failure(reports[f])
+            fut.release()
+            if bar is not None:
+                bar.update(1)
+    except BaseException:
+        client.cancel(futures)
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+# ----------------------------------------------------------------------------- big single images
+
+def _converged_rows(depth, camera, params: HBAOParams, directions: int, normals, r0: int, r1: int, dtype):
+    """Rows ``r0:r1`` of :func:`hbao_ref.converged_hbao` (the one call site; returns ``(r1 - r0, W)``)."""
+    from .estimator import converged_hbao
+
+    W = camera.width
+    rows, cols = np.mgrid[r0:r1, 0:W]
+    pixels = np.stack([rows.ravel(), cols.ravel()], axis=1)
+    a = converged_hbao(depth, camera, radius=params.radius, angle_bias_deg=params.angle_bias_deg,
+                       falloff=params.falloff, directions=directions, normals=normals, offscreen=params.offscreen,
+                       background_depth=params.background_depth, max_radius_px=params.max_radius_px,
+                       pixels=pixels, dtype=dtype, workers=1)
+    return a.reshape(r1 - r0, W)
+
+
+def _band_task(depth, camera, params, directions, normals, r0, r1, dtype):
+    return r0, _converged_rows(depth, camera, params, directions, normals, r0, r1, dtype)
+
+
+def converged_bands(depth, camera, params: HBAOParams | None = None, *, directions: int = 256, normals=None,
+                    bands: int | None = None, client=None, workers: int | None = None,
+                    dtype=np.float64) -> np.ndarray:
+    """:func:`hbao_ref.converged_hbao` split into row bands over a Dask cluster.
+
+    The depth (and normals) are scattered once to every worker
+    (``client.scatter(..., broadcast=True)``); each band task computes only its
+    own rows (``converged_hbao(..., pixels=...)``) and returns them. Pixels are
+    independent in :func:`~hbao_ref.converged_hbao`, so the result equals the
+    single-process call bit for bit (tests/test_batch.py).
+
+    Parameters
+    ----------
+    depth, camera, normals
+        As for :func:`hbao_ref.converged_hbao` (docs/conventions.md).
+    params : HBAOParams, optional
+        ``radius``, ``angle_bias_deg``, ``falloff``, ``offscreen``,
+        ``background_depth`` and ``max_radius_px`` are used (noise and steps
+        do not apply to the converged estimator).
+    directions : int
+        Directions of the converged estimator (default 256).
+    bands : int, optional
+        Row bands (default: 4 per worker, at most the number of rows).
+    client : distributed.Client, optional
+        Default: a new LocalCluster of ``workers`` processes, shut down at the end.
+
+    Returns
+    -------
+    ndarray, shape (H, W), of ``dtype``
+        Ambient accessibility in ``[0, 1]``.
+    """
+    from .camera import Camera
+
+    params = HBAOParams() if params is None else params
+    if not isinstance(camera, Camera):
+        raise ValueError(f"camera must be a hbao_ref.Camera, got {type(camera).__name__}")
+    H, W = camera.shape
+    with contextlib.ExitStack() as stack:
+        if client is None:
+            client = stack.enter_context(client_for(None, workers))
+        nworkers = max(1, len(client.scheduler_info(n_workers=-1).get("workers", {})))
+        nb = bands if bands is not None else 4 * nworkers
+        if isinstance(nb, bool) or int(nb) != nb or nb < 1:
+            raise ValueError(f"bands must be an integer >= 1, got {bands!r}")
+        nb = min(int(nb), H)
+        edges = [round(i * H / nb) for i in range(nb + 1)]
+        # hash=False: a fresh key per call. With the default content hash, a second call on the same depth
+        # reuses the key that the first call's futures are still releasing, and the bands lose their input.
+        d_fut = client.scatter(np.asarray(depth), broadcast=True, hash=False)
+        n_fut = None if normals is None else client.scatter(np.asarray(normals), broadcast=True, hash=False)
+        futs = [client.submit(_band_task, d_fut, camera, params, directions, n_fut, edges[i], edges[i + 1], dtype,
+                              pure=False) for i in range(nb) if edges[i + 1] > edges[i]]
+        out = None
+        for r0, rows in client.gather(futs):
+            if out is None:
+                out = np.empty((H, W), dtype=rows.dtype)
+            out[r0:r0 + rows.shape[0]] = rows
+    return out
+
+
+# ----------------------------------------------------------------------------- the CLI
+
+def add_batch_arguments(p) -> None:
+    """The ``hbao-ref batch`` options: ``ao``'s input, estimator and blur options, then the batch's own."""
+    from .cli import _add_blur_args, _add_estimator_args, _add_input_args
+
+    _add_input_args(p)
+    _add_estimator_args(p)
+    _add_blur_args(p)
+    g = p.add_argument_group("run")
+    g.add_argument("--resolution", choices=("full", "half"), default="full", help="AO resolution (default full)")
+    g.add_argument("--float32", action="store_true", help="work in float32 (as GPU ports do) instead of float64")
+    g.add_argument("--frames", metavar="FIRST-LAST",
+                   help="frames to compute (default: every frame whose depth file exists)")
+    g.add_argument("--scheduler", metavar="ADDRESS",
+                   help="a running Dask scheduler, e.g. tcp://host:8786 (default: start a local cluster)")
+    g.add_argument("--workers", type=int, help="worker processes of the local cluster (default: number of CPUs)")
+    g.add_argument("--threads", type=int, default=1, help="threads per frame (ao --workers; default 1)")
+    g.add_argument("--manifest", metavar="FILE", help=f"manifest file (default OUTPUT_DIR/{MANIFEST_NAME})")
+    g.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+    g = p.add_argument_group("output")
+    g.add_argument("-o", "--output", required=True, metavar="PATTERN", help="AO EXR per frame, e.g. ao.####.exr")
+    g.add_argument("--png", metavar="PATTERN", help="8-bit PNG preview per frame")
+
+
+def cmd_batch(args) -> int:
+    """``hbao-ref batch``: exit 0 when every frame was written (or unchanged), 2 when any failed."""
+    from .cli import CLIError, EXIT_BAD_INPUT, EXIT_OK, _blur_from_args, _params_from_args
+
+    try:
+        _import_distributed()
+    except ImportError as e:
+        raise CLIError(str(e)) from None
+    params = _params_from_args(args)
+    blur = _blur_from_args(args)
+    if args.scheduler is not None and args.workers is not None:
+        raise CLIError("--workers starts a local cluster; with --scheduler the cluster's workers are used")
+    if args.workers is not None and args.workers < 1:
+        raise CLIError(f"--workers must be >= 1, got {args.workers}")
+
+    def failed(r):
+        print(f"hbao-ref batch: frame {r.frame}: {r.error}", file=sys.stderr)
+
+    kw = dict(frames=args.frames, png=args.png, normals=args.normals, camera=args.camera, fovy=args.fovy,
+              ortho_height=args.ortho_height, params=params, blur=blur, depth_encoding=args.depth_encoding,
+              near=args.near, far=args.far, normal_encoding=args.normal_encoding, no_normals=args.no_normals,
+              resolution=args.resolution, float32=args.float32, threads=args.threads, manifest=args.manifest,
+              progress=not args.quiet, on_failure=failed)
+    report = run_batch(args.depth, args.output, scheduler=args.scheduler, workers=args.workers, **kw)
+    if not args.quiet:  # the per-frame report
+        for r in report.frames:
+            where = f" on {r.worker}" if r.worker else ""
+            detail = f"  {r.seconds:.2f} s{where}" if r.status == "written" else ""
+            print(f"  frame {r.frame:>6}  {r.status:<8} {r.outputs[0]}{detail}"
+                  + (f"  ({r.error})" if r.error else ""))
+    if report.failed:
+        print(f"hbao-ref batch: {report.summary()}", file=sys.stderr)
+    elif not args.quiet:
+        print(f"hbao-ref batch: {report.summary()}")
+    return EXIT_OK if report.ok else EXIT_BAD_INPUT
+
