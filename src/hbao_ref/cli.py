@@ -176,7 +176,7 @@ def _blur_from_args(args) -> BlurParams | None:
 def _read_json(path, what):
     from .io import read_json
 
-    return read_json(path, f"{what} JSON file")  # any failure: InputError naming the file (exit 2)
+    return read_json(path, what=f"{what} JSON file")  # any failure: InputError naming the file (exit 2)
 
 
 def _dtype(args):
@@ -238,12 +238,12 @@ def cmd_ao(args) -> int:
     # temporary created) before any input is read, and renamed into place only when all are written.
     with output_transaction() as tx:
         for opt, path in _ao_inputs(args):
-            tx.add_input(path, opt)
-        tx.output(args.output, "--output")
+            tx.add_input(path, what=opt)
+        tx.output(args.output, what="--output")
         if args.png:
-            tx.output(args.png, "--png")
+            tx.output(args.png, what="--png")
         if args.dump_stages:
-            tx.output(args.dump_stages, "--dump-stages", directory=True)
+            tx.output(args.dump_stages, what="--dump-stages", directory=True)
         ao, depth = _ao(args)
     _summary(args, ao, depth, [p for p in (args.output, args.png, args.dump_stages) if p])
     return EXIT_OK
@@ -327,12 +327,12 @@ def cmd_demo(args) -> int:
     from .io import output_transaction
 
     with output_transaction() as tx:
-        out = tx.output_dir(args.outdir, "--outdir")  # made if missing; removed again if the run fails
+        out = tx.output_dir(args.outdir, what="--outdir")  # made if missing; removed again if the run fails
         exr, png = out / f"{args.scene}_ao.exr", out / f"{args.scene}_ao.png"
-        tx.output(exr, "--outdir EXR")
-        tx.output(png, "--outdir PNG")
+        tx.output(exr, what="--outdir EXR")
+        tx.output(png, what="--outdir PNG")
         for opt in ("params", "blur_params"):
-            tx.add_input(getattr(args, opt, None), "--" + opt.replace("_", "-"))
+            tx.add_input(getattr(args, opt, None), what="--" + opt.replace("_", "-"))
         params = _params_from_args(args)
         if args.radius is None and not getattr(args, "params", None):
             params = params.replace(radius=DEMO_RADIUS)

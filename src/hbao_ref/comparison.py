@@ -359,7 +359,7 @@ def _load_params(src, cls, what):
         except ValueError as e:
             raise InputError(f"{what}: {e}") from None
     p = Path(os.fspath(src))
-    d = read_json(p, what)  # any failure of the file itself: InputError naming it
+    d = read_json(p, what=what)  # any failure of the file itself: InputError naming it
     try:
         return cls.from_dict(d) if isinstance(d, dict) else cls.from_json(json.dumps(d))
     except (ValueError, TypeError) as e:
@@ -413,7 +413,7 @@ class Recompute:
                 raise InputError(f"case directory '{d}': missing {f}")
         resolution = "full"
         if (d / "case.json").is_file():
-            case = read_json(d / "case.json", f"case directory '{d}':")
+            case = read_json(d / "case.json", what=f"case directory '{d}':")
             resolution = case.get("resolution", "full") if isinstance(case, dict) else "full"
         opt = lambda f: d / f if (d / f).is_file() else None  # noqa: E731
         return cls(depth=d / "depth.exr", camera=d / "camera.json", params=d / "params.json",
@@ -666,11 +666,11 @@ def run_compare(args) -> int:
 def _run_compare(args, tx):
     rc = _recompute_from_args(args)
     for opt, path in _compare_inputs(args, rc):
-        tx.add_input(path, opt)
+        tx.add_input(path, what=opt)
     if args.heatmap:
-        tx.output(args.heatmap, "--heatmap")
+        tx.output(args.heatmap, what="--heatmap")
     if args.json_out:
-        tx.output(args.json_out, "--json")
+        tx.output(args.json_out, what="--json")
     if rc is not None and args.reference:
         raise InputError("give either REFERENCE or --recompute/--depth, not both")
     if rc is None and not args.reference:

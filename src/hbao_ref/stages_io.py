@@ -258,7 +258,7 @@ def write_stages(directory, stages: Mapping[str, np.ndarray | None], *, meta: Ma
     # into a temporary directory and renamed into place with the run's other outputs, all or nothing.
     # An existing directory may hold only a stage dump, which is replaced as a whole.
     with output_transaction() as tx:
-        tmp = Path(tx.temp_for(d, "stage dump", directory=True))
+        tmp = Path(tx.temp_for(d, what="stage dump", directory=True))
         index = {}
         for name, arr in plan:
             if arr is None:
@@ -313,7 +313,7 @@ def _load_index(directory) -> tuple[Path, dict]:
         raise InputError(f"stage dump '{d}': no such directory")
     if not p.is_file():
         raise InputError(f"stage dump '{d}': no {INDEX_NAME} (not a stage dump, or an incomplete one)")
-    idx = read_json(p, f"stage dump '{d}': index")
+    idx = read_json(p, what=f"stage dump '{d}': index")
     if not isinstance(idx, dict) or idx.get("format") != FORMAT or not isinstance(idx.get("stages"), dict):
         raise InputError(f"stage dump '{d}': {INDEX_NAME} is not a {FORMAT!r} index")
     if idx.get("version") != VERSION:

@@ -78,7 +78,7 @@ def _parse_int(s: str) -> int:
     return int(s)
 
 
-def read_json(path, what: str = "JSON file"):
+def read_json(path, *, what: str = "JSON file"):
     """Read a JSON file; every failure (missing, empty, undecodable, malformed, nested too deeply,
     an integer too long) is an :class:`InputError` naming ``what`` and the file."""
     path = _check_file(path, what)

@@ -172,7 +172,7 @@ class OutputTransaction:
         self._done = False
 
     # ------------------------------------------------------------------ validation
-    def add_input(self, path, what: str = "input") -> None:
+    def add_input(self, path, *, what: str = "input") -> None:
         """Record a file (or every file of a directory) read by the run: no output may be it."""
         if path is None:
             return
@@ -201,7 +201,7 @@ class OutputTransaction:
             if (is_dir and _inside(t.dest, ident[0])) or (t.is_dir and _inside(ident[0], t.dest)):
                 self._refuse(shown, what, f"it overlaps the output directory of {t.what} {_where(t.shown)}")
 
-    def output(self, path, what: str = "output", *, directory: bool = False) -> Path:
+    def output(self, path, *, what: str = "output", directory: bool = False) -> Path:
         """Register an output (a file, or a stage-dump directory) and create its temporary now.
 
         Refused (:class:`InputError`): an output that resolves to an input or to another output
@@ -246,7 +246,7 @@ class OutputTransaction:
         self._targets.append(_Target(shown, what, real, tmp, directory, old))
         return Path(tmp)
 
-    def output_dir(self, path, what: str = "output directory") -> Path:
+    def output_dir(self, path, *, what: str = "output directory") -> Path:
         """Make sure the directory ``path`` exists (with its parents), for outputs to go into.
 
         Directories made here are removed again (when empty) if the run does not commit.
@@ -268,7 +268,7 @@ class OutputTransaction:
         return Path(shown)
 
     # ------------------------------------------------------------------ writing
-    def temp_for(self, path, what: str, *, directory: bool = False) -> str:
+    def temp_for(self, path, *, what: str, directory: bool = False) -> str:
         """The temporary a writer writes ``path`` into (registering ``path`` if the run did not)."""
         p = os.fspath(path)
         real = os.path.realpath(p)
@@ -278,7 +278,7 @@ class OutputTransaction:
             if t.dest == real and t.is_dir == directory:
                 t.written = True
                 return t.tmp
-        tmp = self.output(p, what, directory=directory)
+        tmp = self.output(p, what=what, directory=directory)
         self._targets[-1].written = True
         return str(tmp)
 
@@ -385,7 +385,7 @@ def _check_dump_dir(real: str, shown: str, what: str) -> None:
     index = os.path.join(real, "stages.json")
     allowed = {"stages.json"}
     if os.path.isfile(index):
-        d = read_json(index, "stage index")
+        d = read_json(index, what="stage index")
         stages = d.get("stages", {}) if isinstance(d, dict) else {}
         allowed |= {e["file"] for e in stages.values() if isinstance(e, dict) and isinstance(e.get("file"), str)}
     extra = sorted(n for n in names - allowed if not _TMP_RE.match(n))
@@ -470,7 +470,7 @@ def _atomic_write(path, write: Callable[[str], None], what: str) -> Path:
     """
     path = Path(os.fspath(path))
     with output_transaction() as tx:
-        tmp = tx.temp_for(path, what)
+        tmp = tx.temp_for(path, what=what)
         try:
             write(str(tmp))
         except InputError:

@@ -236,7 +236,7 @@ def load_camera(path) -> CameraFile:
         ``(0, 180)``); the message names the file and the key.
     """
     path = _check_file(path, "camera file")
-    d = read_json(path, "camera file")
+    d = read_json(path, what="camera file")
     return _camera_from_dict(d, path)
 
 
