@@ -342,33 +342,24 @@ def test_without_distributed_exits_2_with_the_install_command(seq, tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_frame_outputs_all_or_nothing(tmp_path):
-    """The frame writer: a failure anywhere before the renames leaves both old files; success replaces both."""
+def test_frame_outputs_all_or_nothing(seq, reference, tmp_path):
+    """A frame is written by `hbao-ref ao` in one output transaction: a PNG that cannot be written leaves
+    the old EXR; success replaces both, with the bytes `hbao-ref ao` writes, and leaves no temporary."""
+    from hbao_ref.cli import main
+
     exr, png = tmp_path / "ao.exr", tmp_path / "ao.png"
     exr.write_bytes(b"old exr")
+    png.mkdir()  # not a regular file: refused
+    args = ["ao", "--depth", str(seq / "depth.0001.exr"), "--normals", str(seq / "normals.0001.exr"),
+            "--camera", str(seq / "camera.0001.json"), *OPTS, "--quiet"]
+    codes = []
+    _write_frame_outputs(lambda e, p: codes.append(main([*args, "-o", e, "--png", p])), str(exr), str(png))
+    assert codes == [2] and exr.read_bytes() == b"old exr" and png.is_dir()
+    png.rmdir()
     png.write_bytes(b"old png")
-
-    def fails_at_png(te, tp):
-        Path(te).write_bytes(b"new exr")
-        raise ValueError("the PNG could not be encoded")
-
-    with pytest.raises(ValueError, match="PNG"):
-        _write_frame_outputs(fails_at_png, str(exr), str(png))
-    assert exr.read_bytes() == b"old exr" and png.read_bytes() == b"old png"
-
-    def writes_nothing_for_png(te, tp):
-        Path(te).write_bytes(b"new exr")
-
-    with pytest.raises(ValueError, match="no data"):
-        _write_frame_outputs(writes_nothing_for_png, str(exr), str(png))
-    assert exr.read_bytes() == b"old exr" and png.read_bytes() == b"old png"
-
-    def ok(te, tp):
-        Path(te).write_bytes(b"new exr")
-        Path(tp).write_bytes(b"new png")
-
-    _write_frame_outputs(ok, str(exr), str(png))
-    assert exr.read_bytes() == b"new exr" and png.read_bytes() == b"new png"
+    _write_frame_outputs(lambda e, p: codes.append(main([*args, "-o", e, "--png", p])), str(exr), str(png))
+    assert codes[-1] == 0
+    assert (exr.read_bytes(), png.read_bytes()) == reference(1)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ao.exr", "ao.png"]  # no temporaries
 
 
@@ -380,12 +371,12 @@ def test_converged_bands_equal_single_process(cluster):
     c = Camera(width=56, height=40, fx=cam.fx, fy=cam.fy, cx=cam.cx - 100, cy=cam.cy - 60)
     n = normals[60:60 + 40, 100:100 + 56]
     p = HBAOParams(radius=0.3, angle_bias_deg=10)
-    single = converged_hbao(d, c, radius=0.3, angle_bias_deg=10, directions=12, normals=n, workers=1)
+    single = converged_hbao(d, c, p, directions=12, normals=n, workers=1)
     with distributed.Client(cluster) as client:
         bands = converged_bands(d, c, p, directions=12, normals=n, bands=7, client=client)
         assert np.array_equal(bands, single)
         no_normals = converged_bands(d, c, p, directions=12, bands=3, client=client)
-    assert np.array_equal(no_normals, converged_hbao(d, c, radius=0.3, angle_bias_deg=10, directions=12, workers=1))
+    assert np.array_equal(no_normals, converged_hbao(d, c, p, directions=12, workers=1))
     assert bands.shape == (40, 56) and bands.dtype == np.float64
     assert not np.array_equal(bands, no_normals)  # the normals were used
 

@@ -15,12 +15,10 @@ uses the caller's cluster (``dask scheduler`` / ``dask worker``).
 * **Frame patterns.** ``####`` (one ``#`` per digit, as Nuke, Houdini and
   Blender write them) and printf ``%04d`` / ``%d``; every token in a pattern
   is replaced by the frame number. ``%%`` is a literal ``%``.
-* **Outputs.** A frame's EXR and PNG are written through the project's atomic
-  writer (:func:`hbao_ref.io._atomic_write`): both go to temporaries, and are
-  renamed onto their names only once both are complete, so a failed frame
-  leaves the old outputs. The two renames are not one atomic step; a run
-  killed between them (microseconds) can leave a new PNG beside an old EXR,
-  and then the manifest does not list the frame, so the next run recomputes it.
+* **Outputs.** A frame's EXR and PNG are written by ``hbao-ref ao`` in one output
+  transaction (:func:`hbao_ref.io.output_transaction`): both go to temporaries and
+  are renamed into place only once both are complete, so a failed frame leaves
+  the old outputs (``docs/stability.md``, "The file contract").
 * **Manifest.** ``hbao-ref-batch.jsonl`` in the output directory: one JSON line
   per finished frame, appended (and fsync-ed) as soon as the frame is written,
   holding the SHA-256 of its parameters, options and input file contents (the
@@ -266,20 +264,13 @@ def _sha256(path) -> str:
 
 
 def _write_frame_outputs(compute, exr: str, png: str | None) -> None:
-    """Run ``compute(tmp_exr, tmp_png)`` and put both files in place only when both are complete.
+    """Run ``compute(exr, png)``: ``hbao-ref ao`` writes both files in one output transaction.
 
-    Uses the project's atomic writer for each file (:mod:`hbao_ref.io`): the
-    PNG's temporary is renamed first, then the EXR's; any failure before
-    removes both temporaries and leaves the old outputs. (When io gains an
-    all-or-nothing output transaction for several files, this is the one
-    place to switch to it.)
+    :func:`hbao_ref.cli.cmd_ao` opens :func:`hbao_ref.io.output_transaction`: the EXR and the PNG
+    go to temporaries and are renamed into place only when both are complete; any failure removes
+    both temporaries and leaves the old outputs (``docs/stability.md``, "The file contract").
     """
-    from .io import _atomic_write
-
-    if png is None:
-        _atomic_write(exr, lambda te: compute(te, None), "EXR")
-    else:
-        _atomic_write(exr, lambda te: _atomic_write(png, lambda tp: compute(te, tp), "PNG"), "EXR")
+    compute(exr, png)
 
 
 def _frame_task(frame: int, fields: dict, exr: str, png: str | None) -> dict:
@@ -660,10 +651,8 @@ def _converged_rows(depth, camera, params: HBAOParams, directions: int, normals,
     W = camera.width
     rows, cols = np.mgrid[r0:r1, 0:W]
     pixels = np.stack([rows.ravel(), cols.ravel()], axis=1)
-    a = converged_hbao(depth, camera, radius=params.radius, angle_bias_deg=params.angle_bias_deg,
-                       falloff=params.falloff, directions=directions, normals=normals, offscreen=params.offscreen,
-                       background_depth=params.background_depth, max_radius_px=params.max_radius_px,
-                       pixels=pixels, dtype=dtype, workers=1)
+    a = converged_hbao(depth, camera, params, directions=directions, normals=normals, pixels=pixels, dtype=dtype,
+                       workers=1)
     return a.reshape(r1 - r0, W)
 
 
