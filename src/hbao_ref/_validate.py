@@ -54,13 +54,14 @@ def integer(name, value, *, lo=1, hi=None) -> int:
     """``value`` as an int, checked: an integer or an integral float (``6.0``, ``1e6``), not a bool,
     within ``[lo, hi]``."""
     span = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+    given = value
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
         if isinstance(value, (float, np.floating)) and math.isfinite(value) and float(value).is_integer():
             value = int(value)
         else:
-            raise ValueError(f"{name} must be an integer {span}, got {_short(value)}")
+            raise ValueError(f"{name} must be an integer {span}, got {_short(given)}")
     if value < lo or (hi is not None and value > hi):
-        raise ValueError(f"{name} must be an integer {span}, got {_short(value)}")
+        raise ValueError(f"{name} must be an integer {span}, got {_short(given)}")
     return int(value)
 
 

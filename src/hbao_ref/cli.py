@@ -6,10 +6,13 @@ Subcommands:
 * ``hbao-ref demo``    the whole pipeline on a bundled scene;
 * ``hbao-ref compare`` a port's output against the reference, with an exit code.
 
-Exit codes: 0 success (compare: within tolerance), 1 compare beyond tolerance,
-2 bad input (one line on standard error naming the file, channel or
-parameter; no traceback, no output file). Conventions: docs/conventions.md;
-file formats: docs/io.md.
+Exit codes (docs/stability.md, "The parameter contract"): 0 success (compare:
+within tolerance), 1 compare beyond tolerance, 2 bad input (one line on
+standard error naming the file, channel, option or parameter; no traceback, no
+output file; argparse's own errors included), 3 an internal error (a bug: one
+line naming the exception; ``HBAO_REF_TRACEBACK=1`` prints the traceback too),
+130 interrupted. No crash exits 1. Conventions: docs/conventions.md; file
+formats: docs/io.md.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from . import __version__
 from .params import BORDERS, FALLOFFS, NOISE, OFFSCREEN, BlurParams, HBAOParams
 from .scenes import SCENES, data_dir, load_scene  # noqa: F401  (re-exported: hbao_ref.cli.load_scene)
 
-EXIT_OK, EXIT_BEYOND, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_OK, EXIT_BEYOND, EXIT_BAD_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
 
 
 #: AO radius of ``hbao-ref demo`` unless given: the bundled scenes are about 2 eye-space units deep.
@@ -37,6 +40,33 @@ class CLIError(ValueError):
     """Bad command-line input (exit code 2)."""
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with the exit contract: a usage error is one line on standard error, exit 2."""
+
+    def error(self, message):
+        message = " ".join(message.split())  # argparse's messages may span lines
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _integer_arg(text: str) -> int:
+    """An integer option: decimal digits, or an integral number such as ``1e6`` (validated later
+    by HBAOParams/BlurParams, which name the parameter and its bounds)."""
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid integer value: {text!r}") from None
+    if not (v == v and abs(v) != float("inf") and v.is_integer()):
+        raise argparse.ArgumentTypeError(f"invalid integer value: {text!r}")
+    return int(v)
+
+
+_integer_arg.__name__ = "integer"
+
+
 # ----------------------------------------------------------------------------- arguments
 
 def _add_estimator_args(p: argparse.ArgumentParser):
@@ -44,16 +74,16 @@ def _add_estimator_args(p: argparse.ArgumentParser):
     g = p.add_argument_group("estimator (HBAOParams; docs/algorithm.md)")
     g.add_argument("--params", metavar="JSON", help="HBAOParams JSON file; the options below override its fields")
     g.add_argument("--radius", type=float, help=f"eye-space AO radius R, depth units (default {d.radius})")
-    g.add_argument("--directions", type=int, help=f"directions per pixel (default {d.directions})")
-    g.add_argument("--steps", type=int, help=f"samples per direction (default {d.steps})")
+    g.add_argument("--directions", type=_integer_arg, help=f"directions per pixel (default {d.directions})")
+    g.add_argument("--steps", type=_integer_arg, help=f"samples per direction (default {d.steps})")
     g.add_argument("--bias", dest="angle_bias_deg", type=float, metavar="DEG",
                    help=f"angle bias in degrees, [0, 90) (default {d.angle_bias_deg})")
     g.add_argument("--falloff", choices=FALLOFFS, help=f"W(r) = 1 - r^2 or 1 (default {d.falloff})")
     g.add_argument("--max-radius-px", type=float, help="clamp of the projected radius, pixels (default: none)")
     g.add_argument("--offscreen", choices=OFFSCREEN, help=f"off-screen samples (default {d.offscreen})")
     g.add_argument("--noise", choices=NOISE, help=f"per-pixel rotation and jitter (default {d.noise})")
-    g.add_argument("--noise-size", type=int, help=f"noise tile size (default {d.noise_size})")
-    g.add_argument("--seed", type=int, help=f"noise seed (default {d.seed})")
+    g.add_argument("--noise-size", type=_integer_arg, help=f"noise tile size (default {d.noise_size})")
+    g.add_argument("--seed", type=_integer_arg, help=f"noise seed (default {d.seed})")
     g.add_argument("--background-depth", type=float,
                    help="depth at or beyond which a pixel is background (default inf)")
 
@@ -63,7 +93,7 @@ def _add_blur_args(p: argparse.ArgumentParser):
     g = p.add_argument_group("blur (BlurParams; docs/algorithm.md)")
     g.add_argument("--blur-params", metavar="JSON", help="BlurParams JSON file; the options below override it")
     g.add_argument("--no-blur", action="store_true", help="skip the cross bilateral blur")
-    g.add_argument("--blur-radius", dest="radius_px", type=int,
+    g.add_argument("--blur-radius", dest="radius_px", type=_integer_arg,
                    help=f"kernel radius in pixels (default {d.radius_px}: 15x15)")
     g.add_argument("--sigma-spatial", type=float, help="spatial sigma, pixels (default (radius+1)/2)")
     g.add_argument("--sigma-range", type=float, help=f"range sigma (default {d.sigma_range})")
@@ -98,16 +128,16 @@ def _add_run_args(p: argparse.ArgumentParser):
     g = p.add_argument_group("run")
     g.add_argument("--resolution", choices=("full", "half"), default="full", help="AO resolution (default full)")
     g.add_argument("--float32", action="store_true", help="work in float32 (as GPU ports do) instead of float64")
-    g.add_argument("--workers", type=int, help="threads (default: number of CPUs); the result does not depend on it")
+    g.add_argument("--workers", type=_integer_arg, help="threads (default: number of CPUs); the result does not depend on it")
     g.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="hbao-ref",
         description="Reference horizon-based ambient occlusion (HBAO). Output is accessibility in [0, 1], "
                     "1 = unoccluded (docs/conventions.md).",
-        epilog="Exit codes: 0 ok, 1 compare beyond tolerance, 2 bad input.")
+        epilog="Exit codes: 0 ok, 1 compare beyond tolerance, 2 bad input, 3 internal error.")
     p.add_argument("--version", action="version", version=f"hbao-ref {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
 
@@ -146,10 +176,13 @@ def build_parser() -> argparse.ArgumentParser:
 # ----------------------------------------------------------------------------- helpers
 
 def _params_from_args(args) -> HBAOParams:
-    base = {}
+    base = None
     if getattr(args, "params", None):
         base = _read_json(args.params, "--params")
-    p = HBAOParams.from_dict(base) if base else HBAOParams()
+    try:
+        p = HBAOParams.from_dict(base) if base is not None else HBAOParams()
+    except ValueError as e:
+        raise CLIError(f"--params {args.params}: {e}") from None
     over = {k: getattr(args, k) for k in ("radius", "directions", "steps", "angle_bias_deg", "falloff",
                                            "max_radius_px", "offscreen", "noise", "noise_size", "seed",
                                            "background_depth") if getattr(args, k, None) is not None}
@@ -162,10 +195,13 @@ def _params_from_args(args) -> HBAOParams:
 def _blur_from_args(args) -> BlurParams | None:
     if args.no_blur:
         return None
-    base = {}
+    base = None
     if getattr(args, "blur_params", None):
         base = _read_json(args.blur_params, "--blur-params")
-    b = BlurParams.from_dict(base) if base else BlurParams()
+    try:
+        b = BlurParams.from_dict(base) if base is not None else BlurParams()
+    except ValueError as e:
+        raise CLIError(f"--blur-params {args.blur_params}: {e}") from None
     over = {k: getattr(args, k) for k in ("radius_px", "sigma_spatial", "sigma_range", "range_mode", "border")
             if getattr(args, k, None) is not None}
     if args.exact_blur:
@@ -318,26 +354,46 @@ def cmd_compare(args) -> int:
     return run_compare(args)
 
 
+def _one_line(e: BaseException) -> str:
+    text = " ".join(str(e).split())
+    return text if text else type(e).__name__
+
+
 def main(argv=None) -> int:
+    """Run the command line; returns the exit code (see the module docstring). Never raises."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # --help, --version (0) and usage errors (2, one line: _Parser.error)
+        return e.code if isinstance(e.code, int) else EXIT_BAD_INPUT
     if args.command is None:
-        parser.print_help()
+        print("hbao-ref: error: a command is required: ao, demo or compare (see hbao-ref --help)", file=sys.stderr)
         return EXIT_BAD_INPUT
     commands = {"ao": cmd_ao, "demo": cmd_demo, "compare": cmd_compare}
+    where = f"hbao-ref {args.command}"
     try:
         return commands[args.command](args)
     except (CLIError, ValueError) as e:  # io.InputError is a ValueError
-        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
-        print(f"hbao-ref {args.command}: error: {msg}", file=sys.stderr)
+        print(f"{where}: error: {_one_line(e)}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except MemoryError:
-        print(f"hbao-ref {args.command}: error: not enough memory for this image "
-              "(try --resolution half or --float32)", file=sys.stderr)
+        print(f"{where}: error: not enough memory for this image (try --resolution half or --float32)",
+              file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
-        print(f"hbao-ref {args.command}: interrupted", file=sys.stderr)
+        print(f"{where}: interrupted", file=sys.stderr)
         return 130
+    except OSError as e:  # the operating system refused a file (its name is in the message)
+        print(f"{where}: error: {_one_line(e)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except Exception as e:  # a bug: never exit 1 (reserved for compare), never a traceback unless asked
+        if os.environ.get("HBAO_REF_TRACEBACK"):
+            import traceback
+
+            traceback.print_exc()
+        print(f"{where}: internal error: {type(e).__name__}: {_one_line(e)[:300]} "
+              "(a bug; HBAO_REF_TRACEBACK=1 shows where)", file=sys.stderr)
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":  # pragma: no cover
