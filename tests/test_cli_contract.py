@@ -153,7 +153,7 @@ NUMERIC = {
     "--background-depth": "background_depth", "--blur-radius": "radius_px", "--sigma-spatial": "sigma_spatial",
     "--sigma-range": "sigma_range", "--fovy": "fovy_deg", "--ortho-height": "view_height", "--workers": "workers",
 }
-EXTREMES = ["5e-324", "1e-200", "0.5", "1e20", "1e300", "inf", "-inf", "nan", "-1", "0", str(10**30), "65537"]
+EXTREMES = ["5e-324", "1e-200", "0.5", "1e20", "1e300", "inf", "-inf", "nan", "-1", "0", str(10**30), "4097"]
 
 
 @pytest.mark.parametrize("opt", list(NUMERIC))
@@ -196,7 +196,7 @@ def test_steps_beyond_the_radius_give_the_small_run_bit_for_bit(tmp_path, small_
     # --max-radius-px 6: no pixel takes more than 6 samples, so any steps >= 6 is the same run
     # (591ea6f: the same output, 100x the time for 1e6; the cap is tested in test_params_contract).
     outs = []
-    for steps in ("6", "65536"):
+    for steps in ("6", "4096"):
         o = tmp_path / f"s{steps}.exr"
         r = _run(["ao", "--depth", str(small_depth), "--fovy", "50", "--max-radius-px", "6", "--steps", steps,
                   "-o", str(o), "--quiet"], tmp_path)

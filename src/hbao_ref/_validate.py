@@ -82,7 +82,8 @@ def boolean(name, value) -> bool:
 def _short(value) -> str:
     """``repr(value)``, cut to 60 characters (a 5,000-digit integer must not fill the message)."""
     if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**40:
-        return f"an integer of {len(str(abs(value)))} digits"
+        # (str() of an int over 4300 digits raises ValueError: count the digits from the bit length)
+        return f"an integer of about {int(abs(value).bit_length() * math.log10(2)) + 1} digits"
     r = repr(value)
     return r if len(r) <= 60 else r[:57] + "..."
 

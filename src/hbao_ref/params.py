@@ -37,8 +37,12 @@ _number = _v.number
 _integer = _v.integer
 _choice = _v.choice
 
-#: Upper bound of ``directions`` and ``steps`` (docs/stability.md, "The parameter contract").
-MAX_COUNT = 2**16
+#: Upper bound of ``directions`` and ``steps`` (docs/stability.md, "The parameter contract"): 16 times
+#: converged_hbao's default of 256 directions and 64 times the SDK's largest step counts. The
+#: work is linear in each: 4096 directions (or 4096 steps with a radius beyond the image) take
+#: about a minute on a 32x24 image on the development machine, so 2**16 would take a quarter of
+#: an hour there and days on a real image.
+MAX_COUNT = 2**12
 #: Upper bound of ``noise_size``: a 4096 x 4096 tile (268 MB of float64) covers a 4K UHD image
 #: (3840 x 2160) without repeating; larger tiles only cost memory.
 MAX_NOISE_SIZE = 2**12
@@ -105,9 +109,9 @@ class HBAOParams(_JSONMixin):
     radius : float
         Eye-space AO radius ``R`` (> 0, same units as depth).
     directions : int
-        Number of screen directions ``N`` per pixel, in ``[1, 2**16]``.
+        Number of screen directions ``N`` per pixel, in ``[1, 4096]``.
     steps : int
-        Maximum samples per direction, in ``[1, 2**16]``; a pixel uses
+        Maximum samples per direction, in ``[1, 4096]``; a pixel uses
         ``min(steps, floor(R_px))`` (the march stops at the largest such
         count of its tile, so a large ``steps`` costs nothing beyond it).
     angle_bias_deg : float
