@@ -54,13 +54,14 @@ def integer(name, value, *, lo=1, hi=None) -> int:
     """``value`` as an int, checked: an integer or an integral float (``6.0``, ``1e6``), not a bool,
     within ``[lo, hi]``."""
     span = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+    given = value
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
         if isinstance(value, (float, np.floating)) and math.isfinite(value) and float(value).is_integer():
             value = int(value)
         else:
-            raise ValueError(f"{name} must be an integer {span}, got {_short(value)}")
+            raise ValueError(f"{name} must be an integer {span}, got {_short(given)}")
     if value < lo or (hi is not None and value > hi):
-        raise ValueError(f"{name} must be an integer {span}, got {_short(value)}")
+        raise ValueError(f"{name} must be an integer {span}, got {_short(given)}")
     return int(value)
 
 
@@ -81,7 +82,8 @@ def boolean(name, value) -> bool:
 def _short(value) -> str:
     """``repr(value)``, cut to 60 characters (a 5,000-digit integer must not fill the message)."""
     if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**40:
-        return f"an integer of {len(str(abs(value)))} digits"
+        # (str() of an int over 4300 digits raises ValueError: count the digits from the bit length)
+        return f"an integer of about {int(abs(value).bit_length() * math.log10(2)) + 1} digits"
     r = repr(value)
     return r if len(r) <= 60 else r[:57] + "..."
 

@@ -41,8 +41,12 @@ _number = _v.number
 _integer = _v.integer
 _choice = _v.choice
 
-#: Upper bound of ``directions`` and ``steps`` (docs/stability.md, "The parameter contract").
-MAX_COUNT = 2**16
+#: Upper bound of ``directions`` and ``steps`` (docs/stability.md, "The parameter contract"): 16 times
+#: converged_hbao's default of 256 directions and 64 times the SDK's largest step counts. The
+#: work is linear in each: 4096 directions (or 4096 steps with a radius beyond the image) take
+#: about a minute on a 32x24 image on the development machine, so 2**16 would take a quarter of
+#: an hour there and days on a real image.
+MAX_COUNT = 2**12
 #: Upper bound of ``noise_size``: a 4096 x 4096 tile (268 MB of float64) covers a 4K UHD image
 #: (3840 x 2160) without repeating; larger tiles only cost memory.
 MAX_NOISE_SIZE = 2**12
@@ -59,6 +63,12 @@ MAX_BLUR_RADIUS = 2**16
 #: At full resolution every off-centre weight is then already below exp(-200): no blur, which is
 #: asked for with radius_px = 0.
 MIN_SIGMA_SPATIAL = 0.05
+#: Upper bound of ``HBAOParams.contrast``. The SDK hosts upload 1.25-2.8 (docs/porting.md); any
+#: contrast above 1e6 maps every occlusion above 1e-6 to 0. The bound keeps the factor finite
+#: in float32 (max 3.4e38), the dtype GPU ports and ``dtype=np.float32`` work in.
+MAX_CONTRAST = 1e6
+#: Upper bound of ``HBAOParams.sky_depth``: a far plane, finite in float32 (max 3.4e38).
+MAX_SKY_DEPTH = 1e30
 
 
 class _JSONMixin:
@@ -109,9 +119,9 @@ class HBAOParams(_JSONMixin):
     radius : float
         Eye-space AO radius ``R`` (> 0, same units as depth).
     directions : int
-        Number of screen directions ``N`` per pixel, in ``[1, 2**16]``.
+        Number of screen directions ``N`` per pixel, in ``[1, 4096]``.
     steps : int
-        Maximum samples per direction, in ``[1, 2**16]``; a pixel uses
+        Maximum samples per direction, in ``[1, 4096]``; a pixel uses
         ``min(steps, floor(R_px))`` (the march stops at the largest such
         count of its tile, so a large ``steps`` costs nothing beyond it).
     angle_bias_deg : float
@@ -208,8 +218,8 @@ class HBAOParams(_JSONMixin):
         s(self, "snapping", _v.choice("snapping", self.snapping, SNAPPINGS))
         s(self, "step_count", _v.choice("step_count", self.step_count, STEP_COUNTS))
         if self.sky_depth is not None:
-            s(self, "sky_depth", _v.number("sky_depth", self.sky_depth, lo=0.0, lo_open=True))
-        s(self, "contrast", _v.number("contrast", self.contrast, lo=0.0))
+            s(self, "sky_depth", _v.number("sky_depth", self.sky_depth, lo=0.0, lo_open=True, hi=MAX_SKY_DEPTH))
+        s(self, "contrast", _v.number("contrast", self.contrast, lo=0.0, hi=MAX_CONTRAST))
 
     @classmethod
     def preset(cls, name: str, **overrides) -> "HBAOParams":
