@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["noise_texture", "tile_noise"]
+__all__ = ["noise_texture", "tile_noise", "noise_from_cos_sin"]
 
 _QUANT = 2.0**16
 
@@ -76,3 +76,47 @@ def check_noise(noise, name: str = "noise") -> np.ndarray:
     if not np.all(np.isfinite(a)) or np.any(a < 0) or np.any(a >= 1):
         raise ValueError(f"{name} values must be finite and in [0, 1)")
     return a
+
+
+def noise_from_cos_sin(baked, directions: int, *, quantize: bool = False) -> np.ndarray:
+    """Recover hbao-ref's noise layout from a port's baked ``(cos a, sin a, jitter)`` texture.
+
+    NVIDIA's SDK reads ``tRandom.Load(pos & 63) = (cos a, sin a, jitter)`` and rotates its table of
+    ``N`` directions by ``a``, so direction ``k`` lies at ``a + 2 pi k / N`` (the host usually picks
+    ``a = 2 pi rand / N``: docs/porting.md). hbao-ref puts direction ``k`` at ``2 pi (k + u) / N``, so
+    ``u = N atan2(sin a, cos a) / (2 pi)`` taken modulo 1; the jitter is the same number.
+
+    Parameters
+    ----------
+    baked : (h, w, 3) or (h, w, 4) array_like
+        The texture as the port uploads it, row 0 at the top (flip a GL texture whose row 0 is the
+        bottom first), channels ``cos a``, ``sin a``, ``jitter`` (a fourth is ignored).
+    directions : int
+        ``N``, the port's number of directions.
+    quantize : bool
+        Round ``u`` and the jitter to the nearest multiple of ``2**-16`` (the grid of
+        :func:`noise_texture`): exact recovery of a texture baked from hbao-ref's own noise in float32.
+
+    Returns
+    -------
+    ndarray, shape (h, w, 2), float64
+        ``[..., 0]`` rotation fraction ``u``, ``[..., 1]`` jitter ``s``, both in ``[0, 1)``: the layout
+        the ``noise=`` argument of :func:`hbao_ref.hbao` takes (docs/conventions.md). When ``a`` spans
+        the whole circle (``a = 2 pi rand``), ``u`` still gives the same set of directions; only the
+        direction index ``k`` of the per-direction stages is shifted by ``floor(N a / 2 pi)``.
+    """
+    from .params import _integer
+
+    n = _integer("directions", directions)
+    b = np.asarray(baked, dtype=np.float64)
+    if b.ndim != 3 or b.shape[2] not in (3, 4) or 0 in b.shape:
+        raise ValueError(f"baked must have shape (h, w, 3) or (h, w, 4), got {b.shape}")
+    if not np.all(np.isfinite(b[..., :3])):
+        raise ValueError("baked values must be finite")
+    u = np.mod(np.arctan2(b[..., 1], b[..., 0]) * (n / (2 * np.pi)), 1.0)
+    s = b[..., 2].copy()
+    if quantize:
+        u = np.rint(u * _QUANT) / _QUANT
+        s = np.rint(s * _QUANT) / _QUANT
+    u = np.where(u >= 1.0, 0.0, u)  # -0 rounding below a whole turn is the same direction set
+    return check_noise(np.stack([u, s], axis=-1), "recovered noise")
