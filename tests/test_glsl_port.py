@@ -393,6 +393,115 @@ def test_comparison_detects_wrong_port(wrong):
     assert rep.n_decided_bad > 0.2 * rep.err.size, (wrong, rep.n_decided_bad)
 
 
+# ----------------------------------------------------------------------------- port conventions (issue 13)
+
+from reference.estimator import hbao_loop  # noqa: E402  (the slow loop, every switch)
+
+#: Each switch of HBAOParams on its own and in the SDK's combinations (the presets are tested separately).
+SWITCHES = [
+    dict(angle_bias_mode="tangent"),
+    dict(tangent="direction"),
+    dict(tangent="direction", angle_bias_mode="tangent"),
+    dict(snapping="step"),
+    dict(offscreen="edge_depth"),
+    dict(step_count="sdk"),
+    dict(step_count="sdk", max_radius_px=2.0),  # R_px is 3-5 here: M = 2 cuts the step count
+    dict(sky_depth=4.2),
+    dict(contrast=1.7),
+    dict(tangent="direction", snapping="step", offscreen="edge_depth", sky_depth=4.2),
+]
+
+
+def conventions_scenes():
+    """Small scenes (the slow loop is pure Python): the terrain with a larger patch of sky, perspective
+    and orthographic, reconstructed and given normals."""
+    for ortho in (False, True):
+        d, cam = terrain(24, 32, ortho=ortho, seed=5)
+        d = d.copy()
+        d[:6, :10] = np.inf
+        yield f"{'ortho' if ortho else 'persp'} recon", d, cam, None
+    d, cam = terrain(24, 32, seed=6)
+    n = np.stack(prepare(d, cam, radius=1.0).geometry_at(np.arange(d.size))[2], axis=-1).reshape(d.shape + (3,))
+    n = n + 0.05 * np.random.default_rng(11).standard_normal(n.shape)
+    yield "persp given", d, cam, n
+
+
+def _slow_reference(d, cam, p, normals=None):
+    tile = None if p.noise == "none" else noise_texture(p.noise_size, p.seed)
+    return hbao_loop(d, cam, p, normals=normals, noise=tile)
+
+
+def _assert_float32_agreement(name, g, ref):
+    """float32 agreement as the port's other tests hold it: TOL_DECIDED everywhere but a snapping flip
+    in at most 0.1 % of the pixels (none was measured), and the RMSE at the rounding level."""
+    e = np.abs(g.astype(np.float64) - ref)
+    n_bad = int(np.count_nonzero(e > TOL_DECIDED))
+    assert n_bad <= 1e-3 * e.size, (name, n_bad, e.max())
+    assert np.sqrt(np.mean(e * e)) <= 1e-6, (name, np.sqrt(np.mean(e * e)))
+    return e
+
+
+@pytest.mark.parametrize("switch", SWITCHES, ids=lambda sw: ",".join(f"{k}={v}" for k, v in sw.items()))
+def test_port_conventions_switch_matches_reference(switch):
+    """Every switch of HBAOParams, uniforms of hbao.comp, equals the slow reference loop in float32; and the
+    switch changes the reference there (so a port that ignored it would fail)."""
+    moved = 0.0
+    for name, d, cam, normals in conventions_scenes():
+        # bias 10 deg: the bias modes differ (at 0 they coincide), and off-screen samples still rise
+        p = HBAOParams(radius=0.8, directions=6, steps=5, angle_bias_deg=10.0, **switch)
+        ref = _slow_reference(d, cam, p, normals)
+        g = run_glsl_hbao(d, cam, p, normals=normals)
+        _assert_float32_agreement(f"{switch} {name}", g, ref)
+        base = _slow_reference(d, cam, HBAOParams(radius=0.8, directions=6, steps=5, angle_bias_deg=10.0), normals)
+        moved = max(moved, float(np.max(np.abs(ref - base))))
+    assert moved > 100 * TOL_DECIDED, (switch, moved)
+
+
+@pytest.mark.parametrize("preset", ["sdk_normal", "sdk_quality", "dx11"])
+def test_port_presets_match_reference(preset):
+    cut = 0.0
+    for name, d, cam, normals in conventions_scenes():
+        refs = []
+        for extra in (dict(), dict(max_radius_px=2.0)):  # R_px is 3-5 here: M = 2 cuts the step count
+            p = HBAOParams.preset(preset, radius=0.8, **extra)
+            refs.append(_slow_reference(d, cam, p, normals))
+            _assert_float32_agreement(f"{preset} {extra} {name}", run_glsl_hbao(d, cam, p, normals=normals), refs[-1])
+        cut = max(cut, float(np.max(np.abs(refs[0] - refs[1]))))
+    assert cut > 100 * TOL_DECIDED, (preset, cut)
+
+
+@pytest.mark.parametrize("bug", ["BUG_WRONG_CLAMP", "BUG_NO_BIAS", "BUG_FLIP_Y"])
+def test_deliberate_bugs_depart_from_the_sdk_preset(bug):
+    """The #define'd bugs of hbao.comp change the port's output (the negative controls of docs/porting.md)."""
+    d, cam, normals = next(conventions_scenes())[1:]
+    p = HBAOParams.preset("sdk_normal", radius=0.8)
+    ref = _slow_reference(d, cam, p, normals)
+    g = run_glsl_hbao(d, cam, p, bugs=(bug,))
+    e = np.abs(g - ref)
+    assert np.count_nonzero(e > 1e-3) >= 5, (bug, e.max())
+    with pytest.raises(ValueError, match="bugs"):
+        run_glsl_hbao(d, cam, p, bugs=("BUG_NOPE",))
+
+
+def test_port_stage_dump_matches_reference_stages():
+    """The shader's own stages (stages=True) are the reference's (docs/stages.md), in float32."""
+    d, cam = terrain(24, 32, seed=5)
+    p = HBAOParams(radius=0.8, directions=6, steps=5)
+    ao, st = run_glsl_hbao(d, cam, p, stages=True)
+    _, ref = hbao(d, cam, p, return_stages=True)
+    np.testing.assert_array_equal(ao, run_glsl_hbao(d, cam, p))
+    fg = np.isfinite(ref["positions"][..., 2])
+    assert np.array_equal(np.isnan(st["positions"][..., 2]), ~fg) and np.isnan(st["normals"][~fg]).all()
+    np.testing.assert_allclose(st["positions"][fg], ref["positions"][fg], rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(st["normals"][fg], ref["normals"][fg], atol=1e-4)
+    np.testing.assert_allclose(st["radius_px"], ref["radius_px"], rtol=1e-6)
+    np.testing.assert_array_equal(st["steps"], ref["steps"])
+    np.testing.assert_array_equal(st["rotation"], ref["rotation"])
+    np.testing.assert_array_equal(st["jitter"], ref["jitter"])
+    np.testing.assert_allclose(st["wao"], ref["wao"], atol=TOL_DECIDED)
+    assert st["wao"].shape == ref["wao"].shape and np.ptp(ref["wao"]) > 0.1
+
+
 # ----------------------------------------------------------------------------- the blur port
 
 #: |blur_glsl - blur_ref64|: the blur is continuous in its inputs (no decisions but the background

@@ -10,7 +10,12 @@ and the noise tile:
 * step 2: the min_diff face normal (or the cleaned given normal);
 * steps 3-8: projected radius, step count, rotation and jitter from the RG32F
   noise texture, march with snapping, per-sample tangent and angle bias,
-  per-sample attenuation recurrence, off-screen clamp/skip, result.
+  per-sample attenuation recurrence, off-screen clamp/skip, result;
+* every port-convention switch of :class:`HBAOParams` (``angle_bias_mode``,
+  ``tangent``, ``snapping``, ``offscreen="edge_depth"``, ``step_count``,
+  ``sky_depth``, ``contrast``), so the presets (``HBAOParams.preset``) run
+  too; and deliberate bugs (:data:`BUGS`, ``#define`` switches) for the
+  negative controls of docs/porting.md.
 
 :func:`run_glsl_blur` is the port of :func:`hbao_ref.blur.cross_bilateral_blur`
 (``blur.comp``: separable X then Y pass, or the exact 2-D filter).
@@ -39,7 +44,7 @@ from ..noise import check_noise, noise_texture
 from ..params import HBAOParams
 
 __all__ = ["gl_available", "gl_unavailable_reason", "gl_renderer", "run_glsl_hbao", "run_glsl_blur", "shader_source",
-           "GLSLHBAO"]
+           "GLSLHBAO", "BUGS"]
 
 #: Same cap as hbao_ref.estimator.MAX_RADIUS_PX.
 _MAX_RADIUS_PX = 1e15
@@ -96,12 +101,24 @@ def gl_renderer() -> str:
     return _context().info["GL_RENDERER"]
 
 
-def _program(name: str):
+#: The deliberate-bug switches of hbao.comp (``#define``), for negative controls (docs/porting.md).
+BUGS = ("BUG_WRONG_CLAMP", "BUG_NO_BIAS", "BUG_FLIP_Y")
+
+
+def _with_defines(source: str, defines) -> str:
+    if not defines:
+        return source
+    head, rest = source.split("\n", 1)  # "#version 430" must stay first
+    return head + "\n" + "".join(f"#define {d} 1\n" for d in defines) + rest
+
+
+def _program(name: str, defines=()):
     ctx = _context()
-    prog = _programs.get(name)
+    key = (name, tuple(defines))
+    prog = _programs.get(key)
     if prog is None:
-        prog = ctx.compute_shader(shader_source(name))
-        _programs[name] = prog
+        prog = ctx.compute_shader(_with_defines(shader_source(name), defines))
+        _programs[key] = prog
     return prog
 
 
@@ -135,14 +152,22 @@ class GLSLHBAO:
     """The compiled port; :func:`run_glsl_hbao` is the one-call form.
 
     ``GLSLHBAO().run(depth, camera, params, normals=..., noise=...)`` returns the
-    ``(H, W)`` float32 accessibility image.
+    ``(H, W)`` float32 accessibility image; with ``stages=True`` the pair
+    ``(ao, stages)``, the stages the shader computed (``positions``,
+    ``normals``, ``radius_px``, ``steps``, ``rotation``, ``jitter``, ``wao``,
+    ``ao``; docs/stages.md layouts, float32). ``GLSLHBAO(bugs=("BUG_NO_BIAS",))``
+    compiles the shader with deliberate bugs (:data:`BUGS`) for negative controls.
     """
 
-    def __init__(self):
+    def __init__(self, bugs=()):
+        bad = [b for b in bugs if b not in BUGS]
+        if bad:
+            raise ValueError(f"bugs must be among {', '.join(BUGS)}, got {', '.join(map(str, bad))}")
         self.ctx = _context()
-        self.prog = _program("hbao.comp")
+        self.prog = _program("hbao.comp", tuple(bugs))
 
-    def run(self, depth, camera: Camera, params: HBAOParams | None = None, *, normals=None, noise=None) -> np.ndarray:
+    def run(self, depth, camera: Camera, params: HBAOParams | None = None, *, normals=None, noise=None,
+            stages: bool = False):
         params = HBAOParams() if params is None else params
         if not isinstance(params, HBAOParams):
             raise ValueError(f"params must be an HBAOParams, got {type(params).__name__}")
@@ -184,6 +209,9 @@ class GLSLHBAO:
             res.append(t_normals)
             out = ctx.buffer(reserve=H * W * 4)
             res.append(out)
+            per = 10 + params.directions
+            st_buf = ctx.buffer(reserve=(H * W * per if stages else 1) * 4)
+            res.append(st_buf)
 
             t_depth.use(0)
             t_normals.use(1)
@@ -200,25 +228,49 @@ class GLSLHBAO:
             b = math.radians(params.angle_bias_deg)
             _set(prog, "u_cos_bias", math.cos(b))
             _set(prog, "u_sin_bias", math.sin(b))
+            _set(prog, "u_tan_bias", math.tan(b))
+            _set(prog, "u_bias_tangent", int(params.angle_bias_mode == "tangent"))
+            _set(prog, "u_tangent_dir", int(params.tangent == "direction"))
+            _set(prog, "u_snap_step", int(params.snapping == "step"))
             _set(prog, "u_quadratic", int(params.falloff == "quadratic"))
-            _set(prog, "u_clamp", int(params.offscreen == "clamp"))
+            _set(prog, "u_offscreen", {"skip": 0, "clamp": 1, "edge_depth": 2}[params.offscreen])
+            _set(prog, "u_sdk_steps", int(params.step_count == "sdk"))
             cap = _MAX_RADIUS_PX if params.max_radius_px is None else min(params.max_radius_px, _MAX_RADIUS_PX)
             _set(prog, "u_max_radius_px", cap)
+            _set(prog, "u_has_max_radius", int(params.max_radius_px is not None))
+            _set(prog, "u_max_radius", cap)
             bgd = _float32_or_inf(params.background_depth)
             _set(prog, "u_has_bg_depth", int(math.isfinite(bgd)))
             _set(prog, "u_bg_depth", bgd if math.isfinite(bgd) else 0.0)
+            _set(prog, "u_has_sky", int(params.sky_depth is not None))
+            _set(prog, "u_sky_depth", 0.0 if params.sky_depth is None else _float32_or_inf(params.sky_depth))
+            _set(prog, "u_contrast", params.contrast)
             _set(prog, "u_has_normals", int(normals is not None))
+            _set(prog, "u_dump", int(bool(stages)))
             out.bind_to_storage_buffer(0)
+            st_buf.bind_to_storage_buffer(1)
             prog.run(-(-W // _GROUP), -(-H // _GROUP), 1)
             ctx.finish()
-            return np.frombuffer(out.read(), dtype=np.float32).reshape(H, W).copy()
+            ao = np.frombuffer(out.read(), dtype=np.float32).reshape(H, W).copy()
+            if not stages:
+                return ao
+            raw = np.frombuffer(st_buf.read(), dtype=np.float32).reshape(H, W, per)
+            st = {"positions": raw[..., 0:3].copy(), "normals": raw[..., 3:6].copy(),
+                  "radius_px": raw[..., 6].copy(), "steps": raw[..., 7].astype(np.int64),
+                  "rotation": raw[..., 8].copy(), "jitter": raw[..., 9].copy(), "wao": raw[..., 10:].copy(),
+                  "ao": ao.copy()}
+            return ao, st
         finally:
             for r in res:
                 r.release()
 
 
-def run_glsl_hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=None, noise=None) -> np.ndarray:
+def run_glsl_hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=None, noise=None,
+                  stages: bool = False, bugs=()):
     """Run the GLSL port of :func:`hbao_ref.hbao` and return the ``(H, W)`` float32 accessibility.
+
+    Every switch of :class:`HBAOParams` is honoured (uniforms of ``hbao.comp``). ``stages=True``
+    returns ``(ao, stages)`` (:class:`GLSLHBAO`); ``bugs`` compiles deliberate bugs in (:data:`BUGS`).
 
     Same inputs and meaning as :func:`hbao_ref.hbao` (``docs/conventions.md``):
     ``depth`` linear eye depth (uploaded as R32F), ``camera``, ``params``
@@ -227,7 +279,7 @@ def run_glsl_hbao(depth, camera: Camera, params: HBAOParams | None = None, *, no
     tile ``params.noise`` asks for). Raises ``RuntimeError`` when no OpenGL 4.3
     EGL context can be created (see :func:`gl_available`).
     """
-    return GLSLHBAO().run(depth, camera, params, normals=normals, noise=noise)
+    return GLSLHBAO(bugs).run(depth, camera, params, normals=normals, noise=noise, stages=stages)
 
 
 def run_glsl_blur(ao, depth, *, radius_px=7, sigma_spatial=None, sigma_range=0.05, range_mode="relative",

@@ -1,6 +1,9 @@
 #version 430
 // HBAO, the sampled estimator of hbao-ref (docs/algorithm.md, steps 1-8), as a GLSL compute shader.
-// One invocation per pixel, float32 throughout. Conventions: docs/conventions.md.
+// One invocation per pixel, float32 throughout. Conventions: docs/conventions.md. Every switch of
+// HBAOParams is a uniform (docs/algorithm.md, "Port conventions"; the SDK lines they follow are cited
+// there): angle_bias_mode, tangent, snapping, offscreen (clamp/skip/edge_depth), step_count, sky_depth,
+// contrast.
 //
 // Inputs
 //   u_depth   R32F  (W x H)   linear eye depth d = -Z_eye; texelFetch(ivec2(col, row)) is depth[row, col]
@@ -10,16 +13,25 @@
 //                             texel (i % h, j % w). A 1x1 zero texture means noise "none".
 // Output
 //   ao[row * W + col]         ambient accessibility A in [0, 1] (SSBO, binding 0).
+//   stages[...]               with u_dump != 0 (SSBO, binding 1), per pixel 10 + N floats: positions xyz,
+//                             normals xyz, radius_px, steps, rotation, jitter, wao_0 .. wao_{N-1}
+//                             (docs/stages.md meanings; NaN positions/normals at background).
 //
 // Design notes (see docs/glsl_port.md): every difference of eye-space points is formed from the
 // depth difference and the integer texel offset, never by subtracting two unprojected positions,
 // so that float32 keeps ~1e-7 relative accuracy in D = S - P and in the min_diff tangents; the
 // sample position is split into the pixel's integer index plus floor(0.5 + offset), which is
 // floor(x) of the continuous position without rounding x itself to float32.
+//
+// Deliberate bugs, for the negative controls of tests/test_glsl_port.py and docs/porting.md (compile
+// with the #define after #version): BUG_WRONG_CLAMP (the edge texel of an off-screen fetch clamped one
+// texel short, to size - 2), BUG_NO_BIAS (the angle bias left out), BUG_FLIP_Y (tangent="direction":
+// the step's screen y, which points down, used as the v of dPdv, which points up: T = dx dPdu + dy dPdv).
 
 layout(local_size_x = 8, local_size_y = 8) in;
 
 layout(std430, binding = 0) writeonly buffer OutAO { float ao[]; };
+layout(std430, binding = 1) writeonly buffer OutStages { float stages[]; };
 
 uniform sampler2D u_depth;
 uniform sampler2D u_normals;
@@ -33,17 +45,39 @@ uniform int   u_directions;     // N
 uniform int   u_steps;          // maximum samples per direction
 uniform float u_cos_bias;       // cos(angle bias)
 uniform float u_sin_bias;       // sin(angle bias)
+uniform float u_tan_bias;       // tan(angle bias)
+uniform int   u_bias_tangent;   // angle_bias_mode: 0 "angle", 1 "tangent" (tan h0 = tan t + tan bias)
+uniform int   u_tangent_dir;    // tangent: 0 "slice", 1 "direction" (one tangent per direction, SDK update)
+uniform int   u_snap_step;      // snapping: 0 "sample", 1 "step" (round(jitter step dir) + m round(step dir))
 uniform int   u_quadratic;      // 1: W(r) = 1 - r^2; 0: W = 1
-uniform int   u_clamp;          // 1: off-screen samples clamp to the edge texel; 0: skipped
-uniform float u_max_radius_px;  // projected-radius cap in pixels (min(max_radius_px, 1e15))
+uniform int   u_offscreen;      // 0 "skip", 1 "clamp" (the edge texel's own point), 2 "edge_depth"
+uniform int   u_sdk_steps;      // step_count: 0 "floor", 1 "sdk"
+uniform float u_max_radius_px;  // "floor": projected-radius cap in pixels (min(max_radius_px, 1e15))
+uniform int   u_has_max_radius; // "sdk": 1 when max_radius_px is set ...
+uniform float u_max_radius;     // ... and its value (cuts the step count, the SDK's MaxRadiusPixels)
 uniform int   u_has_bg_depth;   // 1: depth >= u_bg_depth is background
 uniform float u_bg_depth;
+uniform int   u_has_sky;        // 1: background texels read as geometry at u_sky_depth (sky_depth)
+uniform float u_sky_depth;
+uniform float u_contrast;       // output clamp(1 - contrast (1 - A), 0, 1)
 uniform int   u_has_normals;    // 1: u_normals holds given normals
+uniform int   u_dump;           // 1: write the stages buffer
 
 const float TINY = 1.17549435e-38;   // float32 smallest normal (the reference's finfo(dtype).tiny)
 const float TWO_PI = 6.28318530717958647692;
+const float HALF_PI = 1.57079632679489661923;
 const float MAX_RADIUS_PX = 1e15;
 const float MIN_NORMAL_LENGTH = 1e-6;
+
+const float Y_SIGN = -1.0;           // eye space: y up, screen rows down
+#ifdef BUG_FLIP_Y
+const float V_SIGN = 1.0;            // the bug: the step's screen y (down) taken as the tangent's v (up)
+#else
+const float V_SIGN = -1.0;           // T = dx dPdu + dy_up dPdv, dy_up = -dy
+#endif
+
+float pos_inf() { return uintBitsToFloat(0x7F800000u); }
+float qnan() { return uintBitsToFloat(0x7FC00000u); }
 
 // ------------------------------------------------------------------ depth, background, geometry
 
@@ -59,6 +93,32 @@ bool is_background(float d) {
 
 float depth_at(ivec2 t) { return texelFetch(u_depth, t, 0).r; }  // t = (col, row)
 
+bool inside(ivec2 q) { return all(greaterThanEqual(q, ivec2(0))) && all(lessThan(q, u_size)); }
+
+ivec2 edge_texel(ivec2 q) {
+#ifdef BUG_WRONG_CLAMP
+    return clamp(q, ivec2(0), u_size - ivec2(2));   // the bug: one texel short of the edge
+#else
+    return clamp(q, ivec2(0), u_size - ivec2(1));
+#endif
+}
+
+// What a fetch of texel q sees (tests/reference/estimator.py _fetch): inside the image its depth
+// (background: sky_depth, or not usable); outside, with offscreen "edge_depth", the depth of the
+// clamped edge texel (q keeps its own off-screen centre for the unprojection); else not usable.
+bool fetch_depth(ivec2 q, out float dq) {
+    if (!inside(q)) {
+        if (u_offscreen != 2) { dq = 0.0; return false; }
+        q = edge_texel(q);
+    }
+    dq = depth_at(q);
+    if (is_background(dq)) {
+        if (u_has_sky == 0) return false;
+        dq = u_sky_depth;
+    }
+    return true;
+}
+
 // Unprojection coefficients: X = (x - cx)(ax d + bx), Y = -(y - cy)(ay d + by).
 vec4 unproj_coef() {
     if (u_ortho != 0) return vec4(0.0, 1.0 / u_cam.x, 0.0, 1.0 / u_cam.y);
@@ -69,7 +129,7 @@ vec4 unproj_coef() {
 vec3 unproject(ivec2 p, float d) {
     vec4 c = unproj_coef();
     float x = float(p.x) + 0.5, y = float(p.y) + 0.5;
-    return vec3((x - u_cam.z) * (c.x * d + c.y), -(y - u_cam.w) * (c.z * d + c.w), -d);
+    return vec3((x - u_cam.z) * (c.x * d + c.y), Y_SIGN * (y - u_cam.w) * (c.z * d + c.w), -d);
 }
 
 // Q - P for the texel q = p + off with depth dq, P at texel p with depth dp, without cancellation:
@@ -79,8 +139,26 @@ vec3 eye_diff(ivec2 p, float dp, ivec2 off, float dq) {
     float dd = dq - dp;
     float x = float(p.x) + 0.5 - u_cam.z, y = float(p.y) + 0.5 - u_cam.w;
     return vec3(float(off.x) * (c.x * dq + c.y) + x * c.x * dd,
-                -(float(off.y) * (c.z * dq + c.w) + y * c.z * dd),
+                Y_SIGN * (float(off.y) * (c.z * dq + c.w) + y * c.z * dd),
                 -dd);
+}
+
+// Q - P where Q is the point of the tangent plane (normal n through P) on the view ray of texel
+// p + off (the SDK's tangent_eye_pos; reference _plane_point); ok = false when the ray does not face
+// the plane. Rays: Q(t) = b_q + t dir_q with dir = ((x - cx) ax, -(y - cy) ay, -1), b = ((x - cx) bx,
+// -(y - cy) by, 0); so Q - P = off_b + (t - dp) dir_p + t off_ray, t - dp = -(n.off_b + dp n.off_ray) / (n.dir_q),
+// free of cancellation.
+vec3 plane_diff(ivec2 p, float dp, ivec2 off, vec3 n, out bool ok) {
+    vec4 c = unproj_coef();
+    float x = float(p.x) + 0.5 - u_cam.z, y = float(p.y) + 0.5 - u_cam.w;
+    vec3 dir_p = vec3(x * c.x, Y_SIGN * y * c.z, -1.0);
+    vec3 off_ray = vec3(float(off.x) * c.x, Y_SIGN * float(off.y) * c.z, 0.0);
+    vec3 off_b = vec3(float(off.x) * c.y, Y_SIGN * float(off.y) * c.w, 0.0);
+    float A = dot(n, dir_p + off_ray);
+    ok = A < 0.0;
+    if (!ok) return vec3(0.0);
+    float tdp = -(dot(n, off_b) + dp * dot(n, off_ray)) / A;
+    return off_b + tdp * dir_p + (dp + tdp) * off_ray;
 }
 
 vec3 view_vector(vec3 P) {
@@ -100,18 +178,29 @@ vec3 unit_or(vec3 v, out bool ok) {
     return s / l;
 }
 
-// SDK min_diff along one axis: V1 = P[+step] - P, V2 = P - P[-step]; V1 only if strictly shorter.
-// Neighbours outside the image or in the background are not used. ok = false when neither exists.
+// The SDK's min_diff of two candidate one-sided differences: the shorter, V1 only if strictly shorter.
+vec3 pick_min(vec3 v1, bool ok1, vec3 v2, bool ok2, out bool ok) {
+    ok = ok1 || ok2;
+    if (ok1 && ok2) return dot(v1, v1) < dot(v2, v2) ? v1 : v2;
+    return ok1 ? v1 : v2;
+}
+
+// SDK min_diff along one axis: V1 = P[+step] - P, V2 = P - P[-step]; neighbours as fetch_depth sees
+// them (outside the image or in the background unused, except by edge_depth and sky_depth).
 vec3 min_diff(ivec2 p, float dp, ivec2 stp, out bool ok) {
-    ivec2 a = p + stp, b = p - stp;
-    bool oka = all(greaterThanEqual(a, ivec2(0))) && all(lessThan(a, u_size));
-    bool okb = all(greaterThanEqual(b, ivec2(0))) && all(lessThan(b, u_size));
-    vec3 v1 = vec3(0.0), v2 = vec3(0.0);
-    if (oka) { float da = depth_at(a); oka = !is_background(da); if (oka) v1 = eye_diff(p, dp, stp, da); }
-    if (okb) { float db = depth_at(b); okb = !is_background(db); if (okb) v2 = -eye_diff(p, dp, -stp, db); }
-    ok = oka || okb;
-    if (oka && okb) return dot(v1, v1) < dot(v2, v2) ? v1 : v2;
-    return oka ? v1 : v2;
+    float da, db;
+    bool oka = fetch_depth(p + stp, da), okb = fetch_depth(p - stp, db);
+    vec3 v1 = oka ? eye_diff(p, dp, stp, da) : vec3(0.0);
+    vec3 v2 = okb ? -eye_diff(p, dp, -stp, db) : vec3(0.0);
+    return pick_min(v1, oka, v2, okb, ok);
+}
+
+// min_diff of the tangent-plane points (plane_diff) along one axis.
+vec3 plane_min_diff(ivec2 p, float dp, ivec2 stp, vec3 n, out bool ok) {
+    bool oka, okb;
+    vec3 v1 = plane_diff(p, dp, stp, n, oka);
+    vec3 v2 = -plane_diff(p, dp, -stp, n, okb);
+    return pick_min(v1, oka, v2, okb, ok);
 }
 
 // Reconstructed face normal (step 2; geometry.reconstruct_normals), facing the camera.
@@ -156,6 +245,82 @@ vec3 used_normal(ivec2 p, float dp, vec3 V) {
     return reconstruct_normal(p, dp, V);
 }
 
+// tangent="direction": the SDK's tangent basis dPdu (per texel right), dPdv (per texel up), from
+// min_diff (reference direction_tangents). Given normals: the neighbours are the tangent-plane points
+// on their rays where the ray faces the plane, else the fetched points; reconstructed normals: the
+// fetched points, an axis without any taking the tangent-plane points of the normal used.
+void direction_tangents(ivec2 p, float dp, vec3 n, out vec3 tu, out bool ok_u, out vec3 tv, out bool ok_v) {
+    ivec2 offs[4] = ivec2[4](ivec2(1, 0), ivec2(-1, 0), ivec2(0, -1), ivec2(0, 1));
+    vec3 dpl[4], dft[4];
+    bool okpl[4], okft[4];
+    for (int a = 0; a < 4; ++a) {
+        dpl[a] = plane_diff(p, dp, offs[a], n, okpl[a]);
+        float dq;
+        okft[a] = fetch_depth(p + offs[a], dq);
+        dft[a] = okft[a] ? eye_diff(p, dp, offs[a], dq) : vec3(0.0);
+    }
+    if (u_has_normals != 0) {
+        vec3 nb[4];
+        bool okn[4];
+        for (int a = 0; a < 4; ++a) { okn[a] = okpl[a] || okft[a]; nb[a] = okpl[a] ? dpl[a] : dft[a]; }
+        tu = pick_min(nb[0], okn[0], -nb[1], okn[1], ok_u);
+        tv = pick_min(nb[2], okn[2], -nb[3], okn[3], ok_v);
+    } else {
+        tu = pick_min(dft[0], okft[0], -dft[1], okft[1], ok_u);
+        tv = pick_min(dft[2], okft[2], -dft[3], okft[3], ok_v);
+        if (!ok_u) tu = pick_min(dpl[0], okpl[0], -dpl[1], okpl[1], ok_u);
+        if (!ok_v) tv = pick_min(dpl[2], okpl[2], -dpl[3], okpl[3], ok_v);
+    }
+}
+
+// The biased horizon started at the tangent of elevation t (sin t, cos t >= 0), by angle_bias_mode
+// (reference biased_horizon): returns (tan h0, sin h0). "angle": h0 = min(t + bias, 90 deg), 90 deg
+// giving sin h0 = 1 and tan h0 = +inf exactly; "tangent": tan h0 = tan t + tan(bias).
+vec2 biased_horizon(float sin_t, float cos_t) {
+    float bias_s = u_sin_bias, bias_c = u_cos_bias, bias_t = u_tan_bias;
+#ifdef BUG_NO_BIAS
+    bias_s = 0.0; bias_c = 1.0; bias_t = 0.0;
+#endif
+    if (u_bias_tangent == 0) {
+        if (sin_t >= bias_c) return vec2(pos_inf(), 1.0);
+        float s = sin_t * bias_c + cos_t * bias_s;
+        float c = cos_t * bias_c - sin_t * bias_s;
+        return vec2(c > 0.0 ? s / c : (s > 0.0 ? pos_inf() : -pos_inf()), s);
+    }
+    float num = sin_t + bias_t * cos_t;   // tan h0 = num / cos_t
+    float s = num / sqrt(num * num + cos_t * cos_t);
+    return vec2(cos_t > 0.0 ? num / cos_t : (num > 0.0 ? pos_inf() : -pos_inf()), s);
+}
+
+// Round half away from zero (the SDK's round in snap_uv_offset; GLSL's round() leaves .5 open).
+vec2 round_away(vec2 v) { return sign(v) * floor(abs(v) + vec2(0.5)); }
+
+// The texel of sample m (0-based) of direction dir, by the snapping switch.
+ivec2 sample_texel(ivec2 p, int m, float jit, float step_px, vec2 dir, vec2 jstep, vec2 sstep) {
+    if (u_snap_step != 0) return p + ivec2(jstep + float(m + 1) * sstep);
+    float dist = (float(m + 1) + jit) * step_px;
+    // floor(j + 0.5 + dist dx) = j + floor(0.5 + dist dx) exactly.
+    return p + ivec2(floor(vec2(0.5) + dist * dir));
+}
+
+// The depth a sample at texel q reads (false: the sample is ignored), by the off-screen rule (step 7).
+bool sample_depth(inout ivec2 q, out float dq) {
+    if (!inside(q)) {
+        if (u_offscreen == 0) { dq = 0.0; return false; }
+        if (u_offscreen == 1) q = clamp(q, ivec2(0), u_size - ivec2(1));   // the edge texel's own point
+    }
+    return fetch_depth(q, dq);   // "edge_depth": q keeps its off-screen centre, the edge texel's depth
+}
+
+void dump(int out_index, vec3 P, vec3 n, float rpx, float nsteps, float rot, float jit) {
+    if (u_dump == 0) return;
+    int b = out_index * (10 + u_directions);
+    stages[b + 0] = P.x; stages[b + 1] = P.y; stages[b + 2] = P.z;
+    stages[b + 3] = n.x; stages[b + 4] = n.y; stages[b + 5] = n.z;
+    stages[b + 6] = rpx; stages[b + 7] = nsteps; stages[b + 8] = rot; stages[b + 9] = jit;
+    for (int k = 0; k < u_directions; ++k) stages[b + 10 + k] = 0.0;
+}
+
 // ------------------------------------------------------------------ the estimator
 
 void main() {
@@ -163,8 +328,23 @@ void main() {
     if (p.x >= u_size.x || p.y >= u_size.y) return;
     int out_index = p.y * u_size.x + p.x;
 
+    // Step 4 (read first: the SDK's step count takes the jitter): rotation and jitter.
+    ivec2 ns = textureSize(u_noise, 0);
+    vec2 rs = texelFetch(u_noise, ivec2(p.x % ns.x, p.y % ns.y), 0).rg;
+    float rot = rs.r, jit = rs.g;
+
     float dp = depth_at(p);
-    if (is_background(dp)) { ao[out_index] = 1.0; return; }
+    if (is_background(dp)) {
+        ao[out_index] = 1.0;
+        dump(out_index, vec3(qnan()), vec3(qnan()), 0.0, 0.0, rot, jit);
+        return;
+    }
+
+    // Steps 1-2: P and its normal.
+    vec3 P = unproject(p, dp);
+    vec3 V = view_vector(P);
+    vec3 n = used_normal(p, dp, V);
+    float nV = dot(n, V);
 
     // Step 3: projected radius, step count.
     float rpx;
@@ -174,63 +354,92 @@ void main() {
         float rf = u_radius * u_cam.y;
         rpx = rf / max(dp, rf / MAX_RADIUS_PX);
     }
-    rpx = min(rpx, u_max_radius_px);
-    if (rpx < 1.0) { ao[out_index] = 1.0; return; }
-    int nsteps = int(min(float(u_steps), floor(rpx)));
-    float step_px = rpx / float(nsteps + 1);
+    int nsteps;
+    float step_px;
+    if (u_sdk_steps == 0) {
+        rpx = min(rpx, u_max_radius_px);
+        nsteps = rpx < 1.0 ? 0 : int(min(float(u_steps), floor(rpx)));
+        step_px = rpx / float(nsteps + 1);
+    } else {
+        // The SDK's ComputeSteps: n = min(steps, R_px) unfloored, step = R_px / (n + 1), cut by MaxRadiusPixels.
+        float fn = min(float(u_steps), rpx);
+        step_px = rpx / (fn + 1.0);
+        if (u_has_max_radius != 0 && u_max_radius / step_px < fn) {
+            fn = max(floor(u_max_radius / step_px + jit), 1.0);
+            step_px = u_max_radius / fn;
+        }
+        nsteps = rpx <= 1.0 ? 0 : int(floor(fn));
+    }
+    dump(out_index, P, n, rpx, float(nsteps), rot, jit);
+    if (nsteps == 0) { ao[out_index] = 1.0; return; }
 
-    // Steps 1-2: P and its normal.
-    vec3 P = unproject(p, dp);
-    vec3 V = view_vector(P);
-    vec3 n = used_normal(p, dp, V);
-    float nV = dot(n, V);
-
-    // Step 4: rotation and jitter.
-    ivec2 ns = textureSize(u_noise, 0);
-    vec2 rs = texelFetch(u_noise, ivec2(p.x % ns.x, p.y % ns.y), 0).rg;
-    float rot = rs.r, jit = rs.g;
+    vec3 tu = vec3(0.0), tv = vec3(0.0);
+    bool ok_u = false, ok_v = false;
+    if (u_tangent_dir != 0) direction_tangents(p, dp, n, tu, ok_u, tv, ok_v);
 
     float inv_r = 1.0 / u_radius;
     float total = 0.0;
     for (int k = 0; k < u_directions; ++k) {
         float theta = (TWO_PI * (float(k) + rot)) / float(u_directions);
         vec2 dir = vec2(cos(theta), -sin(theta));    // screen step (dx, dy), y down
-        float a_max = 0.0, wao = 0.0;
-        for (int m = 0; m < nsteps; ++m) {
-            float dist = (float(m + 1) + jit) * step_px;
-            // Step 6.1: snap. floor(j + 0.5 + dist dx) = j + floor(0.5 + dist dx) exactly.
-            ivec2 q = p + ivec2(floor(vec2(0.5) + dist * dir));
-            // Step 7: off-screen.
-            bool inside = all(greaterThanEqual(q, ivec2(0))) && all(lessThan(q, u_size));
-            if (!inside) {
-                if (u_clamp == 0) continue;
-                q = clamp(q, ivec2(0), u_size - ivec2(1));
+        vec2 jstep = round_away(jit * step_px * dir), sstep = round_away(step_px * dir);
+        float wao = 0.0;
+        if (u_tangent_dir != 0) {
+            // The SDK's normal mode: one tangent per direction, the update on raw elevations.
+            vec2 u = u_snap_step != 0 ? sstep : step_px * dir;
+            vec3 T = (ok_u ? u.x * tu : vec3(0.0)) + (ok_v ? V_SIGN * u.y * tv : vec3(0.0));
+            float Txy = length(T.xy);
+            if (Txy == 0.0 && T.z == 0.0) continue;   // no tangent: no sample rises
+            float Tl = length(T);
+            vec2 h = biased_horizon(T.z / Tl, Txy / Tl);
+            float tan_h = h.x, sin_h = h.y;
+            for (int m = 0; m < nsteps; ++m) {
+                ivec2 q = sample_texel(p, m, jit, step_px, dir, jstep, sstep);
+                float dq;
+                if (!sample_depth(q, dq)) continue;
+                if (!(abs(dq - dp) * inv_r < 1.0)) continue;
+                vec3 D = eye_diff(p, dp, q - p, dq) * inv_r;   // D' = (S - P) / R
+                float r2 = dot(D, D);
+                if (!(r2 < 1.0) || !(r2 > TINY)) continue;
+                float Dxy = length(D.xy);
+                float tan_S = Dxy > 0.0 ? D.z / Dxy : (D.z > 0.0 ? pos_inf() : -pos_inf());
+                if (tan_S > tan_h) {
+                    float sin_S = D.z / sqrt(r2);
+                    float w = u_quadratic != 0 ? 1.0 - r2 : 1.0;
+                    wao += w * (sin_S - sin_h);
+                    tan_h = tan_S;
+                    sin_h = sin_S;
+                }
             }
-            float dq = depth_at(q);
-            if (is_background(dq)) continue;          // background never occludes
-            // |D'.z| >= 1 means r >= 1: skip before anything can overflow.
-            if (!(abs(dq - dp) * inv_r < 1.0)) continue;
-            vec3 D = eye_diff(p, dp, q - p, dq) * inv_r;   // D' = (S - P) / R
-            float r2 = dot(D, D);
-            if (!(r2 < 1.0) || !(r2 > TINY)) continue;
-            float sin_phi = D.z / sqrt(r2);
-            // Step 5: tangent in the sample's slice span(V, D): T = (n.V) D - (n.D) V; bias added to the angle.
-            vec3 T = nV * D - dot(n, D) * V;
-            float T2 = dot(T, T);
-            if (!(T2 > 0.0)) continue;
-            float inv_T = 1.0 / sqrt(T2);
-            float sin_t = T.z * inv_T;
-            float cos_t = length(T.xy) * inv_T;
-            float sin_tb = sin_t > u_cos_bias ? 1.0 : sin_t * u_cos_bias + cos_t * u_sin_bias;
-            float a = sin_phi - sin_tb;
-            // Step 6.4: per-sample attenuation recurrence.
-            if (a > a_max) {
-                float w = u_quadratic != 0 ? 1.0 - r2 : 1.0;
-                wao += w * (a - a_max);
-                a_max = a;
+        } else {
+            float a_max = 0.0;
+            for (int m = 0; m < nsteps; ++m) {
+                ivec2 q = sample_texel(p, m, jit, step_px, dir, jstep, sstep);
+                float dq;
+                if (!sample_depth(q, dq)) continue;
+                // |D'.z| >= 1 means r >= 1: skip before anything can overflow.
+                if (!(abs(dq - dp) * inv_r < 1.0)) continue;
+                vec3 D = eye_diff(p, dp, q - p, dq) * inv_r;   // D' = (S - P) / R
+                float r2 = dot(D, D);
+                if (!(r2 < 1.0) || !(r2 > TINY)) continue;
+                float sin_phi = D.z / sqrt(r2);
+                // Step 5: tangent in the sample's slice span(V, D): T = (n.V) D - (n.D) V, then the bias.
+                vec3 T = nV * D - dot(n, D) * V;
+                float T2 = dot(T, T);
+                if (!(T2 > 0.0)) continue;
+                float inv_T = 1.0 / sqrt(T2);
+                float sin_tb = biased_horizon(T.z * inv_T, length(T.xy) * inv_T).y;
+                float a = sin_phi - sin_tb;
+                // Step 6.4: per-sample attenuation recurrence.
+                if (a > a_max) {
+                    float w = u_quadratic != 0 ? 1.0 - r2 : 1.0;
+                    wao += w * (a - a_max);
+                    a_max = a;
+                }
             }
         }
+        if (u_dump != 0) stages[out_index * (10 + u_directions) + 10 + k] = wao;
         total += wao;
     }
-    ao[out_index] = clamp(1.0 - total / float(u_directions), 0.0, 1.0);
+    ao[out_index] = clamp(1.0 - u_contrast * (total / float(u_directions)), 0.0, 1.0);
 }
