@@ -509,3 +509,29 @@ def test_noise_baked_as_cos_sin_jitter_round_trips():
     np.testing.assert_array_equal(back, tex)
     with pytest.raises(ValueError, match="baked"):
         noise_from_cos_sin(np.zeros((4, 4, 2)), 4)
+
+
+def test_normals_do_not_count_when_the_reference_says_its_tangent_ignores_them(tmp_path):
+    """tangent="direction" with reconstructed normals (the SDK's normal mode): the AO does not depend on the
+    normals, so a dump whose normals and AO depart at the same pixels names the AO, not the normals."""
+    st = read_stages(CASE / "stages")
+    marched = st["steps"] > 0
+    c = dict(st)
+    c["normals"] = np.where(marched[..., None], -st["normals"], st["normals"])
+    c["ao"] = np.where(marched, st["ao"] - 0.01, st["ao"])
+    write_stages(tmp_path / "cand", c)
+    write_stages(tmp_path / "ref_slice", st, meta={"params": {"tangent": "slice"}, "normals": "reconstructed"})
+    write_stages(tmp_path / "ref_dir", st, meta={"params": {"tangent": "direction"}, "normals": "reconstructed"})
+    write_stages(tmp_path / "ref_given", st, meta={"params": {"tangent": "direction"}, "normals": "given"})
+    assert compare_stages(tmp_path / "cand", tmp_path / "ref_slice").first_failure == "normals"
+    assert compare_stages(tmp_path / "cand", tmp_path / "ref_given").first_failure == "normals"
+    rep = compare_stages(tmp_path / "cand", tmp_path / "ref_dir")
+    assert rep.first_failure == "ao" and "normals" in rep.skipped and not rep.passed
+
+
+def test_cli_stage_dump_records_the_switches(tmp_path):
+    cam_args = ["--depth", str(CASE / "depth.exr"), "--camera", str(CASE / "camera.json")]
+    assert main(["ao", *cam_args, "-o", str(tmp_path / "ao.exr"), "--dump-stages", str(tmp_path / "d"), "--quiet",
+                 "--no-blur"]) == 0
+    meta = json.loads((tmp_path / "d" / "stages.json").read_text())["meta"]
+    assert meta["normals"] == "reconstructed" and HBAOParams.from_dict(meta["params"]) == HBAOParams()

@@ -215,7 +215,9 @@ def _compute_and_write(depth, cam, normals, params, blur, args, out_exr, out_png
     if stages is not None:
         from .stages_io import write_stages
 
-        write_stages(dump_dir, stages)
+        # the switches tell compare_stages which stages can change the AO (docs/tolerances.md)
+        write_stages(dump_dir, stages, meta={"params": params.to_dict(),
+                                             "normals": "given" if normals is not None else "reconstructed"})
     return ao
 
 

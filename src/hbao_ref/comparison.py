@@ -925,6 +925,14 @@ class StagesReport:
                 "passed": self.passed, "exit_code": self.exit_code}
 
 
+def _normals_unused(meta: Mapping) -> bool:
+    """True when the reference dump's index says the normals cannot change the AO: ``tangent="direction"``
+    with reconstructed normals (the SDK's normal mode takes its tangents from dPdu/dPdv, not the normal)."""
+    params = meta.get("params") if isinstance(meta, Mapping) else None
+    return (isinstance(params, Mapping) and params.get("tangent") == "direction"
+            and meta.get("normals") == "reconstructed")
+
+
 def _counts_mask(rule: StageRule, ref: Mapping, shape) -> np.ndarray | None:
     """Which values of a stage of ``shape`` can change the AO, from the reference dump; None: all."""
     H, W = shape[:2]
@@ -973,7 +981,10 @@ def compare_stages(candidate_dir, reference_dir, *, tolerance: float | None = No
     (normals, ``radius_px``, ..., ``wao``) is named as the first that departs
     only if the AO (``ao``, else ``raw_ao``) also departs at one of the
     pixels where it does; otherwise it is listed in ``no_effect`` and does
-    not fail the comparison.
+    not fail the comparison. When the reference dump's index records
+    ``tangent="direction"`` with reconstructed normals (``hbao-ref ao
+    --dump-stages`` writes the parameters into ``meta``), the ``normals``
+    stage cannot change the AO and is not compared.
 
     Raises
     ------
@@ -981,7 +992,7 @@ def compare_stages(candidate_dir, reference_dir, *, tolerance: float | None = No
         Unreadable dumps, or nothing to compare: no stage in the reference,
         or none that the candidate also has.
     """
-    ref = read_stages(reference_dir)
+    ref, ref_meta = read_stages(reference_dir, with_meta=True)
     cand = read_stages(candidate_dir)
     present = [n for n, v in ref.items() if v is not None]
     if not present:
@@ -1008,6 +1019,8 @@ def compare_stages(candidate_dir, reference_dir, *, tolerance: float | None = No
         if c.shape != r.shape:
             raise InputError(f"stage {n!r}: candidate and reference differ in shape: {c.shape} vs {r.shape}")
         counts = _counts_mask(rule, ref, r.shape)
+        if n == "normals" and _normals_unused(ref_meta):
+            counts = np.zeros(r.shape, bool)
         if counts is not None and not counts.any():
             skipped.append(n)
             continue
