@@ -210,7 +210,13 @@ def test_compare_stages_names_the_first_departing_stage(tmp_path):
     del bad["sin_h"]
     write_stages(tmp_path / "missing", bad)
     rep = compare_stages(tmp_path / "missing", CASE / "stages")
-    assert rep.missing == ["sin_h"] and not rep.passed
+    assert rep.missing == ["sin_h"] and not rep.passed and rep.first_failure == "wao"
+    # a port need not dump every stage: the stages it has are compared, the others listed
+    partial = {k: st[k] for k in ("positions", "steps", "wao", "ao")}
+    write_stages(tmp_path / "partial", partial)
+    rep = compare_stages(tmp_path / "partial", CASE / "stages", tolerance=0)
+    assert rep.passed and "sin_h" in rep.missing and set(rep.reports) == set(partial)
+    assert "not in the candidate" in rep.format()
 
 
 def test_float32_stage_dump_departs_only_within_tolerance(tmp_path):

@@ -883,8 +883,9 @@ class StagesReport:
 
     ``first_failure`` is the first stage (in the algorithm's order) that departs where the AO depends on it
     (see :func:`compare_stages`); ``no_effect`` the stages beyond tolerance only where the AO does not
-    change; ``missing`` the reference stages the candidate lacks; ``skipped`` stages with no value that
-    could change the AO (e.g. ``sin_h`` where no sample rose anywhere)."""
+    change; ``missing`` the reference stages the candidate lacks (not compared, listed: a port need not
+    dump every stage); ``skipped`` stages with no value that could change the AO (e.g. ``sin_h`` where no
+    sample rose anywhere). Passes iff no stage departs where the AO depends on it."""
 
     reports: dict
     first_failure: str | None
@@ -895,7 +896,7 @@ class StagesReport:
 
     @property
     def passed(self) -> bool:
-        return self.first_failure is None and not self.missing
+        return self.first_failure is None
 
     @property
     def exit_code(self) -> int:
@@ -910,7 +911,7 @@ class StagesReport:
         for name in self.skipped:
             lines.append(f"{name:<13} {'(no value that changes the AO: not compared)':>48}")
         for name in self.missing:
-            lines.append(f"{name:<13} {'(missing in the candidate)':>48}  FAIL")
+            lines.append(f"{name:<13} {'(not in the candidate: not compared)':>48}")
         if self.first_failure:
             r = self.reports[self.first_failure]
             lines.append(f"first stage that departs: {self.first_failure} ({r.n_beyond} of {r.n_pixels} pixels "
