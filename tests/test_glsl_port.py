@@ -42,6 +42,7 @@ which installs Mesa's llvmpipe).
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import sys
@@ -443,8 +444,8 @@ def _assert_float32_agreement(name, g, ref):
 
 @pytest.mark.parametrize("switch", SWITCHES, ids=lambda sw: ",".join(f"{k}={v}" for k, v in sw.items()))
 def test_port_conventions_switch_matches_reference(switch):
-    """Every switch of HBAOParams, uniforms of hbao.comp, equals the slow reference loop in float32; and the
-    switch changes the reference there (so a port that ignored it would fail)."""
+    """Every switch of HBAOParams, uniforms of hbao.comp, equals the slow reference loop and the NumPy
+    estimator in float32; and the switch changes the reference there (so a port that ignored it would fail)."""
     moved = 0.0
     for name, d, cam, normals in conventions_scenes():
         # bias 10 deg: the bias modes differ (at 0 they coincide), and off-screen samples still rise
@@ -452,6 +453,7 @@ def test_port_conventions_switch_matches_reference(switch):
         ref = _slow_reference(d, cam, p, normals)
         g = run_glsl_hbao(d, cam, p, normals=normals)
         _assert_float32_agreement(f"{switch} {name}", g, ref)
+        _assert_float32_agreement(f"{switch} {name} (hbao)", g, hbao(d, cam, p, normals=normals))
         base = _slow_reference(d, cam, HBAOParams(radius=0.8, directions=6, steps=5, angle_bias_deg=10.0), normals)
         moved = max(moved, float(np.max(np.abs(ref - base))))
     assert moved > 100 * TOL_DECIDED, (switch, moved)
@@ -465,20 +467,25 @@ def test_port_presets_match_reference(preset):
         for extra in (dict(), dict(max_radius_px=2.0)):  # R_px is 3-5 here: M = 2 cuts the step count
             p = HBAOParams.preset(preset, radius=0.8, **extra)
             refs.append(_slow_reference(d, cam, p, normals))
-            _assert_float32_agreement(f"{preset} {extra} {name}", run_glsl_hbao(d, cam, p, normals=normals), refs[-1])
+            g = run_glsl_hbao(d, cam, p, normals=normals)
+            _assert_float32_agreement(f"{preset} {extra} {name}", g, refs[-1])
+            _assert_float32_agreement(f"{preset} {extra} {name} (hbao)", g, hbao(d, cam, p, normals=normals))
         cut = max(cut, float(np.max(np.abs(refs[0] - refs[1]))))
     assert cut > 100 * TOL_DECIDED, (preset, cut)
 
 
-@pytest.mark.parametrize("bug", ["BUG_WRONG_CLAMP", "BUG_NO_BIAS", "BUG_FLIP_Y"])
+@pytest.mark.parametrize("bug", ["BUG_ANGLE_CLAMP", "BUG_EDGE_CLAMP", "BUG_NO_BIAS", "BUG_FLIP_Y"])
 def test_deliberate_bugs_depart_from_the_sdk_preset(bug):
     """The #define'd bugs of hbao.comp change the port's output (the negative controls of docs/porting.md)."""
     d, cam, normals = next(conventions_scenes())[1:]
-    p = HBAOParams.preset("sdk_normal", radius=0.8)
-    ref = _slow_reference(d, cam, p, normals)
-    g = run_glsl_hbao(d, cam, p, bugs=(bug,))
-    e = np.abs(g - ref)
-    assert np.count_nonzero(e > 1e-3) >= 5, (bug, e.max())
+    steep, cam_s, _ = tilted_plane(75.0, False, H=24, W=32)  # tangents beyond 90 - bias: BUG_ANGLE_CLAMP
+    n_off = 0
+    for depth, camera in ((d, cam), (steep, cam_s)):
+        p = HBAOParams.preset("sdk_normal", radius=0.8)
+        ref = _slow_reference(depth, camera, p, None)
+        assert np.abs(run_glsl_hbao(depth, camera, p) - ref).max() <= TOL_DECIDED
+        n_off += int(np.count_nonzero(np.abs(run_glsl_hbao(depth, camera, p, bugs=(bug,)) - ref) > 1e-3))
+    assert n_off >= 5, (bug, n_off)
     with pytest.raises(ValueError, match="bugs"):
         run_glsl_hbao(d, cam, p, bugs=("BUG_NOPE",))
 
@@ -500,6 +507,105 @@ def test_port_stage_dump_matches_reference_stages():
     np.testing.assert_array_equal(st["jitter"], ref["jitter"])
     np.testing.assert_allclose(st["wao"], ref["wao"], atol=TOL_DECIDED)
     assert st["wao"].shape == ref["wao"].shape and np.ptp(ref["wao"]) > 0.1
+
+
+# ----------------------------------------------------------------------------- issue 13, "Done when"
+
+BUNNY = os.path.join(os.path.dirname(__file__), "..", "data", "bunny")
+
+
+def _cli(*args):
+    import subprocess
+
+    return subprocess.run([sys.executable, "-m", "hbao_ref", *map(str, args)], capture_output=True, text=True)
+
+
+@pytest.fixture(scope="module")
+def sdk_demo(tmp_path_factory):
+    """The bunny with the SDK's normal-mode preset, and hbao-ref's reference made by the real CLI
+    (``hbao-ref ao --params sdk.json --dump-stages``), once for the tests below."""
+    from hbao_ref.io import load_camera, read_depth
+
+    tmp = tmp_path_factory.mktemp("sdk_demo")
+    cam = load_camera(os.path.join(BUNNY, "camera.json")).camera
+    depth = read_depth(os.path.join(BUNNY, "depth.exr"), camera=cam)
+    p = HBAOParams.preset("sdk_normal", radius=0.25)
+    (tmp / "sdk.json").write_text(p.to_json())
+    recompute = ["--depth", os.path.join(BUNNY, "depth.exr"), "--camera", os.path.join(BUNNY, "camera.json"),
+                 "--params", tmp / "sdk.json", "--stage", "raw_ao"]
+    r = _cli("ao", "--depth", os.path.join(BUNNY, "depth.exr"), "--camera", os.path.join(BUNNY, "camera.json"),
+             "--params", tmp / "sdk.json", "--no-blur", "-o", tmp / "ref.exr", "--dump-stages", tmp / "ref_stages",
+             "--quiet")
+    assert r.returncode == 0, r.stderr
+    return depth, cam, p, recompute, tmp / "ref_stages"
+
+
+def _port_files(tmp_path, tag, depth, cam, p, bugs=()):
+    """The port's outputs as a port author writes them: its AO as an EXR, its own stages as a dump."""
+    from hbao_ref.io import write_ao_exr
+    from hbao_ref.stages_io import write_stages
+
+    ao, st = run_glsl_hbao(depth, cam, p, stages=True, bugs=bugs)
+    write_ao_exr(tmp_path / f"{tag}.exr", ao)
+    write_stages(tmp_path / f"{tag}_stages", st)
+    return tmp_path / f"{tag}.exr", tmp_path / f"{tag}_stages"
+
+
+def test_done_when_sdk_port_matches_to_float32(tmp_path, sdk_demo):
+    """(a) The GLSL port set to the SDK's conventions (preset sdk_normal) matches hbao-ref on the bunny:
+    RMSE <= 1e-4 and <= 0.1 % of the pixels off by more than 1e-2, `hbao-ref compare` exit 0, on real
+    EXR files, image and stage dump alike. With hbao-ref's own defaults instead, the same port fails."""
+    depth, cam, p, recompute, ref_stages = sdk_demo
+    exr, dump = _port_files(tmp_path, "port", depth, cam, p)
+    r = _cli("compare", exr, *recompute, "--tolerance", "1e-2", "--max-fraction", "1e-3", "--json", tmp_path / "r.json")
+    assert r.returncode == 0, r.stdout + r.stderr
+    rep = json.loads((tmp_path / "r.json").read_text())
+    assert rep["region"] == "foreground" and rep["n_pixels"] == int(np.isfinite(depth).sum())
+    assert rep["rmse"] <= 1e-4 and rep["frac_beyond"] <= 1e-3, rep
+    r = _cli("compare", dump, ref_stages)
+    assert r.returncode == 0, r.stdout + r.stderr
+    # the conventions matter: the same port against hbao-ref's defaults is beyond tolerance
+    (tmp_path / "defaults.json").write_text(HBAOParams(radius=0.25, directions=16, steps=8).to_json())
+    r = _cli("compare", exr, *recompute[:-4], "--params", tmp_path / "defaults.json", "--stage", "raw_ao",
+             "--tolerance", "1e-2", "--max-fraction", "1e-3")
+    assert r.returncode == 1, r.stdout
+
+
+@pytest.mark.parametrize("bug", ["BUG_ANGLE_CLAMP", "BUG_NO_BIAS", "BUG_FLIP_Y"])
+def test_done_when_deviating_port_is_named(tmp_path, sdk_demo, bug):
+    """(b) A port that deviates (a wrong clamp, a missing bias, a flipped axis) is reported with exit 1, with
+    its worst pixels and the first departing stage named (wao: the port dumps no sin_t, sin_h, a_max)."""
+    depth, cam, p, recompute, ref_stages = sdk_demo
+    exr, dump = _port_files(tmp_path, "bug", depth, cam, p, bugs=(bug,))
+    # the reference file lies in hbao-ref's stage dump: its positions give the foreground
+    r = _cli("compare", exr, ref_stages / "raw_ao.exr", "--tolerance", "1e-2", "--max-fraction", "1e-3",
+             "--json", tmp_path / "r.json")
+    assert r.returncode == 1, r.stdout + r.stderr
+    rep = json.loads((tmp_path / "r.json").read_text())
+    assert rep["region"] == "foreground" and rep["n_pixels"] == int(np.isfinite(depth).sum())
+    assert rep["frac_beyond"] > 1e-2 and len(rep["worst"]) == 10 and "worst pixels" in r.stdout
+    r = _cli("compare", dump, ref_stages)
+    assert r.returncode == 1, r.stdout
+    assert "first stage that departs: wao" in r.stdout and "positions" in r.stdout, r.stdout
+    for ok in ("positions", "radius_px", "steps", "rotation", "jitter"):  # what the port still gets right
+        assert f"{ok} " in r.stdout and not any(line.startswith(ok) and "FAIL" in line for line in r.stdout.splitlines())
+
+
+def test_done_when_edge_clamp_bug_is_shown_at_the_border(tmp_path, sdk_demo):
+    """A bug that moves only a few border pixels (the edge texel clamped one short) stays within the
+    demonstration's pass rule (<= 0.1 % of the pixels beyond 1e-2), but the comparison shows where it is:
+    with a strict rule it fails, and every pixel beyond 1e-3 lies near the image border."""
+    depth, cam, p, recompute, ref_stages = sdk_demo
+    exr, dump = _port_files(tmp_path, "bug", depth, cam, p, bugs=("BUG_EDGE_CLAMP",))
+    r = _cli("compare", exr, ref_stages / "raw_ao.exr", "--tolerance", "1e-3", "--worst", "50",
+             "--json", tmp_path / "r.json")
+    assert r.returncode == 1, r.stdout + r.stderr
+    rep = json.loads((tmp_path / "r.json").read_text())
+    H, W = depth.shape
+    rpx = 0.25 * cam.fy / np.nanmin(np.where(np.isfinite(depth), depth, np.nan))  # the largest projected radius
+    far = [w for w in rep["worst"] if w["diff"] > 1e-3
+           and min(w["row"], w["col"], H - 1 - w["row"], W - 1 - w["col"]) > rpx + 2]
+    assert rep["n_beyond"] > 0 and not far, far
 
 
 # ----------------------------------------------------------------------------- the blur port

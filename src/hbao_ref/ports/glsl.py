@@ -102,7 +102,7 @@ def gl_renderer() -> str:
 
 
 #: The deliberate-bug switches of hbao.comp (``#define``), for negative controls (docs/porting.md).
-BUGS = ("BUG_WRONG_CLAMP", "BUG_NO_BIAS", "BUG_FLIP_Y")
+BUGS = ("BUG_EDGE_CLAMP", "BUG_NO_BIAS", "BUG_FLIP_Y", "BUG_ANGLE_CLAMP")
 
 
 def _with_defines(source: str, defines) -> str:

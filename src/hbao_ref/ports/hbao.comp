@@ -24,8 +24,9 @@
 // floor(x) of the continuous position without rounding x itself to float32.
 //
 // Deliberate bugs, for the negative controls of tests/test_glsl_port.py and docs/porting.md (compile
-// with the #define after #version): BUG_WRONG_CLAMP (the edge texel of an off-screen fetch clamped one
-// texel short, to size - 2), BUG_NO_BIAS (the angle bias left out), BUG_FLIP_Y (tangent="direction":
+// with the #define after #version): BUG_ANGLE_CLAMP (angle_bias_mode "angle": tan(t + bias) without the
+// SDK's min(t + bias, pi/2) clamp), BUG_EDGE_CLAMP (the edge texel of an off-screen fetch clamped one
+// texel short, to size - 2), BUG_NO_BIAS (the angle bias left out), BUG_FLIP_Y (tangent "direction":
 // the step's screen y, which points down, used as the v of dPdv, which points up: T = dx dPdu + dy dPdv).
 
 layout(local_size_x = 8, local_size_y = 8) in;
@@ -96,7 +97,7 @@ float depth_at(ivec2 t) { return texelFetch(u_depth, t, 0).r; }  // t = (col, ro
 bool inside(ivec2 q) { return all(greaterThanEqual(q, ivec2(0))) && all(lessThan(q, u_size)); }
 
 ivec2 edge_texel(ivec2 q) {
-#ifdef BUG_WRONG_CLAMP
+#ifdef BUG_EDGE_CLAMP
     return clamp(q, ivec2(0), u_size - ivec2(2));   // the bug: one texel short of the edge
 #else
     return clamp(q, ivec2(0), u_size - ivec2(1));
@@ -282,9 +283,12 @@ vec2 biased_horizon(float sin_t, float cos_t) {
     bias_s = 0.0; bias_c = 1.0; bias_t = 0.0;
 #endif
     if (u_bias_tangent == 0) {
-        if (sin_t >= bias_c) return vec2(pos_inf(), 1.0);
         float s = sin_t * bias_c + cos_t * bias_s;
         float c = cos_t * bias_c - sin_t * bias_s;
+#ifdef BUG_ANGLE_CLAMP
+        return vec2(s / c, s);   // the bug: tan(t + bias) without the SDK's min(t + bias, pi/2)
+#endif
+        if (sin_t >= bias_c) return vec2(pos_inf(), 1.0);
         return vec2(c > 0.0 ? s / c : (s > 0.0 ? pos_inf() : -pos_inf()), s);
     }
     float num = sin_t + bias_t * cos_t;   // tan h0 = num / cos_t
