@@ -207,6 +207,7 @@ def test_compare_stages_names_the_first_departing_stage(tmp_path):
     rep = compare_stages(tmp_path / "bad", CASE / "stages")
     assert not rep.passed and rep.first_failure == "wao" and rep.exit_code == EXIT_FAIL
     assert "first stage that departs: wao" in rep.format()
+    assert "higher" in rep.format() and "brighter" not in rep.format()  # wao is not an image of light
     del bad["sin_h"]
     write_stages(tmp_path / "missing", bad)
     rep = compare_stages(tmp_path / "missing", CASE / "stages")

@@ -38,7 +38,7 @@ import math
 import os
 import sys
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -245,6 +245,9 @@ class CompareReport:
     #: the same metrics over every compared pixel (the mask alone, background included); None when the
     #: region is already all pixels
     all_pixels: Mapping | None = None
+    #: how a signed difference reads: "ao" (an accessibility image: lower is darker) or "value" (any other
+    #: stage: lower / higher)
+    sense: str = "ao"
 
     @property
     def passed(self) -> bool:
@@ -291,15 +294,17 @@ class CompareReport:
             lines.append(f"all pixels ({a['n_pixels']}, background included): max abs {a['max_abs']:.6g}, "
                          f"rmse {a['rmse']:.6g}, beyond {self.tolerance:.3g}: {a['n_beyond']} "
                          f"(fraction {a['frac_beyond']:.6g})")
+        lo, hi = ("darker", "brighter") if self.sense == "ao" else ("lower", "higher")
         if self.worst:
             n_dark = sum(1 for w in self.worst if w.cand < w.ref)
-            lines.append(f"worst pixels: {n_dark} of {len(self.worst)} darker in the candidate (less accessible)")
+            why = " (less accessible)" if self.sense == "ao" else ""
+            lines.append(f"worst pixels: {n_dark} of {len(self.worst)} {lo} in the candidate{why}")
         if self.worst:
             lines.append("worst pixels (row, col): candidate, reference, |diff|")
             for w in self.worst:
                 ch = "" if w.channel is None else f" ch {w.channel}"
                 side = "" if not (math.isfinite(w.cand) and math.isfinite(w.ref)) else (
-                    " darker" if w.cand < w.ref else " brighter")
+                    f" {lo}" if w.cand < w.ref else f" {hi}")
                 lines.append(f"  ({w.row:4d}, {w.col:4d}){ch}: {w.cand:.9g}, {w.ref:.9g}, {w.diff:.3g}{side}")
         if self.heatmap:
             lines.append(f"heat map:  {self.heatmap}")
@@ -1031,6 +1036,8 @@ def compare_stages(candidate_dir, reference_dir, *, tolerance: float | None = No
                           reference_name=f"{os.fspath(reference_dir)}/{n}")
         except InputError as e:
             raise InputError(f"stage {n!r}: {e}") from None
+        if n not in ("ao", "raw_ao", "blurred_ao"):
+            rep = replace(rep, sense="value")
         reports[n] = rep
         if not rep.passed:
             e, _ = _errors(c, r)
