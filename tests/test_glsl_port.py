@@ -601,11 +601,14 @@ def test_done_when_edge_clamp_bug_is_shown_at_the_border(tmp_path, sdk_demo):
              "--json", tmp_path / "r.json")
     assert r.returncode == 1, r.stdout + r.stderr
     rep = json.loads((tmp_path / "r.json").read_text())
+    assert rep["n_beyond"] > 0
+    from hbao_ref.comparison import load_image
+
     H, W = depth.shape
     rpx = 0.25 * cam.fy / np.nanmin(np.where(np.isfinite(depth), depth, np.nan))  # the largest projected radius
-    far = [w for w in rep["worst"] if w["diff"] > 1e-3
-           and min(w["row"], w["col"], H - 1 - w["row"], W - 1 - w["col"]) > rpx + 2]
-    assert rep["n_beyond"] > 0 and not far, far
+    i, j = np.nonzero(np.abs(load_image(exr) - load_image(ref_stages / "raw_ao.exr")) > 1e-3)
+    assert i.size == rep["n_beyond"]
+    assert np.all(np.minimum.reduce([i, j, H - 1 - i, W - 1 - j]) <= rpx + 2), (i, j)
 
 
 # ----------------------------------------------------------------------------- the blur port
