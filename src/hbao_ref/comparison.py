@@ -958,7 +958,8 @@ def _counts_mask(rule: StageRule, ref: Mapping, shape) -> np.ndarray | None:
     return m
 
 
-def _scaled(name: str, rule: StageRule, cand: np.ndarray, ref: np.ndarray, ref_stages: Mapping):
+def _scaled(rule: StageRule, cand: np.ndarray, ref: np.ndarray):
+    """Candidate and reference divided by the scale of a relative rule (:attr:`StageRule.relative`)."""
     if rule.relative is None:
         return cand, ref
     if rule.relative == "depth" and ref.ndim == 3 and ref.shape[2] == 3:
@@ -1021,7 +1022,7 @@ def compare_stages(candidate_dir, reference_dir, *, tolerance: float | None = No
         rule = STAGE_RULES.get(n, default_rule)
         tol = (tolerances or {}).get(n, rule.tolerance if tol_all is None else tol_all)
         frac = rule.max_fraction if frac_all is None else frac_all
-        c, r = _scaled(n, rule, np.asarray(cand[n], np.float64), np.asarray(ref[n], np.float64), ref)
+        c, r = _scaled(rule, np.asarray(cand[n], np.float64), np.asarray(ref[n], np.float64))
         if c.shape != r.shape:
             raise InputError(f"stage {n!r}: candidate and reference differ in shape: {c.shape} vs {r.shape}")
         counts = _counts_mask(rule, ref, r.shape)
