@@ -611,6 +611,31 @@ def test_done_when_edge_clamp_bug_is_shown_at_the_border(tmp_path, sdk_demo):
     assert np.all(np.minimum.reduce([i, j, H - 1 - i, W - 1 - j]) <= rpx + 2), (i, j)
 
 
+@pytest.mark.parametrize("case", ["13_preset_sdk_normal", "14_preset_sdk_quality", "15_preset_dx11"])
+def test_port_matches_the_preset_golden_cases(tmp_path, case):
+    """The GLSL port, given a preset golden case's files (depth, camera, params, noise, normals), writes an EXR that
+    `hbao-ref compare` passes against the case's committed raw_ao at float32 tolerance."""
+    from hbao_ref.io import load_camera, read_depth, read_exr, read_normals, write_ao_exr
+
+    d = os.path.join(os.path.dirname(__file__), "..", "data", "golden", case)
+    cam = load_camera(os.path.join(d, "camera.json")).camera
+    depth = read_depth(os.path.join(d, "depth.exr"), camera=cam)
+    from pathlib import Path
+
+    p = HBAOParams.from_json(Path(d, "params.json").read_text(encoding="utf-8"))
+    assert json.loads(Path(d, "case.json").read_text(encoding="utf-8"))["resolution"] == "full"
+    chans = read_exr(os.path.join(d, "noise.exr"))
+    noise = np.stack([chans["R"], chans["G"]], axis=-1)
+    normals = None
+    if Path(d, "normals.exr").is_file():  # given normals (the quality-mode case)
+        normals = read_normals(os.path.join(d, "normals.exr"), depth=depth, camera=cam)
+    write_ao_exr(tmp_path / "port.exr", run_glsl_hbao(depth, cam, p, normals=normals, noise=noise))
+    r = _cli("compare", tmp_path / "port.exr", os.path.join(d, "stages", "raw_ao.exr"), "--tolerance", "1e-4",
+             "--json", tmp_path / "r.json")
+    assert r.returncode == 0, r.stdout
+    assert json.loads((tmp_path / "r.json").read_text())["region"] == "foreground"
+
+
 # ----------------------------------------------------------------------------- the blur port
 
 #: |blur_glsl - blur_ref64|: the blur is continuous in its inputs (no decisions but the background
