@@ -42,6 +42,7 @@ which installs Mesa's llvmpipe).
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import sys
@@ -391,6 +392,248 @@ def test_comparison_detects_wrong_port(wrong):
     rep, _, _ = compare(f"wrong {wrong}", d, cam, p, **kw)
     assert not rep.ok
     assert rep.n_decided_bad > 0.2 * rep.err.size, (wrong, rep.n_decided_bad)
+
+
+# ----------------------------------------------------------------------------- port conventions (issue 13)
+
+from reference.estimator import hbao_loop  # noqa: E402  (the slow loop, every switch)
+
+#: Each switch of HBAOParams on its own and in the SDK's combinations (the presets are tested separately).
+SWITCHES = [
+    dict(angle_bias_mode="tangent"),
+    dict(tangent="direction"),
+    dict(tangent="direction", angle_bias_mode="tangent"),
+    dict(snapping="step"),
+    dict(offscreen="edge_depth"),
+    dict(step_count="sdk"),
+    dict(step_count="sdk", max_radius_px=2.0),  # R_px is 3-5 here: M = 2 cuts the step count
+    dict(sky_depth=4.2),
+    dict(contrast=1.7),
+    dict(tangent="direction", snapping="step", offscreen="edge_depth", sky_depth=4.2),
+]
+
+
+def conventions_scenes():
+    """Small scenes (the slow loop is pure Python): the terrain with a larger patch of sky, perspective
+    and orthographic, reconstructed and given normals."""
+    for ortho in (False, True):
+        d, cam = terrain(24, 32, ortho=ortho, seed=5)
+        d = d.copy()
+        d[:6, :10] = np.inf
+        yield f"{'ortho' if ortho else 'persp'} recon", d, cam, None
+    d, cam = terrain(24, 32, seed=6)
+    n = np.stack(prepare(d, cam, radius=1.0).geometry_at(np.arange(d.size))[2], axis=-1).reshape(d.shape + (3,))
+    n = n + 0.05 * np.random.default_rng(11).standard_normal(n.shape)
+    yield "persp given", d, cam, n
+
+
+def _slow_reference(d, cam, p, normals=None):
+    tile = None if p.noise == "none" else noise_texture(p.noise_size, p.seed)
+    return hbao_loop(d, cam, p, normals=normals, noise=tile)
+
+
+def _assert_float32_agreement(name, g, ref):
+    """float32 agreement as the port's other tests hold it: TOL_DECIDED everywhere but a snapping flip
+    in at most 0.1 % of the pixels (none was measured), and the RMSE at the rounding level."""
+    e = np.abs(g.astype(np.float64) - ref)
+    n_bad = int(np.count_nonzero(e > TOL_DECIDED))
+    assert n_bad <= 1e-3 * e.size, (name, n_bad, e.max())
+    assert np.sqrt(np.mean(e * e)) <= 1e-6, (name, np.sqrt(np.mean(e * e)))
+    return e
+
+
+@pytest.mark.parametrize("switch", SWITCHES, ids=lambda sw: ",".join(f"{k}={v}" for k, v in sw.items()))
+def test_port_conventions_switch_matches_reference(switch):
+    """Every switch of HBAOParams, uniforms of hbao.comp, equals the slow reference loop and the NumPy
+    estimator in float32; and the switch changes the reference there (so a port that ignored it would fail)."""
+    moved = 0.0
+    for name, d, cam, normals in conventions_scenes():
+        # bias 10 deg: the bias modes differ (at 0 they coincide), and off-screen samples still rise
+        p = HBAOParams(radius=0.8, directions=6, steps=5, angle_bias_deg=10.0, **switch)
+        ref = _slow_reference(d, cam, p, normals)
+        g = run_glsl_hbao(d, cam, p, normals=normals)
+        _assert_float32_agreement(f"{switch} {name}", g, ref)
+        _assert_float32_agreement(f"{switch} {name} (hbao)", g, hbao(d, cam, p, normals=normals))
+        base = _slow_reference(d, cam, HBAOParams(radius=0.8, directions=6, steps=5, angle_bias_deg=10.0), normals)
+        moved = max(moved, float(np.max(np.abs(ref - base))))
+    assert moved > 100 * TOL_DECIDED, (switch, moved)
+
+
+@pytest.mark.parametrize("preset", ["sdk_normal", "sdk_quality", "dx11"])
+def test_port_presets_match_reference(preset):
+    cut = 0.0
+    for name, d, cam, normals in conventions_scenes():
+        refs = []
+        for extra in (dict(), dict(max_radius_px=2.0)):  # R_px is 3-5 here: M = 2 cuts the step count
+            p = HBAOParams.preset(preset, radius=0.8, **extra)
+            refs.append(_slow_reference(d, cam, p, normals))
+            g = run_glsl_hbao(d, cam, p, normals=normals)
+            _assert_float32_agreement(f"{preset} {extra} {name}", g, refs[-1])
+            _assert_float32_agreement(f"{preset} {extra} {name} (hbao)", g, hbao(d, cam, p, normals=normals))
+        cut = max(cut, float(np.max(np.abs(refs[0] - refs[1]))))
+    assert cut > 100 * TOL_DECIDED, (preset, cut)
+
+
+@pytest.mark.parametrize("bug", ["BUG_ANGLE_CLAMP", "BUG_EDGE_CLAMP", "BUG_NO_BIAS", "BUG_FLIP_Y"])
+def test_deliberate_bugs_depart_from_the_sdk_preset(bug):
+    """The #define'd bugs of hbao.comp change the port's output (the negative controls of docs/porting.md)."""
+    d, cam, normals = next(conventions_scenes())[1:]
+    steep, cam_s, _ = tilted_plane(75.0, False, H=24, W=32)  # tangents beyond 90 - bias: BUG_ANGLE_CLAMP
+    n_off = 0
+    for depth, camera in ((d, cam), (steep, cam_s)):
+        p = HBAOParams.preset("sdk_normal", radius=0.8)
+        ref = _slow_reference(depth, camera, p, None)
+        assert np.abs(run_glsl_hbao(depth, camera, p) - ref).max() <= TOL_DECIDED
+        n_off += int(np.count_nonzero(np.abs(run_glsl_hbao(depth, camera, p, bugs=(bug,)) - ref) > 1e-3))
+    assert n_off >= 5, (bug, n_off)
+    with pytest.raises(ValueError, match="bugs"):
+        run_glsl_hbao(d, cam, p, bugs=("BUG_NOPE",))
+
+
+def test_port_stage_dump_matches_reference_stages():
+    """The shader's own stages (stages=True) are the reference's (docs/stages.md), in float32."""
+    d, cam = terrain(24, 32, seed=5)
+    p = HBAOParams(radius=0.8, directions=6, steps=5)
+    ao, st = run_glsl_hbao(d, cam, p, stages=True)
+    _, ref = hbao(d, cam, p, return_stages=True)
+    np.testing.assert_array_equal(ao, run_glsl_hbao(d, cam, p))
+    fg = np.isfinite(ref["positions"][..., 2])
+    assert np.array_equal(np.isnan(st["positions"][..., 2]), ~fg) and np.isnan(st["normals"][~fg]).all()
+    np.testing.assert_allclose(st["positions"][fg], ref["positions"][fg], rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(st["normals"][fg], ref["normals"][fg], atol=1e-4)
+    np.testing.assert_allclose(st["radius_px"], ref["radius_px"], rtol=1e-6)
+    np.testing.assert_array_equal(st["steps"], ref["steps"])
+    np.testing.assert_array_equal(st["rotation"], ref["rotation"])
+    np.testing.assert_array_equal(st["jitter"], ref["jitter"])
+    np.testing.assert_allclose(st["wao"], ref["wao"], atol=TOL_DECIDED)
+    assert st["wao"].shape == ref["wao"].shape and np.ptp(ref["wao"]) > 0.1
+
+
+# ----------------------------------------------------------------------------- issue 13, "Done when"
+
+BUNNY = os.path.join(os.path.dirname(__file__), "..", "data", "bunny")
+
+
+def _cli(*args):
+    import subprocess
+
+    return subprocess.run([sys.executable, "-m", "hbao_ref", *map(str, args)], capture_output=True, text=True)
+
+
+@pytest.fixture(scope="module")
+def sdk_demo(tmp_path_factory):
+    """The bunny with the SDK's normal-mode preset, and hbao-ref's reference made by the real CLI
+    (``hbao-ref ao --params sdk.json --dump-stages``), once for the tests below."""
+    from hbao_ref.io import load_camera, read_depth
+
+    tmp = tmp_path_factory.mktemp("sdk_demo")
+    cam = load_camera(os.path.join(BUNNY, "camera.json")).camera
+    depth = read_depth(os.path.join(BUNNY, "depth.exr"), camera=cam)
+    p = HBAOParams.preset("sdk_normal", radius=0.25)
+    (tmp / "sdk.json").write_text(p.to_json())
+    recompute = ["--depth", os.path.join(BUNNY, "depth.exr"), "--camera", os.path.join(BUNNY, "camera.json"),
+                 "--params", tmp / "sdk.json", "--stage", "raw_ao"]
+    r = _cli("ao", "--depth", os.path.join(BUNNY, "depth.exr"), "--camera", os.path.join(BUNNY, "camera.json"),
+             "--params", tmp / "sdk.json", "--no-blur", "-o", tmp / "ref.exr", "--dump-stages", tmp / "ref_stages",
+             "--quiet")
+    assert r.returncode == 0, r.stderr
+    return depth, cam, p, recompute, tmp / "ref_stages"
+
+
+def _port_files(tmp_path, tag, depth, cam, p, bugs=()):
+    """The port's outputs as a port author writes them: its AO as an EXR, its own stages as a dump."""
+    from hbao_ref.io import write_ao_exr
+    from hbao_ref.stages_io import write_stages
+
+    ao, st = run_glsl_hbao(depth, cam, p, stages=True, bugs=bugs)
+    write_ao_exr(tmp_path / f"{tag}.exr", ao)
+    write_stages(tmp_path / f"{tag}_stages", st)
+    return tmp_path / f"{tag}.exr", tmp_path / f"{tag}_stages"
+
+
+def test_done_when_sdk_port_matches_to_float32(tmp_path, sdk_demo):
+    """(a) The GLSL port set to the SDK's conventions (preset sdk_normal) matches hbao-ref on the bunny:
+    RMSE <= 1e-4 and <= 0.1 % of the pixels off by more than 1e-2, `hbao-ref compare` exit 0, on real
+    EXR files, image and stage dump alike. With hbao-ref's own defaults instead, the same port fails."""
+    depth, cam, p, recompute, ref_stages = sdk_demo
+    exr, dump = _port_files(tmp_path, "port", depth, cam, p)
+    r = _cli("compare", exr, *recompute, "--tolerance", "1e-2", "--max-fraction", "1e-3", "--json", tmp_path / "r.json")
+    assert r.returncode == 0, r.stdout + r.stderr
+    rep = json.loads((tmp_path / "r.json").read_text())
+    assert rep["region"] == "foreground" and rep["n_pixels"] == int(np.isfinite(depth).sum())
+    assert rep["rmse"] <= 1e-4 and rep["frac_beyond"] <= 1e-3, rep
+    r = _cli("compare", dump, ref_stages)
+    assert r.returncode == 0, r.stdout + r.stderr
+    # the conventions matter: the same port against hbao-ref's defaults is beyond tolerance
+    (tmp_path / "defaults.json").write_text(HBAOParams(radius=0.25, directions=16, steps=8).to_json())
+    r = _cli("compare", exr, *recompute[:-4], "--params", tmp_path / "defaults.json", "--stage", "raw_ao",
+             "--tolerance", "1e-2", "--max-fraction", "1e-3")
+    assert r.returncode == 1, r.stdout
+
+
+@pytest.mark.parametrize("bug", ["BUG_ANGLE_CLAMP", "BUG_NO_BIAS", "BUG_FLIP_Y"])
+def test_done_when_deviating_port_is_named(tmp_path, sdk_demo, bug):
+    """(b) A port that deviates (a wrong clamp, a missing bias, a flipped axis) is reported with exit 1, with
+    its worst pixels and the first departing stage named (wao: the port dumps no sin_t, sin_h, a_max)."""
+    depth, cam, p, recompute, ref_stages = sdk_demo
+    exr, dump = _port_files(tmp_path, "bug", depth, cam, p, bugs=(bug,))
+    # the reference file lies in hbao-ref's stage dump: its positions give the foreground
+    r = _cli("compare", exr, ref_stages / "raw_ao.exr", "--tolerance", "1e-2", "--max-fraction", "1e-3",
+             "--json", tmp_path / "r.json")
+    assert r.returncode == 1, r.stdout + r.stderr
+    rep = json.loads((tmp_path / "r.json").read_text())
+    assert rep["region"] == "foreground" and rep["n_pixels"] == int(np.isfinite(depth).sum())
+    assert rep["frac_beyond"] > 1e-2 and len(rep["worst"]) == 10 and "worst pixels" in r.stdout
+    r = _cli("compare", dump, ref_stages)
+    assert r.returncode == 1, r.stdout
+    assert "first stage that departs: wao" in r.stdout and "positions" in r.stdout, r.stdout
+    for ok in ("positions", "radius_px", "steps", "rotation", "jitter"):  # what the port still gets right
+        assert f"{ok} " in r.stdout and not any(line.startswith(ok) and "FAIL" in line for line in r.stdout.splitlines())
+
+
+def test_done_when_edge_clamp_bug_is_shown_at_the_border(tmp_path, sdk_demo):
+    """A bug that moves only a few border pixels (the edge texel clamped one short) stays within the
+    demonstration's pass rule (<= 0.1 % of the pixels beyond 1e-2), but the comparison shows where it is:
+    with a strict rule it fails, and every pixel beyond 1e-3 lies near the image border."""
+    depth, cam, p, recompute, ref_stages = sdk_demo
+    exr, dump = _port_files(tmp_path, "bug", depth, cam, p, bugs=("BUG_EDGE_CLAMP",))
+    r = _cli("compare", exr, ref_stages / "raw_ao.exr", "--tolerance", "1e-3", "--worst", "50",
+             "--json", tmp_path / "r.json")
+    assert r.returncode == 1, r.stdout + r.stderr
+    rep = json.loads((tmp_path / "r.json").read_text())
+    assert rep["n_beyond"] > 0
+    from hbao_ref.comparison import load_image
+
+    H, W = depth.shape
+    rpx = 0.25 * cam.fy / np.nanmin(np.where(np.isfinite(depth), depth, np.nan))  # the largest projected radius
+    i, j = np.nonzero(np.abs(load_image(exr) - load_image(ref_stages / "raw_ao.exr")) > 1e-3)
+    assert i.size == rep["n_beyond"]
+    assert np.all(np.minimum.reduce([i, j, H - 1 - i, W - 1 - j]) <= rpx + 2), (i, j)
+
+
+@pytest.mark.parametrize("case", ["13_preset_sdk_normal", "14_preset_sdk_quality", "15_preset_dx11"])
+def test_port_matches_the_preset_golden_cases(tmp_path, case):
+    """The GLSL port, given a preset golden case's files (depth, camera, params, noise, normals), writes an EXR that
+    `hbao-ref compare` passes against the case's committed raw_ao at float32 tolerance."""
+    from hbao_ref.io import load_camera, read_depth, read_exr, read_normals, write_ao_exr
+
+    d = os.path.join(os.path.dirname(__file__), "..", "data", "golden", case)
+    cam = load_camera(os.path.join(d, "camera.json")).camera
+    depth = read_depth(os.path.join(d, "depth.exr"), camera=cam)
+    from pathlib import Path
+
+    p = HBAOParams.from_json(Path(d, "params.json").read_text(encoding="utf-8"))
+    assert json.loads(Path(d, "case.json").read_text(encoding="utf-8"))["resolution"] == "full"
+    chans = read_exr(os.path.join(d, "noise.exr"))
+    noise = np.stack([chans["R"], chans["G"]], axis=-1)
+    normals = None
+    if Path(d, "normals.exr").is_file():  # given normals (the quality-mode case)
+        normals = read_normals(os.path.join(d, "normals.exr"), depth=depth, camera=cam)
+    write_ao_exr(tmp_path / "port.exr", run_glsl_hbao(depth, cam, p, normals=normals, noise=noise))
+    r = _cli("compare", tmp_path / "port.exr", os.path.join(d, "stages", "raw_ao.exr"), "--tolerance", "1e-4",
+             "--json", tmp_path / "r.json")
+    assert r.returncode == 0, r.stdout
+    assert json.loads((tmp_path / "r.json").read_text())["region"] == "foreground"
 
 
 # ----------------------------------------------------------------------------- the blur port
