@@ -496,7 +496,7 @@ def test_noise_baked_as_cos_sin_jitter_round_trips():
     cam = load_camera(CASE / "camera.json").camera
     depth = read_depth(CASE / "depth.exr", camera=cam)
     for N, size, seed in ((4, 4, 0), (8, 4, 3), (6, 64, 1)):
-        tex = noise_texture(size, seed)
+        tex = noise_texture(size=size, seed=seed)
         # what an SDK-style host does: a = 2 pi rand / N, stored as float32 (cos a, sin a, jitter, 0)
         a = (2 * np.pi * tex[..., 0] / N).astype(np.float32)
         baked = np.stack([np.cos(a), np.sin(a), tex[..., 1].astype(np.float32), np.zeros_like(a)], -1)
@@ -509,7 +509,7 @@ def test_noise_baked_as_cos_sin_jitter_round_trips():
         np.testing.assert_array_equal(hbao(depth, cam, p, noise=back), hbao(depth, cam, p))
     # a host that spans the whole circle (a = 2 pi rand): the same direction set, the same AO up to the order
     # in which the directions are summed
-    tex = noise_texture(4, 2)
+    tex = noise_texture(size=4, seed=2)
     N = 4
     a = 2 * np.pi * (tex[..., 0] + 2) / N  # two whole direction steps further round
     back = noise_from_cos_sin(np.stack([np.cos(a), np.sin(a), tex[..., 1]], -1), N, quantize=True)

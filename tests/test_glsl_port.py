@@ -428,7 +428,7 @@ def conventions_scenes():
 
 
 def _slow_reference(d, cam, p, normals=None):
-    tile = None if p.noise == "none" else noise_texture(p.noise_size, p.seed)
+    tile = None if p.noise == "none" else noise_texture(size=p.noise_size, seed=p.seed)
     return hbao_loop(d, cam, p, normals=normals, noise=tile)
 
 
