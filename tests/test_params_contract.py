@@ -93,6 +93,15 @@ def test_bounds_are_the_documented_ones():
     for kw in (dict(radius_px=MAX_BLUR_RADIUS + 1), dict(radius_px=10**20), dict(sigma_spatial=1e-200)):
         with pytest.raises(ValueError, match=next(iter(kw))):
             BlurParams(**kw)
+    # workers: 1e20 was accepted (issue 14, "Resources"); the tile plan rounds its tile count up to a
+    # multiple of the workers.
+    from hbao_ref.parallel import MAX_WORKERS
+
+    depth, cam = np.full((4, 4), 2.0), hbao_ref.Camera.perspective(60, 4, 4)
+    assert hbao_ref.hbao(depth, cam, workers=MAX_WORKERS).shape == (4, 4)
+    for w in (MAX_WORKERS + 1, 10**20, 0, 2.0):
+        with pytest.raises(ValueError, match="workers"):
+            hbao_ref.hbao(depth, cam, workers=w)
     # The port-convention switches' bounds keep their factors finite in float32 (hbao_ref.params).
     from hbao_ref.params import MAX_CONTRAST, MAX_SKY_DEPTH
 

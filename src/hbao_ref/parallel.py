@@ -12,15 +12,19 @@ import os
 
 import numpy as np
 
-__all__ = ["resolve_workers", "run_parallel"]
+__all__ = ["resolve_workers", "run_parallel", "MAX_WORKERS"]
+
+#: Upper bound of ``workers``: more threads than this only add scheduling (the tile plan rounds the
+#: tile count up to a multiple of the workers, so 1e20 workers would ask for 1e20 tiles).
+MAX_WORKERS = 1024
 
 
 def resolve_workers(workers) -> int:
-    """``None`` -> the number of CPUs (at most 8); otherwise a positive integer, checked."""
+    """``None`` -> the number of CPUs (at most 8); otherwise an integer in ``[1, MAX_WORKERS]``, checked."""
     if workers is None:
         return max(1, min(os.cpu_count() or 1, 8))
-    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
-        raise ValueError(f"workers must be a positive integer or None, got {workers!r}")
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or not 1 <= workers <= MAX_WORKERS:
+        raise ValueError(f"workers must be an integer in [1, {MAX_WORKERS}] or None, got {workers!r}")
     return int(workers)
 
 
