@@ -388,17 +388,49 @@ def client_for(scheduler: str | None = None, workers: int | None = None):
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     # No dashboard; the scheduler's small HTTP server (health, metrics) on a free port, not 8787,
     # which another cluster on this machine may hold. Localhost only.
-    cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                       dashboard_address=None, silence_logs=logging.ERROR,
-                                       scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
-    try:
-        client = distributed.Client(cluster)
+    with _no_malloc_trim():
+        cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                           dashboard_address=None, silence_logs=logging.ERROR,
+                                           scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
         try:
-            yield client
+            client = distributed.Client(cluster)
+            try:
+                yield client
+            finally:
+                client.close()
         finally:
-            client.close()
+            cluster.close()
+
+
+#: Set by Dask's nanny in every worker process it spawns (``distributed.nanny.pre-spawn-environ``).
+_MALLOC_TRIM = "MALLOC_TRIM_THRESHOLD_"
+
+
+@contextlib.contextmanager
+def _no_malloc_trim():
+    """Start the local cluster's workers without ``MALLOC_TRIM_THRESHOLD_`` (docs/performance.md, "batch").
+
+    Dask's nanny sets ``MALLOC_TRIM_THRESHOLD_=65536`` in each worker process before spawning it. Any
+    value of that variable turns off glibc's dynamic mmap threshold, so each of the estimator's large
+    NumPy temporaries is a fresh ``mmap``, page-faulted, then ``munmap``-ed. Measured here (one
+    320x240 frame of data/blender_seq, 1 thread, paired, median of 6 at load 5): 2.46 s in-process,
+    5.95 s in a worker with Dask's default, 3.00 s in a worker without the variable; in a plain
+    subprocess, setting it alone doubled the frame (docs/performance.md). The nanny also copies the
+    variable into the *parent's* ``os.environ`` and never removes it, so a cluster started later
+    from the same process inherits it even when the config entry is unset. So the config entry is
+    unset *and* the variable is out of ``os.environ`` for the life of the cluster (a worker that the
+    nanny restarts is spawned without it too); the parent's value, if any, is put back at the end.
+    The parent itself is unaffected: glibc reads the variable once, at start-up.
+    """
+    import dask
+
+    old = os.environ.pop(_MALLOC_TRIM, None)
+    try:
+        with dask.config.set({f"distributed.nanny.pre-spawn-environ.{_MALLOC_TRIM}": None}):
+            yield
     finally:
-        cluster.close()
+        if old is not None:
+            os.environ[_MALLOC_TRIM] = old
 
 
 # ----------------------------------------------------------------------------- the batch
