@@ -37,24 +37,29 @@ Big single images: :func:`converged_bands` splits a converged truth
 is scattered once to every worker (``broadcast=True``), each band computes
 only its own rows, and the result equals the single-process call bit for bit.
 
+The module is split for size (issue 17): frame patterns, reports and the frame task live in
+``hbao_ref._batch_frames``, the manifest in ``hbao_ref._batch_manifest``; the public names are
+imported from here as before.
+
 Conventions: docs/conventions.md; file formats: docs/io.md.
 """
 
 from __future__ import annotations
 
 import contextlib
-import glob
 import hashlib
 import json
 import os
-import re
 import sys
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from ._batch_frames import (BatchReport, FrameReport, _ao_fields, _ao_namespace, _frame_task,  # noqa: F401
+                            _sha256, _write_frame_outputs, discover_frames, frame_path, has_frame_token,
+                            parse_frames)
+from ._batch_manifest import _append_manifest, _outputs_unchanged, _read_manifest, _rel, _rewrite_manifest
 from .params import BlurParams, HBAOParams
 
 __all__ = ["FrameReport", "BatchReport", "run_batch", "converged_bands", "frame_path", "parse_frames",
@@ -64,299 +69,6 @@ __all__ = ["FrameReport", "BatchReport", "run_batch", "converged_bands", "frame_
 MANIFEST_NAME = "hbao-ref-batch.jsonl"
 #: What to run when ``distributed`` is missing.
 INSTALL_HINT = "pip install 'hbao-ref[distributed]'"
-
-# ----------------------------------------------------------------------------- frame patterns
-
-_TOKEN = re.compile(r"%%|#+|%(0\d+)?d")
-
-
-def has_frame_token(pattern: str) -> bool:
-    """True if ``pattern`` holds a frame token (``####`` or ``%04d``)."""
-    return any(m.group(0) != "%%" for m in _TOKEN.finditer(str(pattern)))
-
-
-def frame_path(pattern: str, frame: int) -> str:
-    """``pattern`` with every frame token replaced by ``frame``.
-
-    ``#`` runs pad to their length (``####`` -> ``0007``; a longer number is
-    written whole), ``%0Nd`` pads to ``N``, ``%d`` does not pad, ``%%`` is
-    ``%``. A pattern without a token is returned as it is.
-
-    >>> frame_path("ao.####.exr", 7), frame_path("ao_%03d.exr", 12), frame_path("a%%_#.exr", 3)
-    ('ao.0007.exr', 'ao_012.exr', 'a%_3.exr')
-    """
-    frame = int(frame)
-
-    def sub(m):
-        t = m.group(0)
-        if t == "%%":
-            return "%"
-        if t.startswith("#"):
-            return f"{frame:0{len(t)}d}"
-        return f"{frame:0{int(m.group(1))}d}" if m.group(1) else str(frame)
-
-    return _TOKEN.sub(sub, str(pattern))
-
-
-def parse_frames(text: str) -> list[int]:
-    """``"FIRST-LAST"`` (inclusive) or ``"N"`` to a list of frame numbers (>= 0).
-
-    >>> parse_frames("3-6"), parse_frames("12")
-    ([3, 4, 5, 6], [12])
-    """
-    m = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", str(text))
-    if not m:
-        raise ValueError(f"--frames: expected FIRST-LAST or N (non-negative integers), got {text!r}")
-    first = int(m.group(1))
-    last = int(m.group(2)) if m.group(2) is not None else first
-    if last < first:
-        raise ValueError(f"--frames: LAST ({last}) is before FIRST ({first})")
-    if last - first >= 10**7:
-        raise ValueError(f"--frames: {last - first + 1} frames is more than 10^7")
-    return list(range(first, last + 1))
-
-
-def discover_frames(pattern: str) -> list[int]:
-    """The frame numbers of the existing files that ``pattern`` names, sorted.
-
-    A file counts when :func:`frame_path` of its number gives its name back
-    (so ``####`` does not match ``12``). A ``:CHANNEL`` suffix of an input
-    spec is allowed.
-    """
-    candidates = [str(pattern)]
-    if ":" in str(pattern):
-        candidates.append(str(pattern).rsplit(":", 1)[0])
-    for pat in candidates:
-        if not has_frame_token(pat):
-            continue
-        rx, pos = "", 0  # the pattern as a regular expression, one group per token
-        for m in _TOKEN.finditer(pat):
-            rx += re.escape(pat[pos:m.start()]) + ("%" if m.group(0) == "%%" else r"(\d+)")
-            pos = m.end()
-        rx += re.escape(pat[pos:])
-        frames = set()
-        for name in _walk_glob(pat):
-            mm = re.fullmatch(rx, name)
-            nums = {int(x) for x in mm.groups()} if mm else set()
-            if len(nums) == 1 and frame_path(pat, next(iter(nums))) == name:
-                frames.add(nums.pop())
-        if frames:
-            return sorted(frames)
-    return []
-
-
-def _walk_glob(pat: str) -> list[str]:
-    # every token (not %%) becomes '*'; the literal parts are escaped for glob
-    out, pos = "", 0
-    for m in _TOKEN.finditer(pat):
-        out += glob.escape(pat[pos:m.start()]) + ("%" if m.group(0) == "%%" else "*")
-        pos = m.end()
-    out += glob.escape(pat[pos:])
-    return glob.glob(out)
-
-
-# ----------------------------------------------------------------------------- reports
-
-@dataclass(frozen=True)
-class FrameReport:
-    """What happened to one frame.
-
-    Attributes
-    ----------
-    frame : int
-    status : {"written", "skipped", "failed"}
-        ``"skipped"``: the manifest lists the frame with the same key and its
-        outputs are unchanged, so nothing was computed or touched.
-    outputs : tuple of str
-        The frame's output files (EXR, then PNG if any).
-    error : str or None
-        One line: why the frame failed.
-    seconds : float
-        Wall time of the frame on its worker (0 when skipped).
-    worker : str or None
-        Address of the worker that wrote it.
-    """
-
-    frame: int
-    status: str
-    outputs: tuple
-    error: str | None = None
-    seconds: float = 0.0
-    worker: str | None = None
-
-
-@dataclass(frozen=True)
-class BatchReport:
-    """Per-frame report of :func:`run_batch`, in frame order, and the wall time of the run."""
-
-    frames: tuple
-    seconds: float
-    manifest: str
-
-    def _with(self, status):
-        return [r.frame for r in self.frames if r.status == status]
-
-    @property
-    def written(self) -> list[int]:
-        return self._with("written")
-
-    @property
-    def skipped(self) -> list[int]:
-        return self._with("skipped")
-
-    @property
-    def failed(self) -> list[int]:
-        return self._with("failed")
-
-    @property
-    def ok(self) -> bool:
-        """True when no frame failed (the CLI's exit status 0)."""
-        return not self.failed
-
-    def summary(self) -> str:
-        """One line: counts, the rate, and the failed frames by number."""
-        n = len(self.frames)
-        s = (f"{n} frame{'s' * (n != 1)}: {len(self.written)} written, {len(self.skipped)} skipped (unchanged), "
-             f"{len(self.failed)} failed in {self.seconds:.1f} s")
-        if self.written and self.seconds > 0:
-            s += f" ({len(self.written) / self.seconds:.2f} frames/s)"
-        if self.failed:
-            s += "; failed frames: " + ", ".join(map(str, self.failed))
-        return s
-
-
-# ----------------------------------------------------------------------------- the frame task
-
-def _ao_fields(params: HBAOParams, blur: BlurParams | None, options: dict) -> dict:
-    """The fields of an ``hbao-ref ao`` namespace that give ``params``, ``blur`` and ``options``.
-
-    Every estimator and blur field is set explicitly (no ``--params`` file), so
-    :func:`hbao_ref.cli._params_from_args` on the worker rebuilds exactly
-    ``params`` and ``blur``.
-    """
-    f = {k: getattr(params, k) for k in ("radius", "directions", "steps", "angle_bias_deg", "falloff",
-                                          "max_radius_px", "offscreen", "noise", "noise_size", "seed",
-                                          "background_depth")}
-    f.update(params=None, blur_params=None, no_blur=blur is None, exact_blur=False)
-    if blur is not None:
-        f.update(radius_px=blur.radius_px, sigma_spatial=blur.sigma_spatial, sigma_range=blur.sigma_range,
-                 range_mode=blur.range_mode, border=blur.border, exact_blur=not blur.separable)
-    f.update(options)
-    return f
-
-
-def _ao_namespace(fields: dict):
-    """An ``ao`` namespace: the ``ao`` parser's defaults, then ``fields``."""
-    from .cli import build_parser
-
-    ns = build_parser().parse_args(["ao", "--depth", "-", "--fovy", "1", "-o", "-"])
-    for k, v in fields.items():
-        setattr(ns, k, v)
-    return ns
-
-
-def _sha256(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-def _write_frame_outputs(compute, exr: str, png: str | None) -> None:
-    """Run ``compute(exr, png)``: ``hbao-ref ao`` writes both files in one output transaction.
-
-    :func:`hbao_ref.cli.cmd_ao` opens :func:`hbao_ref.io.output_transaction`: the EXR and the PNG
-    go to temporaries and are renamed into place only when both are complete; any failure removes
-    both temporaries and leaves the old outputs (``docs/stability.md``, "The file contract").
-    """
-    compute(exr, png)
-
-
-def _frame_task(frame: int, fields: dict, exr: str, png: str | None) -> dict:
-    """Compute one frame on a worker: ``hbao-ref ao`` (:func:`hbao_ref.cli.cmd_ao`) with ``fields``."""
-    from .cli import cmd_ao
-
-    t0 = time.perf_counter()
-    ns = _ao_namespace(fields)
-    ns.quiet, ns.dump_stages = True, None
-
-    def compute(tmp_exr, tmp_png):
-        ns.output, ns.png = tmp_exr, tmp_png
-        cmd_ao(ns)
-
-    try:
-        _write_frame_outputs(compute, exr, png)
-    except (ValueError, OSError) as e:  # CLIError and io.InputError are ValueErrors
-        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
-        return {"frame": frame, "error": msg, "seconds": time.perf_counter() - t0}
-    except MemoryError:
-        return {"frame": frame, "error": "not enough memory for this image (try --resolution half or --float32)",
-                "seconds": time.perf_counter() - t0}
-    outputs = {p: _sha256(p) for p in (exr, png) if p}
-    return {"frame": frame, "error": None, "outputs": outputs, "seconds": time.perf_counter() - t0}
-
-
-# ----------------------------------------------------------------------------- manifest
-
-def _read_manifest(path: Path) -> dict:
-    """Entries by output EXR (relative to the manifest's directory); later lines win, torn lines are ignored."""
-    entries = {}
-    try:
-        with open(path, "rb") as f:
-            data = f.read()
-    except FileNotFoundError:
-        return entries
-    for line in data.split(b"\n"):
-        try:
-            e = json.loads(line)
-        except (ValueError, UnicodeDecodeError):
-            continue
-        if isinstance(e, dict) and isinstance(e.get("exr"), str) and isinstance(e.get("outputs"), dict):
-            entries[e["exr"]] = e
-    return entries
-
-
-def _rewrite_manifest(path: Path, entries: dict) -> None:
-    from .io import _atomic_write
-
-    text = "".join(json.dumps(e, sort_keys=True) + "\n" for e in entries.values())
-
-    def write(tmp):
-        with open(tmp, "w", encoding="utf-8") as f:
-            f.write(text)
-
-    if not entries:
-        if path.exists():
-            path.unlink()
-        return
-    _atomic_write(path, write, "manifest")
-
-
-def _append_manifest(path: Path, entry: dict) -> None:
-    line = (json.dumps(entry, sort_keys=True) + "\n").encode()
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o666)
-    try:
-        os.write(fd, line)
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def _rel(path, base: Path) -> str:
-    return os.path.relpath(os.path.abspath(path), os.path.abspath(base))
-
-
-def _outputs_unchanged(entry: dict, base: Path) -> bool:
-    for rel, digest in entry["outputs"].items():
-        p = base / rel
-        try:
-            if not p.is_file() or _sha256(p) != digest:
-                return False
-        except OSError:
-            return False
-    return True
-
 
 # ----------------------------------------------------------------------------- clients
 
