@@ -103,7 +103,7 @@ def main(argv=None):
         d.mkdir()
         return d
 
-    with client_for(None, 1) as c1, client_for(None, 2) as c2, client_for(None, 4) as c4:
+    with client_for(workers=1) as c1, client_for(workers=2) as c2, client_for(workers=4) as c4:
         clients = {1: c1, 2: c2, 4: c4}
         # warm-up: every worker imports hbao_ref and reads once
         yardstick(fresh(), FRAMES[:1], DEPTH, CAMERA)

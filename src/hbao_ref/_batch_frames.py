@@ -11,7 +11,7 @@ import glob
 import hashlib
 import re
 import time
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 
 from .params import BlurParams, HBAOParams
 
@@ -120,7 +120,8 @@ class FrameReport:
     outputs : tuple of str
         The frame's output files (EXR, then PNG if any).
     error : str or None
-        One line: why the frame failed.
+        One line: why the frame failed. ``error``, ``seconds`` and ``worker``
+        are keyword-only.
     seconds : float
         Wall time of the frame on its worker (0 when skipped).
     worker : str or None
@@ -130,6 +131,7 @@ class FrameReport:
     frame: int
     status: str
     outputs: tuple
+    _: KW_ONLY
     error: str | None = None
     seconds: float = 0.0
     worker: str | None = None

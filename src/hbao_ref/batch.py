@@ -63,6 +63,7 @@ from ._batch_manifest import _append_manifest, _outputs_unchanged, _read_manifes
 from .params import BlurParams, HBAOParams
 
 __all__ = ["FrameReport", "BatchReport", "run_batch", "converged_bands", "frame_path", "parse_frames",
+           "has_frame_token", "discover_frames", "client_for", "add_batch_arguments", "cmd_batch",
            "MANIFEST_NAME", "INSTALL_HINT"]
 
 #: File name of the manifest in the output directory.
@@ -81,7 +82,7 @@ def _import_distributed():
 
 
 @contextlib.contextmanager
-def client_for(scheduler: str | None = None, workers: int | None = None):
+def client_for(*, scheduler: str | None = None, workers: int | None = None):
     """A ``distributed.Client``: connected to ``scheduler`` (``tcp://host:port``), or to a new
     :class:`distributed.LocalCluster` of ``workers`` single-threaded worker processes (default: the
     number of CPUs), shut down on exit."""
@@ -330,11 +331,11 @@ def run_batch(depth: str, output: str, *, frames=None, png: str | None = None, n
         with contextlib.ExitStack() as stack:
             if client is None and scheduler is not None:
                 try:
-                    client = stack.enter_context(client_for(scheduler))
+                    client = stack.enter_context(client_for(scheduler=scheduler))
                 except (OSError, TimeoutError) as e:
                     raise ValueError(f"--scheduler {scheduler}: cannot connect: {str(e).splitlines()[0]}") from None
             elif client is None:
-                client = stack.enter_context(client_for(None, workers))
+                client = stack.enter_context(client_for(workers=workers))
             _run_frames(client, todo, base, manifest_path, reports, progress, on_failure)
     report = BatchReport(tuple(reports[f] for f in frame_list), time.perf_counter() - t_start, str(manifest_path))
     return report
@@ -370,9 +371,10 @@ def _run_frames(client, todo, base, manifest_path, reports, progress, on_failure
                          "seconds": round(res["seconds"], 4), "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ",
                                                                                         time.gmtime())}
                 _append_manifest(manifest_path, entry)
-                reports[f] = FrameReport(f, "written", outs, None, res["seconds"], worker)
+                reports[f] = FrameReport(f, "written", outs, seconds=res["seconds"], worker=worker)
             else:
-                reports[f] = FrameReport(f, "failed", outs, res["error"], res["seconds"], worker)
+                reports[f] = FrameReport(f, "failed", outs, error=res["error"], seconds=res["seconds"],
+                                         worker=worker)
                 if on_failure is not None:
                     on_failure(reports[f])
             fut.release()
@@ -443,7 +445,7 @@ def converged_bands(depth, camera, params: HBAOParams | None = None, *, directio
     H, W = camera.shape
     with contextlib.ExitStack() as stack:
         if client is None:
-            client = stack.enter_context(client_for(None, workers))
+            client = stack.enter_context(client_for(workers=workers))
         nworkers = max(1, len(client.scheduler_info(n_workers=-1).get("workers", {})))
         nb = bands if bands is not None else 4 * nworkers
         if isinstance(nb, bool) or int(nb) != nb or nb < 1:
