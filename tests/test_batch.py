@@ -431,3 +431,20 @@ def test_killed_worker_is_retried(seq, tmp_path, cluster_procs, reference):
     lines = {f: next(x for x in stdout.splitlines() if x.startswith(f"  frame {f:>6}")) for f in held_frames}
     assert all(" written " in x for x in lines.values())
     assert any(x.endswith(f"on {survivor}") for x in lines.values()), lines
+
+
+def test_local_cluster_workers_start_without_malloc_trim(monkeypatch):
+    # Dask's nanny sets MALLOC_TRIM_THRESHOLD_=65536 in its workers, which doubled a frame's time
+    # (docs/performance.md); it also leaves the variable in the parent's os.environ, where a later
+    # cluster inherits it. client_for's workers must not have it, even when the parent does.
+    from hbao_ref.batch import client_for
+
+    monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "65536")
+    with client_for(workers=1) as client:
+        seen = client.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_"))
+    assert list(seen.values()) == [None]
+    assert os.environ.get("MALLOC_TRIM_THRESHOLD_") == "65536"  # the parent's value is put back
+    # The check can fail: a plain LocalCluster, started the same way, does give its workers the variable.
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None) as cl, distributed.Client(cl) as c:
+        assert list(c.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_")).values()) == ["65536"]
