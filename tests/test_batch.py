@@ -445,6 +445,7 @@ def test_local_cluster_workers_start_without_malloc_trim(monkeypatch):
     assert list(seen.values()) == [None]
     assert os.environ.get("MALLOC_TRIM_THRESHOLD_") == "65536"  # the parent's value is put back
     # The check can fail: a plain LocalCluster, started the same way, does give its workers the variable.
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                  dashboard_address=None) as cl, distributed.Client(cl) as c:
+    plain = dict(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None,
+                 scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})  # a free port: 8787 may be taken
+    with distributed.LocalCluster(**plain) as cl, distributed.Client(cl) as c:
         assert list(c.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_")).values()) == ["65536"]
