@@ -701,6 +701,7 @@ def test_largest_radius_costs_no_more_taps_than_the_image(monkeypatch, separable
     # radius_px = MAX_BLUR_RADIUS (65536) on a 6x8 image: every pass evaluates at most
     # 2 * (size - 1) + 1 offsets per axis (before: 131073 per axis, 1.7e10 for the exact filter).
     import hbao_ref.blur as blur
+    import hbao_ref.upsample as upsample
     from hbao_ref.params import MAX_BLUR_RADIUS
 
     seen = []
@@ -712,6 +713,7 @@ def test_largest_radius_costs_no_more_taps_than_the_image(monkeypatch, separable
         return real(taps, *args)
 
     monkeypatch.setattr(blur, "_accumulate", counting)
+    monkeypatch.setattr(upsample, "_accumulate", counting)  # bilateral_upsample_blur's passes
     ao, depth = _random_scene((6, 8), seed=5)
     out = cross_bilateral_blur(ao, depth,
                                params=BlurParams(radius_px=MAX_BLUR_RADIUS, separable=separable, border=border))

@@ -1,0 +1,203 @@
+"""The converged estimator (docs/algorithm.md, "The converged estimator"): the continuous limit of hbao.
+
+:func:`converged_hbao` marches one sample per texel column (or row) out to
+``R_px`` along many un-jittered directions, with every other step (snapping,
+tangent, bias, falloff, background, off-screen rule) the sampled estimator's
+(:mod:`hbao_ref.march`), so that ``hbao - converged_hbao`` is the sampled
+estimator's sampling error. It is re-exported from :mod:`hbao_ref.estimator`
+and :mod:`hbao_ref`. Conventions: docs/conventions.md.
+
+References
+----------
+- L. Bavoil, M. Sainz and R. Dimitrov, "Image-Space Horizon-Based Ambient
+  Occlusion", SIGGRAPH 2008 talks (the seed; shared/SEED_DIGEST.md).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._errstate import own_errstate
+from .camera import Camera
+from .estimator import (_check_dtype, _check_pixels, _descending, _prepare, _progress_bar, _run_tiles,
+                        _tile_pixels, _tile_plan, _tile_positions)
+from .march import _TileConstants
+from .parallel import resolve_workers
+from .params import HBAOParams
+
+__all__ = ["converged_hbao", "CONVERGED_IGNORES", "CONVERGED_EDGE_LIMIT_PX"]
+
+_UNSET = object()
+#: The keywords converged_hbao took before it took an HBAOParams (deprecated; removed in the next release),
+#: with the defaults they had then (angle_bias_deg was 0 there, 30 in HBAOParams).
+_CONVERGED_KEYWORDS = dict(radius=_UNSET, angle_bias_deg=0.0, falloff="quadratic", offscreen="clamp",
+                           background_depth=math.inf, max_radius_px=None)
+#: With offscreen="edge_depth" off-screen samples keep moving (their own centres), so the converged march
+#: cannot stop where the image ends: it goes to R_px, which must then stay below this (pixels).
+CONVERGED_EDGE_LIMIT_PX = 1e5
+#: The settings of HBAOParams that have no converged meaning and that converged_hbao ignores (see its docstring).
+CONVERGED_IGNORES = ("directions", "steps", "noise", "noise_size", "seed", "snapping", "step_count")
+
+
+def _converged_params(params, old) -> HBAOParams:
+    given = {k: v for k, v in old.items() if v is not _UNSET}
+    if not given:
+        params = HBAOParams() if params is None else params
+        if not isinstance(params, HBAOParams):
+            raise ValueError(f"params must be an HBAOParams, got {type(params).__name__}")
+        return params
+    if params is not None:
+        raise ValueError(f"converged_hbao: pass the settings in params, not also as keywords "
+                         f"({', '.join(sorted(given))})")
+    import warnings
+
+    warnings.warn(f"converged_hbao({', '.join(f'{k}=' for k in sorted(given))}...) is deprecated: pass "
+                  f"params=HBAOParams(...) instead (these keywords are removed in the next release)",
+                  DeprecationWarning, stacklevel=4)  # past own_errstate's wrapper
+    if "radius" not in given:
+        raise ValueError("converged_hbao: radius is required with the deprecated keywords")
+    kw = {k: v for k, v in _CONVERGED_KEYWORDS.items() if v is not _UNSET}
+    kw.update(given)
+    return HBAOParams(**kw)
+
+
+@own_errstate
+def converged_hbao(depth, camera: Camera, params: HBAOParams | None = None, *, directions: int = 256, normals=None,
+                   pixels=None, dtype=np.float64, progress: bool = False, workers: int | None = None,
+                   radius=_UNSET, angle_bias_deg=_UNSET, falloff=_UNSET, offscreen=_UNSET, background_depth=_UNSET,
+                   max_radius_px=_UNSET):
+    """The continuous limit of :func:`hbao`: no noise, a sample at every texel, many directions.
+
+    Direction ``k`` of ``N`` is at angle ``2 pi k / N`` (no rotation); along it
+    the march visits one sample per texel column (or row, whichever axis the
+    direction is closer to) at distances ``m / max(|cos|, |sin|)``,
+    ``m = 1, 2, ...`` while the distance is ``<= R_px``. Everything else
+    (snapping to the texel, tangent, bias, falloff, background, off-screen
+    rule) is the sampled estimator's, so the difference between the two is the
+    sampled estimator's sampling error. See docs/algorithm.md.
+
+    Which settings of ``params`` have a converged meaning:
+
+    - honoured: ``radius``, ``angle_bias_deg``, ``angle_bias_mode``, ``falloff``,
+      ``tangent`` (``"direction"``: one tangent per direction along ``(cos, -sin)``,
+      and the SDK's update rule), ``offscreen`` (all three), ``sky_depth``,
+      ``background_depth``, ``contrast``, and ``max_radius_px``, which always
+      clamps the radius here;
+    - ignored, having no converged meaning (:data:`CONVERGED_IGNORES`):
+      ``directions`` (the keyword sets them), ``steps``, the noise
+      (``noise``, ``noise_size``, ``seed``), ``snapping`` (the march above
+      defines where the samples are) and ``step_count`` (``"sdk"`` only changes
+      how a finite number of steps is chosen; the limit marches to ``R_px``).
+
+    Parameters
+    ----------
+    depth, camera, normals
+        As for :func:`hbao` (docs/conventions.md).
+    params : HBAOParams, optional
+        Estimator settings (default ``HBAOParams()``), read as above.
+    directions : int
+        Number of directions (default 256).
+    pixels : (K, 2) int array_like, optional
+        ``(row, col)`` of the pixels to evaluate; returns a ``(K,)`` array.
+        Default: every pixel, an ``(H, W)`` array.
+    dtype : float32 or float64
+        Working and output dtype.
+    progress : bool
+        Show a progress bar over directions (when standard error is a terminal).
+    workers : int, optional
+        Threads over tiles (default: the number of CPUs); the result does not depend on it.
+    radius, angle_bias_deg, falloff, offscreen, background_depth, max_radius_px
+        Deprecated (one release): the settings as keywords, with the old
+        defaults (``angle_bias_deg=0``); they raise a ``DeprecationWarning``.
+
+    Returns
+    -------
+    ndarray of ``dtype``
+        Ambient accessibility in ``[0, 1]``.
+
+    Conventions: docs/conventions.md.
+
+    >>> import numpy as np
+    >>> from hbao_ref import Camera, HBAOParams
+    >>> a = converged_hbao(np.full((8, 8), 5.0), Camera.perspective(60, 8, 8), HBAOParams(radius=1.0), directions=8)
+    >>> bool(np.all(a > 1 - 1e-9))  # a plane facing the camera occludes nothing
+    True
+    """
+    old = dict(radius=radius, angle_bias_deg=angle_bias_deg, falloff=falloff, offscreen=offscreen,
+               background_depth=background_depth, max_radius_px=max_radius_px)
+    base = _converged_params(params, old)
+    p = base.replace(directions=directions, steps=1, noise="none", snapping="sample", step_count="floor")
+    dt = _check_dtype(dtype)
+    prep = _prepare(depth, camera, p, normals, dt)
+    H, W = camera.shape
+    rpx = prep.radius_px.reshape(-1)
+    sel = None if pixels is None else _check_pixels(pixels, camera.shape)
+    out = np.ones(H * W if sel is None else sel.size, dtype=dt)
+    N = p.directions
+    if p.offscreen == "edge_depth" and rpx.size and rpx.max() > CONVERGED_EDGE_LIMIT_PX:
+        raise ValueError(f"converged_hbao with offscreen='edge_depth' marches every texel out to R_px, here up to "
+                         f"{rpx.max():.3g} px; set max_radius_px <= {CONVERGED_EDGE_LIMIT_PX:g}")
+    contrast = None if p.contrast == 1.0 else dt(p.contrast)
+    workers = resolve_workers(workers)
+    plan = _tile_plan((H, W), sel, _tile_pixels(dt), workers)
+    bar = _progress_bar(progress, N * len(plan), "converged_hbao", unit="dir")
+
+    def tile(item):
+        pos, idx = _tile_positions(item, W, sel)
+        # Sort by radius (descending): along any direction, the pixels still marching are a prefix.
+        r = rpx[idx]
+        keep = np.flatnonzero(r >= 1)
+        keep = keep[_descending(r[keep], math.inf)]
+        if keep.size == 0:
+            if bar is not None:
+                bar.update(N)
+            return
+        pos, idx, r = pos[keep], idx[keep], r[keep]
+        tc = _TileConstants(prep, idx, dt, p)
+        total = np.zeros(idx.size, dt)
+        for k in range(N):
+            theta = 2 * math.pi * k / N
+            c, s = math.cos(theta), -math.sin(theta)
+            unit = 1.0 / max(abs(c), abs(s))  # pixels per step: one texel along the major axis
+            m_max = int(math.floor(r[0] / unit)) if r.size else 0
+            # Past the distance at which every coordinate that moves has left the image, each sample
+            # is the same clamped texel (offscreen="clamp") or is ignored ("skip"), so it changes
+            # nothing: stop there. (A coordinate that moves less than 1/4 texel over the whole
+            # radius never leaves its texel.) Without this a radius larger than the image marches
+            # R_px samples per direction, up to MAX_RADIUS_PX = 1e15. With "edge_depth" the samples
+            # keep moving off the image (their own centres), so the march goes on to R_px.
+            if not tc.edge:
+                reach = 0.0
+                for v, size in ((c, W), (s, H)):
+                    if r.size and abs(v) * r[0] >= 0.25:
+                        reach = max(reach, size / abs(v))
+                m_max = min(m_max, int(math.floor(reach / unit)) + 1)
+            counts = np.searchsorted(-r, -(np.arange(1, m_max + 1) * unit), side="right")
+            horizon = None
+            if tc.direction:
+                horizon = tc.horizon(np.full(idx.size, dt(c), dtype=dt), np.full(idx.size, dt(s), dtype=dt))
+            a_max = np.zeros(idx.size, dt)
+            wao = np.zeros(idx.size, dt)
+            for m in range(1, m_max + 1):
+                n = int(counts[m - 1])
+                if n == 0:
+                    break
+                dist = dt(m * unit)
+                ox = np.full(n, dist * dt(c), dtype=dt)
+                tc.sample(n, ox, np.full(n, dist * dt(s), dtype=dt), a_max[:n], wao[:n], horizon=horizon)
+            total += wao
+            if bar is not None:
+                bar.update(1)
+        if contrast is None:
+            out[pos] = np.clip(1 - total / dt(N), 0, 1)
+        else:
+            out[pos] = np.clip(1 - contrast * (total / dt(N)), 0, 1)
+
+    try:
+        _run_tiles(tile, plan, workers)
+    finally:
+        if bar is not None:
+            bar.close()
+    return out.reshape(H, W) if pixels is None else out

@@ -1,0 +1,264 @@
+"""The per-sample march of the horizon-based estimator (steps 3-7 of docs/algorithm.md): a tile's constants.
+
+:class:`_TileConstants` holds one tile's per-pixel constants (position, normal,
+tangent terms, radius) and its :meth:`~_TileConstants.sample` is the seed's
+per-sample update: snap the sample to its texel, unproject it with that
+texel's depth, and integrate the rise of the horizon::
+
+    a(S)  = sin(phi(S)) - sin(t(S) + bias)          # the seed's AO(S)
+    if a(S) > a_max:  WAO += W(r) * (a(S) - a_max);  a_max = a(S)
+
+:func:`_sample_counts` is step 3's number of samples per direction and step
+length (``step_count="floor"`` or the SDK's ``ComputeSteps``). The tile loop
+that calls these (directions, jitter, steps) is :mod:`hbao_ref.estimator`;
+the derivation and the source of each step are in docs/algorithm.md,
+conventions in docs/conventions.md, the slow twin is tests/reference/estimator.py.
+
+References
+----------
+- L. Bavoil, M. Sainz and R. Dimitrov, "Image-Space Horizon-Based Ambient
+  Occlusion", SIGGRAPH 2008 talks (the seed; shared/SEED_DIGEST.md).
+- L. Bavoil and M. Sainz, NVIDIA DirectX 10 SDK sample "Horizon-Based Ambient
+  Occlusion", ``HorizonBasedAOEngine.fx``, and its DirectX 11 successor
+  (``ComputeSteps``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .params import HBAOParams
+
+if TYPE_CHECKING:
+    from .estimator import Prepared
+
+#: Nothing here is public: hbao and converged_hbao call it (the names are those of docs/algorithm.md).
+__all__: list[str] = []
+
+
+def _round(x):
+    """Round half away from zero (the shaders' ``round`` in the SDK's snap_uv_offset), elementwise."""
+    return np.copysign(np.floor(np.abs(x) + 0.5), x)
+
+
+def _sample_counts(radius_px, jitter, params: HBAOParams):
+    """Step 3's samples per direction (int64) and step length in pixels (float64), by ``params.step_count``.
+
+    ``"floor"``: ``n = min(steps, floor(R_px))``, ``step = R_px / (n + 1)``, 0 samples when ``R_px < 1``.
+    ``"sdk"`` (the SDK's ``ComputeSteps``): ``n = min(steps, R_px)``, ``step = R_px / (n + 1)``; with
+    ``M = max_radius_px``, where ``M / step < n``: ``n = max(floor(M / step + jitter), 1)``,
+    ``step = M / n``; ``floor(n)`` samples, none where ``R_px <= 1``.
+    """
+    r = np.asarray(radius_px, dtype=np.float64)
+    if params.step_count == "floor":
+        ns = np.minimum(params.steps, np.floor(r)).astype(np.int64)
+        return ns, r / (ns + 1)
+    n = np.minimum(float(params.steps), r)
+    step = r / (n + 1)
+    M = params.max_radius_px
+    if M is not None:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            q = M / step
+            cut = q < n
+            n = np.where(cut, np.maximum(np.floor(q + jitter), 1.0), n)
+            step = np.where(cut, M / n, step)
+    ns = np.where(r > 1, np.floor(n), 0).astype(np.int64)
+    return ns, step
+
+
+class _TileConstants:
+    """Per-pixel constants of one tile for the sample update (prefix-sliceable): the march's state-free part."""
+
+    def __init__(self, prep: Prepared, idx: np.ndarray, dtype, params: HBAOParams):
+        cam = prep.camera
+        R = prep.radius
+        self.width, self.height = cam.width, cam.height
+        self.dtype = dtype
+        self.idx = idx
+        col = (idx % self.width).astype(dtype)
+        row = (idx // self.width).astype(dtype)
+        self.col, self.row = col, row
+        # The flat index row * W + col is exact in the working dtype up to 2^24 (float32) pixels;
+        # above, it is formed in integers (float32 would round odd indices to their neighbours).
+        self.float_index = self.width * self.height <= 2.0 ** (np.finfo(dtype).nmant + 1)
+        # Unprojection in units of R: X' = (x - cx)(ax d' + bx'), Y' = -(y - cy)(ay d' + by').
+        ax, bx, ay, by = cam.unproject_coefficients()
+        self.ortho = cam.ortho
+        self.ax, self.ay = dtype(ax), dtype(ay)
+        self.bx, self.by = dtype(bx / R), dtype(by / R)
+        self.dp = prep.depth_r[idx]
+        self.kx = ((col.astype(np.float64) + 0.5 - cam.cx) * ax).astype(dtype)
+        self.ky = ((row.astype(np.float64) + 0.5 - cam.cy) * ay).astype(dtype)
+        P, V, nrm = prep.geometry_at(idx)
+        self.direction = params.tangent == "direction"
+        if self.direction:
+            # One tangent per direction from the SDK's dPdu, dPdv (step 5); no per-sample slice.
+            tu, tv = prep.tangents_at(idx, nrm, P)
+            self.tu = tuple(c.astype(dtype) for c in tu)
+            self.tv = tuple(c.astype(dtype) for c in tv)
+        else:
+            self.nx, self.ny, self.nz = (c.astype(dtype) for c in nrm)
+            self.vx, self.vy, self.vz = (c.astype(dtype) for c in V)
+            c = nrm[0] * V[0] + nrm[1] * V[1] + nrm[2] * V[2]  # n . V >= 0 (normals face the camera)
+            self.c = c.astype(dtype)
+        bias_deg = params.angle_bias_deg
+        b = math.radians(bias_deg)
+        self.cos_b = dtype(math.cos(b))
+        self.sin_b = dtype(math.sin(b))
+        self.tan_b = dtype(math.tan(b))
+        self.biased = bias_deg != 0.0
+        self.tangent_bias = params.angle_bias_mode == "tangent"
+        self.quadratic = params.falloff == "quadratic"
+        self.clamp = params.offscreen == "clamp"
+        self.edge = params.offscreen == "edge_depth"
+        self.tiny = dtype(np.finfo(dtype).tiny)
+        self.depth_r = prep.depth_r
+
+    def _biased_sine(self, Tz, Txy2, inv_T):
+        """sin h0 of the tangent (Tz, |Txy|) by angle_bias_mode; ``inv_T = 1 / |T|`` (step 5)."""
+        if self.tangent_bias:
+            # tan h0 = tan t + tan b:  sin h0 = (Tz + tan b |Txy|) / sqrt(|Txy|^2 + (Tz + tan b |Txy|)^2)
+            num = np.sqrt(Txy2)
+            num *= self.tan_b
+            num += Tz
+            return num / np.sqrt(Txy2 + num * num + self.tiny)
+        sin_t = Tz * inv_T
+        if not self.biased:
+            return sin_t
+        cos_t = np.sqrt(Txy2) * inv_T  # cos t = |T.xy| / |T| >= 0 (t in [-90, 90] deg)
+        sin_tb = sin_t * self.cos_b
+        sin_tb += cos_t * self.sin_b  # sin(t + b) = sin t cos b + cos t sin b
+        return sin_tb
+
+    def horizon(self, ux: np.ndarray, uy: np.ndarray):
+        """``tangent="direction"``: ``(sin h0, defined)`` of one direction, step vector ``(ux, uy)`` px (y down).
+
+        ``T = ux dPdu + (-uy) dPdv`` (dPdv points up), ``tan t = T.z / |T.xy|``, the
+        horizon starting at ``t + bias`` by ``angle_bias_mode`` (``t + bias >= 90 deg``:
+        ``sin h0 = 1``). Undefined where ``T = 0`` (no sample counts there).
+        """
+        up = -uy
+        Tx = ux * self.tu[0]
+        Tx += up * self.tv[0]
+        Ty = ux * self.tu[1]
+        Ty += up * self.tv[1]
+        Tz = ux * self.tu[2]
+        Tz += up * self.tv[2]
+        Txy2 = Tx * Tx
+        Txy2 += Ty * Ty
+        T2 = Txy2 + Tz * Tz
+        inv_T = 1 / np.sqrt(T2 + self.tiny)
+        h0 = self._biased_sine(Tz, Txy2, inv_T)
+        if not self.tangent_bias:
+            h0 = np.where(Tz * inv_T >= self.cos_b, self.dtype(1), h0)
+        return h0, T2 > 0
+
+    def sample(self, n: int, ox: np.ndarray, oy: np.ndarray, a_max: np.ndarray, wao: np.ndarray, record=None,
+               active=None, horizon=None):
+        """Evaluate one sample for the first ``n`` pixels at offset ``(ox, oy)`` pixels from their centres.
+
+        Updates ``a_max`` and ``wao`` (length ``n`` views) in place. ``active``
+        (optional mask) excludes pixels that do not take this sample.
+        ``horizon``: with ``tangent="direction"``, the direction's ``(sin h0, defined)``
+        from :meth:`horizon`; the update is then the SDK's (step 6).
+        """
+        W, H = self.width, self.height
+        # Snap to the texel containing (j + 0.5 + ox, i + 0.5 + oy): floor(j + 0.5 + ox) = j + floor(0.5 + ox)
+        # exactly, and the right-hand side never rounds the absolute coordinate (float32: fewer texel flips).
+        colf = np.floor(ox + 0.5)
+        colf += self.col[:n]
+        rowf = np.floor(oy + 0.5)
+        rowf += self.row[:n]
+        ok = None
+        if self.edge:
+            # offscreen="edge_depth": the texel keeps its own (off-screen) centre, with the edge texel's depth.
+            dcol = colf - self.col[:n]
+            drow = rowf - self.row[:n]
+            np.clip(colf, 0, W - 1, out=colf)
+            np.clip(rowf, 0, H - 1, out=rowf)
+        else:
+            if not self.clamp:
+                ok = (colf >= 0) & (colf < W) & (rowf >= 0) & (rowf < H)
+            np.clip(colf, 0, W - 1, out=colf)  # clamped to the image (offscreen="clamp"; "skip" masks them)
+            np.clip(rowf, 0, H - 1, out=rowf)
+        if self.float_index:
+            s = (rowf * W + colf).astype(np.intp)  # np.take's native index type
+        else:
+            s = rowf.astype(np.intp)
+            s *= W
+            s += colf.astype(np.intp)
+        if not self.edge:
+            dcol = colf - self.col[:n]
+            drow = rowf - self.row[:n]
+        g = np.take(self.depth_r, s)  # the sample's d' (background: far, or sky_depth / R)
+        # D' = (S - P) / R from the texel offset and the depth difference:
+        #   D'x = dcol (ax g + bx') - kx D'z,  D'y = -drow (ay g + by') + ky D'z,  D'z = d'_P - g
+        Dz = self.dp[:n] - g
+        if self.ortho:
+            Dx = dcol * self.bx
+            Dy = drow * -self.by
+        else:
+            Dx = dcol * (self.ax * g)
+            Dx -= self.kx[:n] * Dz
+            Dy = drow * (-self.ay * g)
+            Dy += self.ky[:n] * Dz
+        r2 = Dx * Dx
+        r2 += Dy * Dy
+        r2 += Dz * Dz
+        # sin(phi) = D.z / |D|   (+ tiny: no division by zero; it changes no r2 above 1e-30)
+        sin_phi = Dz / np.sqrt(r2 + self.tiny)
+        if horizon is not None:
+            # The SDK's rule: the horizon h starts at h0; a sample counts when tan S > tan h, i.e.
+            # sin S - sin h0 > a_max (a_max = sin h - sin h0), and adds W(r)(sin S - sin h).
+            sin_tb = horizon[0][:n]
+            valid = (r2 < 1) & (r2 > 0) & horizon[1][:n]
+        else:
+            # The tangent in the sample's slice (the plane through P spanned by its view vector V and D):
+            #   T = (n.V) D - (n.D) V,   sin t = T.z / |T|
+            nD = self.nx[:n] * Dx
+            nD += self.ny[:n] * Dy
+            nD += self.nz[:n] * Dz
+            c = self.c[:n]
+            Tx = c * Dx
+            Tx -= nD * self.vx[:n]
+            Ty = c * Dy
+            Ty -= nD * self.vy[:n]
+            Tz = c * Dz
+            Tz -= nD * self.vz[:n]
+            Txy2 = Tx * Tx
+            Txy2 += Ty * Ty
+            T2 = Tz * Tz
+            T2 += Txy2
+            inv_T = 1 / np.sqrt(T2 + self.tiny)
+            # Counts only inside the radius (r < 1), with a defined tangent (|T| > 0), and
+            # (bias, "angle") while t + bias < 90 deg: beyond, sin(t + bias) is clamped to 1 and a <= 0.
+            valid = (r2 < 1) & (T2 > 0)
+            if self.tangent_bias:
+                sin_tb = self._biased_sine(Tz, Txy2, inv_T)
+            else:  # the default, written out (no call, sin t computed once: the hot path)
+                sin_t = Tz * inv_T
+                if self.biased:
+                    valid &= sin_t <= self.cos_b
+                    cos_t = np.sqrt(Txy2) * inv_T  # cos t = |T.xy| / |T| >= 0 (t in [-90, 90] deg)
+                    sin_tb = sin_t * self.cos_b
+                    sin_tb += cos_t * self.sin_b  # sin(t + b) = sin t cos b + cos t sin b
+                else:
+                    sin_tb = sin_t
+        if ok is not None:
+            valid &= ok
+        if active is not None:
+            valid &= active
+        # if a > a_max: WAO += W(r) (a - a_max); a_max = a
+        delta = sin_phi - sin_tb  # a
+        delta -= a_max
+        rises = valid & (delta > 0)
+        delta *= rises
+        if record is not None:
+            record(n, rises, sin_phi, sin_tb)
+        a_max += delta
+        if self.quadratic:
+            delta *= 1 - r2
+        wao += delta

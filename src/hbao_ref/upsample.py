@@ -1,0 +1,311 @@
+"""Joint bilateral upsampling of half-resolution AO to full resolution [Kopf et al. 07].
+
+The seed, "Filtering and resolution" (docs/algorithm.md, "Blur"): AO is
+computed at half resolution from a half-resolution depth image; the blur still
+runs at full resolution and reads full-resolution eye depth, which stops AO
+bleeding across edges. :func:`bilateral_upsample_blur` is the cross bilateral
+blur of :mod:`hbao_ref.blur` (same weights, same :class:`~hbao_ref.BlurParams`)
+whose taps are half-resolution pixels; it is re-exported from
+:mod:`hbao_ref.blur`. Grid and pixel conventions: ``docs/conventions.md``;
+design notes: ``docs/blur.md``; the slow twin is ``tests/reference/blur.py``.
+
+References
+----------
+Kopf, J., Cohen, M. F., Lischinski, D., & Uyttendaele, M. (2007). Joint bilateral upsampling. SIGGRAPH.
+Bavoil, L., Sainz, M., & Dimitrov, R. (2008). Image-space horizon-based ambient occlusion. SIGGRAPH talks.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._errstate import own_errstate
+from .blur import (_Range, _accumulate, _ao_image, _axis_taps, _depth_image, _finish, _ln_spatial, _options,
+                   _pad, _pass_1d, _working_dtype, half_resolution_shape)
+from .params import BlurParams
+
+__all__ = ["bilateral_upsample_blur"]
+
+def _half_centres(q, n_full):
+    """Full-resolution coordinate of the centre of half-resolution index ``q`` (any integer).
+
+    Always ``2q + 1``, the middle of the block ``2q..2q+1``, also for the last block of an odd
+    size (which covers one pixel): that is where the half-resolution camera
+    (:func:`hbao_ref.half_camera`) puts the pixel, so where its AO was computed. Indices outside
+    the image (virtual taps of ``border="nearest"``) lie on the same regular grid.
+    """
+    del n_full  # the grid is regular; kept for the callers' symmetry
+    return 2.0 * np.asarray(q) + 1.0
+
+
+def _tap_range(parity, r):
+    """Half-res offsets ``k`` (relative to ``i // 2``) whose block overlaps ``[i - r, i + r]``, ``i % 2 == parity``.
+
+    Block ``a`` covers ``2a, 2a+1``; it overlaps iff ``2a + 1 >= i - r`` and ``2a <= i + r``, i.e.
+    ``ceil((parity - r - 1) / 2) <= k <= floor((parity + r) / 2)``. Equivalently: the taps whose
+    (regular) centre is within ``r + 0.5`` full-res pixels of the centre of ``i``.
+    """
+    return -((r + 1 - parity) // 2), (parity + r) // 2
+
+
+def _fallback(ii, jj, z_full, zh, vh, ah, r, border):
+    """AO for valid full-res pixels ``(ii, jj)`` whose total weight is 0 (see bilateral_upsample_blur)."""
+    hh, wh = zh.shape
+    h, w = z_full.shape
+    zc = z_full[ii, jj].astype(np.float64)
+    best_dz = np.full(ii.shape, np.inf)
+    best_d2 = np.full(ii.shape, np.inf)
+    best_ao = np.ones(ii.shape, dtype=np.float64)
+    a0, b0, pi, pj = ii // 2, jj // 2, ii % 2, jj % 2
+    lo_y, hi_y = _tap_range(pi, r)
+    lo_x, hi_x = _tap_range(pj, r)
+    # Offsets beyond the half image's size only repeat an edge texel further away (border="nearest":
+    # never nearer, so never chosen) or read nothing ("skip"): the loops stop at the image's size.
+    kmax = (r + 1) // 2
+    ky_max, kx_max = min(kmax, hh - 1), min(kmax, wh - 1)
+    for ky in range(-ky_max, ky_max + 1):
+        qa = a0 + ky
+        ok_y = (ky >= lo_y) & (ky <= hi_y)
+        if border == "skip":
+            ok_y &= (qa >= 0) & (qa < hh)
+        dy = _half_centres(qa, h) - (ii + 0.5)
+        qa = np.clip(qa, 0, hh - 1)
+        for kx in range(-kx_max, kx_max + 1):
+            qb = b0 + kx
+            ok = ok_y & (kx >= lo_x) & (kx <= hi_x)
+            if border == "skip":
+                ok &= (qb >= 0) & (qb < wh)
+            dx = _half_centres(qb, w) - (jj + 0.5)
+            qb = np.clip(qb, 0, wh - 1)
+            ok &= vh[qa, qb]
+            adz = np.abs(zc - zh[qa, qb].astype(np.float64))
+            d2 = dx * dx + dy * dy
+            better = ok & ((adz < best_dz) | ((adz == best_dz) & (d2 < best_d2)))
+            best_dz = np.where(better, adz, best_dz)
+            best_d2 = np.where(better, d2, best_d2)
+            best_ao = np.where(better, ah[qa, qb], best_ao)
+    return best_ao
+
+
+@own_errstate
+def bilateral_upsample_blur(ao_half, depth_half, depth_full, params: BlurParams | None = None, *,
+                            background_depth=math.inf, dtype=None, **deprecated):
+    """Joint bilateral upsampling blur of half-resolution AO to full resolution [Kopf et al. 07].
+
+    Seed, "Filtering and resolution": AO is rendered at half resolution from a half-resolution
+    depth image; the blur still runs at full resolution and reads full-resolution eye depth, which
+    stops AO bleeding across edges. This is the cross bilateral blur of
+    :func:`cross_bilateral_blur` whose taps are half-resolution pixels.
+
+    Grid convention: for a full image of shape ``(H, W)`` the half image has shape
+    ``(ceil(H/2), ceil(W/2))`` (:func:`half_resolution_shape`); half pixel ``(a, b)`` covers full
+    pixels ``2a..2a+1`` x ``2b..2b+1`` clipped to the image, and its centre, in full-resolution
+    pixel coordinates (``docs/conventions.md``: full pixel ``(i, j)`` is centred at
+    ``(j + 0.5, i + 0.5)``), is the centre of the block it covers: ``x = 2b + 1``, ``y = 2a + 1``,
+    also for the last column (row) of an odd ``W`` (``H``), which covers one pixel: the regular grid
+    of :func:`hbao_ref.half_camera`, where that pixel's AO was computed.
+
+    Exact form (``separable=False``): for full-res output pixel ``p = (i, j)`` and half-res tap ``q``::
+
+        w(p, q) = exp(-|c_q - c_p|^2 / (2 sigma_s^2)) * exp(-(depth_half[q] - depth_full[p])^2 / (2 sigma_r(p)^2))
+
+    with ``c`` the centres above (distances in full-res pixels), ``sigma_r(p)`` as in
+    :func:`cross_bilateral_blur` with ``depth_full[p]``. The taps are the half-res pixels whose block
+    overlaps the full-res window ``[i - r, i + r] x [j - r, j + r]`` (the same footprint as the
+    full-res kernel; equivalently, centres within ``r + 0.5`` px per axis): ``r + 1`` taps per axis,
+    about ``r / 2`` on each side (``r = 1``: the two nearest centres, as bilinear; ``r = 0``: the one
+    block containing ``p``, nearest-neighbour upsampling). On the 2:1 grid this footprint cannot be
+    symmetric about ``p`` (``r = 7``, even row: centres at ``-7.5, -5.5, ..., 6.5`` px), a mean shift
+    of the normalised spatial weights of ``-0.112`` px (``+0.112`` for odd rows/columns) with the
+    default sigma; see ``docs/blur.md``.
+
+    Separable form (``separable=True``, the seed's blur X then blur Y at full resolution): the X
+    pass, for every full-res pixel ``p``, filters the half-res row ``i // 2`` along x with the
+    weights above (range term against ``depth_full[p]``) and keeps both sums ``N(p) = sum w ao``
+    and ``D(p) = sum w``. The Y pass is the full-resolution Y pass of :func:`cross_bilateral_blur`
+    over rows ``i - r .. i + r``, weighting each row ``i'`` by
+    ``exp(-(i'-i)^2/2 sigma_s^2) exp(-(depth_full[i', j] - depth_full[p])^2 / 2 sigma_r(p)^2)``, and
+    returns ``sum w N / sum w D``: carrying ``D`` (instead of normalising the X pass) lets a row
+    whose half-res row holds no tap at its depth (a depth edge inside a 2x2 block) drop out instead
+    of passing on the AO of the other surface.
+
+    Parameters
+    ----------
+    ao_half : (ceil(H/2), ceil(W/2)) array_like, real
+        Half-resolution accessibility in ``[0, 1]`` (clipped on input), finite where
+        ``depth_half`` is valid.
+    depth_half : (ceil(H/2), ceil(W/2)) array_like, real (not bool)
+        The half-resolution linear eye depth the AO was computed from. Background taps (same rule
+        as ``docs/conventions.md``) have zero weight.
+    depth_full : (H, W) array_like, real (not bool)
+        Full-resolution linear eye depth; background full-res pixels output exactly 1.
+    params, background_depth, dtype, **deprecated
+        As in :func:`cross_bilateral_blur`; ``params.radius_px`` and ``params.sigma_spatial`` are in
+        full-resolution pixels. ``border="nearest"`` repeats the edge half-res pixel at the virtual
+        centre ``2q + 1``; ``"skip"`` drops taps outside the half-res image (in the separable Y
+        pass, rows outside the full-res image). ``dtype`` defaults from ``ao_half``.
+
+    Returns
+    -------
+    (H, W) ndarray of ``dtype``
+        Full-resolution accessibility in ``[0, 1]``, exactly 1 at background pixels, never NaN.
+
+    Raises
+    ------
+    ValueError
+        Naming the parameter, as :func:`cross_bilateral_blur`; also if ``ao_half`` and
+        ``depth_half`` differ in shape or are not ``half_resolution_shape(depth_full.shape)``.
+
+    Notes
+    -----
+    Fallback: unlike the full-res blur, a valid full-res pixel has no guaranteed tap (its own block
+    may be background at half resolution, or every tap's range weight may underflow). Where the
+    total weight is exactly 0 the output is the AO of the valid half-res tap of the exact footprint
+    (border rule included) with the smallest ``|depth_half[q] - depth_full[p]|``, ties going to the
+    smaller spatial distance, then to the first in row-major offset order; this is the limit of
+    the normalised filter as ``sigma_r -> 0``, so the fallback continues the filter. If the
+    footprint holds no valid tap at all the output is 1 (no information: treated as unoccluded,
+    like background). Both forms use this rule. No 0/0 is ever evaluated.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from hbao_ref import BlurParams, bilateral_upsample_blur, downsample_depth
+    >>> depth = np.ones((8, 8)); depth[:, 4:] = 3.0
+    >>> depth_half, _ = downsample_depth(depth)
+    >>> ao_half = np.where(depth_half < 2, 0.2, 0.9)
+    >>> out = bilateral_upsample_blur(ao_half, depth_half, depth, BlurParams(radius_px=2))
+    >>> out.shape, bool(np.allclose(out, np.where(depth < 2, 0.2, 0.9)))
+    ((8, 8), True)
+
+    Conventions: ``docs/conventions.md``; design notes and measurements: ``docs/blur.md``.
+
+    References
+    ----------
+    Seed digest, "Filtering and resolution" (docs/algorithm.md, "Blur"); Kopf et al. 2007.
+    """
+    p, bd = _options(params, deprecated, background_depth)
+    ao_arr = np.asarray(ao_half)
+    work = _working_dtype(ao_arr.dtype, dtype)
+    zf, vf = _depth_image("depth_full", depth_full, work, bd)
+    zh, vh = _depth_image("depth_half", depth_half, work, bd)
+    h, w = zf.shape
+    hh, wh = half_resolution_shape(zf.shape)
+    if zh.shape != (hh, wh):
+        raise ValueError(
+            f"depth_half has shape {zh.shape} but depth_full {zf.shape} needs (ceil(H/2), ceil(W/2)) = {(hh, wh)}"
+        )
+    ah = _ao_image("ao_half", ao_arr, vh, work)
+    if not vf.any():
+        return np.ones((h, w), dtype=work)
+
+    r, sigma = p.radius_px, p.effective_sigma_spatial
+    bh = vh.astype(work)
+    zmax = max(float(zf.max()), float(zh.max()))
+    rng = None if math.isinf(p.sigma_range) else _Range(zf, vf, p.sigma_range, p.range_mode, work, zmax)
+    # >= every |offset| of _tap_range, or of _half_taps where the footprint is wider than the image
+    pad = (min((r + 2) // 2, hh), min((r + 2) // 2, wh))
+
+    if p.separable:
+        num, den = _upsample_separable(ah, bh, zh, zf, vf, rng, r, sigma, p.border, pad, work)
+    else:
+        num, den = _upsample_exact(ah, bh, zh, zf, rng, r, sigma, p.border, pad, work)
+
+    out = _finish(num, den, vf, work)
+    need = vf & ~(den > 0)
+    if need.any():
+        ii, jj = np.nonzero(need)
+        out[ii, jj] = _fallback(ii, jj, zf, zh, vh, ah, r, p.border).astype(work)
+    return out
+
+
+def _half_taps(parity, r, n_half, border, sigma):
+    """``(k, ln_w)`` of one axis of the half-resolution footprint when it is wider than the half image
+    (``_axis_taps``: ``dx = 2k + 0.5 - parity`` for every pixel of that parity), else ``None``."""
+    lo, hi = _tap_range(parity, r)
+    if lo >= -(n_half - 1) and hi <= n_half - 1:
+        return None
+    return _axis_taps(lo, hi, n_half, border, lambda k: float(_ln_spatial(2.0 * k + 0.5 - parity, sigma)))
+
+
+def _upsample_exact(ah, bh, zh, zf, rng, r, sigma, border, pad, work):
+    h, w = zf.shape
+    hh, wh = ah.shape
+    pad_y, pad_x = pad
+    ap, bp, zp = _pad((ah, bh, zh), ((pad_y, pad_y), (pad_x, pad_x)), border)
+    num = np.zeros((h, w), dtype=work)
+    den = np.zeros((h, w), dtype=work)
+    for pi in (0, 1):
+        rows = np.arange(pi, h, 2)
+        n = rows.size
+        if n == 0:
+            continue
+        ly, hy = _tap_range(pi, r)
+        ys = _half_taps(pi, r, hh, border, sigma)
+        for pj in (0, 1):
+            cols = np.arange(pj, w, 2)
+            m = cols.size
+            if m == 0:
+                continue
+            lx, hx = _tap_range(pj, r)
+            xs = _half_taps(pj, r, wh, border, sigma)
+            index = (slice(pi, None, 2), slice(pj, None, 2))
+            zc = zf[index]
+            sub = None if rng is None else rng.view(index)
+
+            def taps():
+                for ky, ln_y in ys if ys is not None else ((k, None) for k in range(ly, hy + 1)):
+                    if ln_y is None:
+                        dy = _half_centres(np.arange(n) + ky, h) - (rows + 0.5)
+                        ln_y = _ln_spatial(dy, sigma)[:, None]
+                    for kx, ln_x in xs if xs is not None else ((k, None) for k in range(lx, hx + 1)):
+                        if ln_x is None:
+                            dx = _half_centres(np.arange(m) + kx, w) - (cols + 0.5)
+                            ln_x = _ln_spatial(dx, sigma)[None, :]
+                        ln_s = np.asarray(ln_y + ln_x)
+                        sl = (slice(pad_y + ky, pad_y + ky + n), slice(pad_x + kx, pad_x + kx + m))
+                        yield ln_s.astype(work), ap[sl], bp[sl], zp[sl]
+
+            nu, de = _accumulate(taps(), zc, sub, (n, m), work)
+            num[index] = nu
+            den[index] = de
+    return num, den
+
+
+def _upsample_separable(ah, bh, zh, zf, vf, rng, r, sigma, border, pad, work):
+    h, w = zf.shape
+    # X pass: full-res rows i read half-res row i // 2 (no row padding needed), padded along x.
+    wh = ah.shape[1]
+    pad = pad[1]
+    ap, bp, zp = _pad((ah, bh, zh), ((0, 0), (pad, pad)), border)
+    rows_half = np.arange(h) // 2
+    ap, bp, zp = ap[rows_half], bp[rows_half], zp[rows_half]
+    nx = np.zeros((h, w), dtype=work)
+    dx_sum = np.zeros((h, w), dtype=work)
+    for pj in (0, 1):
+        cols = np.arange(pj, w, 2)
+        m = cols.size
+        if m == 0:
+            continue
+        lx, hx = _tap_range(pj, r)
+        xs = _half_taps(pj, r, wh, border, sigma)
+        index = (slice(None), slice(pj, None, 2))
+        sub = None if rng is None else rng.view(index)
+
+        def taps():
+            for kx, ln_x in xs if xs is not None else ((k, None) for k in range(lx, hx + 1)):
+                sl = (slice(None), slice(pad + kx, pad + kx + m))
+                if ln_x is None:
+                    dx = _half_centres(np.arange(m) + kx, w) - (cols + 0.5)
+                    yield _ln_spatial(dx, sigma)[None, :].astype(work), ap[sl], bp[sl], zp[sl]
+                else:
+                    yield np.asarray(ln_x).astype(work), ap[sl], bp[sl], zp[sl]
+
+        nu, de = _accumulate(taps(), zf[index], sub, (h, m), work)
+        nx[index] = nu
+        dx_sum[index] = de
+    # Y pass at full resolution: rows weighted by full-res depth, sums carried (see docstring).
+    vfw = vf.astype(work)
+    return _pass_1d(nx * vfw, dx_sum * vfw, zf, rng, r, sigma, border, 0, work)
