@@ -22,8 +22,12 @@ def test_perspective_matches_fovy_formula_and_gl_matrix():
     assert cam.fy == pytest.approx(f * 240)
     assert cam.fx == pytest.approx(cam.fy)
     assert (cam.cx, cam.cy) == (320.0, 240.0)
-    # R_px = R * f_y * (H/2) / d (the seed's circle approximation)
-    assert cam.radius_to_pixels(0.5, 4.0) == pytest.approx(0.5 * f * 240 / 4.0)
+    # R_px = R * f_y * (H/2) / d (the seed's circle approximation), as prepare computes it
+    from hbao_ref.estimator import prepare
+    rpx = prepare(np.full((480, 640), 4.0), cam, radius=0.5).radius_px
+    np.testing.assert_allclose(rpx, 0.5 * f * 240 / 4.0, rtol=1e-12)
+    with pytest.warns(DeprecationWarning, match="radius_to_pixels"):
+        assert cam.radius_to_pixels(0.5, 4.0) == pytest.approx(0.5 * f * 240 / 4.0)
     # A point projects where OpenGL's matrix (written independently here) puts it.
     n_, f_ = 0.1, 100.0
     aspect = 640 / 480

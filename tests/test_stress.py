@@ -133,13 +133,16 @@ def test_extreme_uniform_scales(value, dtype, ortho):
 
 def test_huge_depth_positions_are_finite():
     """Geometry rule (docs/stability.md): positions saturate at +/-DBL_MAX, normals never overflow."""
-    from hbao_ref.geometry import background_mask, eye_positions, reconstruct_normals
+    from hbao_ref.geometry import background_mask, reconstruct_normals
+    from hbao_ref.pixels import positions_at
 
     cam = Camera.perspective(170, 5, 4)  # fx < 1: X = (x - cx) d / fx overflows for d = 1.7e308
     d = np.full((4, 5), 1.7e308)
     bg = background_mask(d)
-    P = eye_positions(d, cam, bg)
+    rows, cols = np.divmod(np.arange(d.size), cam.width)
+    P = np.stack(positions_at(d.reshape(-1), bg.reshape(-1), cam, rows, cols))  # the estimator's positions
     assert np.isfinite(P).all()
+    assert np.abs(P[:2]).max() == np.finfo(np.float64).max  # saturated, not merely small
     n = reconstruct_normals(d, cam)
     assert np.isfinite(n).all()
     np.testing.assert_allclose(np.linalg.norm(n, axis=-1), 1, atol=1e-12)

@@ -288,7 +288,14 @@ class Camera:
         The seed's circle approximation: perspective ``R_px = R * fy / d``
         (``fy = (H/2) / tan(fovy/2)``, i.e. ``R * f_y * (H/2) / d`` with
         ``f_y = 1/tan(fovy/2)``); orthographic ``R_px = R * fy``.
+
+        Deprecated (removed in the next release): :func:`hbao_ref.estimator.prepare`
+        computes the projected radius (``Prepared.radius_px``, with the estimator's caps).
         """
+        import warnings
+
+        warnings.warn("Camera.radius_to_pixels is deprecated and removed in the next release: use "
+                      "hbao_ref.estimator.prepare(...).radius_px", DeprecationWarning, stacklevel=3)  # past own_errstate
         d = np.asarray(depth)
         if self.ortho:
             return np.full(d.shape, radius * self.fy) if d.ndim else radius * self.fy

@@ -22,9 +22,9 @@ import numpy as np
 from ._errstate import own_errstate
 from .camera import Camera
 from ._validate import is_real_dtype
-from .pixels import MIN_NORMAL_LENGTH, normals_at, view_at  # noqa: F401  (MIN_NORMAL_LENGTH re-exported)
+from .pixels import normals_at, view_at
 
-__all__ = ["background_mask", "eye_positions", "view_vectors", "reconstruct_normals", "check_depth"]
+__all__ = ["background_mask", "view_vectors", "reconstruct_normals", "check_depth"]
 
 @own_errstate
 def check_depth(depth, camera: Camera | None = None, name: str = "depth") -> np.ndarray:
@@ -59,29 +59,6 @@ def background_mask(depth: np.ndarray, background_depth: float = np.inf) -> np.n
 
 
 @own_errstate
-def eye_positions(depth: np.ndarray, camera: Camera, background: np.ndarray) -> np.ndarray:
-    """``(H, W, 3)`` float64 eye-space positions of all pixel centres; background pixels are NaN."""
-    d = np.where(background, 1.0, depth)
-    ax, bx, ay, by = camera.unproject_coefficients()
-    x = np.arange(camera.width, dtype=np.float64) + 0.5
-    y = np.arange(camera.height, dtype=np.float64) + 0.5
-    P = np.empty(depth.shape + (3,))
-    # Robustness (docs/stability.md, "Huge depth"): for a finite depth near float64's maximum,
-    # X = (x - cx) d / fx can overflow. Such a coordinate is saturated at +/-DBL_MAX (and the
-    # 0 * inf of a pixel centre on the principal point, whose true value is 0, becomes 0), so a
-    # valid pixel always has a finite position and no overflow warning is raised.
-    with np.errstate(over="ignore", invalid="ignore"):
-        P[..., 0] = (x[None, :] - camera.cx) * (ax * d + bx)
-        P[..., 1] = -(y[:, None] - camera.cy) * (ay * d + by)
-    P[..., 2] = -d
-    if not np.isfinite(P).all():
-        big = np.finfo(np.float64).max
-        np.nan_to_num(P, copy=False, nan=0.0, posinf=big, neginf=-big)
-    P[background] = np.nan
-    return P
-
-
-@own_errstate
 def view_vectors(P: np.ndarray, camera: Camera) -> np.ndarray:
     """Unit vectors from each point toward the camera: ``-P/|P|`` (perspective), ``+Z`` (orthographic).
 
@@ -105,7 +82,7 @@ def reconstruct_normals(depth, camera: Camera, *, background_depth: float = np.i
     used. A pixel with only one usable axis gets the normal closest to the view
     vector that is perpendicular to that tangent; a pixel with none gets the
     view vector. With ``normals``: those, cleaned by the rule of
-    ``docs/conventions.md`` (non-finite or shorter than ``MIN_NORMAL_LENGTH`` ->
+    ``docs/conventions.md`` (non-finite or shorter than ``hbao_ref.pixels.MIN_NORMAL_LENGTH`` ->
     reconstructed; normalised; facing away -> flipped).
 
     Normals face the camera; background pixels get NaN. The computation is

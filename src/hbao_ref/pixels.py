@@ -128,7 +128,7 @@ def positions_at(depth: np.ndarray, background: np.ndarray, camera: Camera, rows
             d = np.where(ok, np.where(bg, sky_depth, depth[j]), np.nan)
             ok = ok & np.isfinite(d)
     ax, bx, ay, by = camera.unproject_coefficients()
-    # Saturating, as geometry.eye_positions: a finite depth near DBL_MAX gives +/-DBL_MAX, not inf.
+    # Saturating (docs/stability.md, "Huge depth"): a finite depth near DBL_MAX gives +/-DBL_MAX, not inf.
     with np.errstate(over="ignore", invalid="ignore"):
         X = (cols + 0.5 - camera.cx) * (ax * d + bx)
         Y = -(rows + 0.5 - camera.cy) * (ay * d + by)

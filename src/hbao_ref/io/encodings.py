@@ -41,7 +41,7 @@ NORMAL_ENCODINGS = (
 #: Blender writes this depth for pixels that hit nothing; values ``>=`` it are background.
 BLENDER_BACKGROUND = 1e10
 
-_MIN_NORMAL_LENGTH = 1e-6
+from ..pixels import MIN_NORMAL_LENGTH as _MIN_NORMAL_LENGTH  # the core's one rule (docs/conventions.md)
 
 
 # =============================================================================================

@@ -41,14 +41,13 @@ import numpy as np
 
 from .._errstate import own_errstate
 from ..camera import Camera
+from ..estimator import MAX_RADIUS_PX as _MAX_RADIUS_PX  # the estimator's cap on R_px
 from ..noise import check_noise, noise_texture
 from ..params import BlurParams, HBAOParams
 
 __all__ = ["gl_available", "gl_unavailable_reason", "gl_renderer", "run_glsl_hbao", "run_glsl_blur", "shader_source",
            "GLSLHBAO", "BUGS"]
 
-#: Same cap as hbao_ref.estimator.MAX_RADIUS_PX.
-_MAX_RADIUS_PX = 1e15
 #: Work-group size of the compute shader (``local_size_x/y`` in hbao.comp).
 _GROUP = 8
 
