@@ -134,7 +134,7 @@ def cameras():
     persp = Camera.perspective(60.0, W, H)
     ortho = Camera.orthographic(3.6, W, H)
     # non-square pixels and an off-centre principal point (fx != fy, cx, cy not the centre)
-    skew = Camera(W, H, 1.2 * persp.fx, persp.fy, 0.45 * W, 0.55 * H, False)
+    skew = Camera(W, H, 1.2 * persp.fx, persp.fy, 0.45 * W, 0.55 * H, ortho=False)
     return {"perspective": persp, "orthographic": ortho, "perspective_nonsquare": skew}
 
 

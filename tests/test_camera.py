@@ -33,7 +33,7 @@ def test_perspective_matches_fovy_formula_and_gl_matrix():
     aspect = 640 / 480
     M = np.array([[f / aspect, 0, 0, 0], [0, f, 0, 0],
                   [0, 0, (f_ + n_) / (n_ - f_), 2 * f_ * n_ / (n_ - f_)], [0, 0, -1, 0]])
-    np.testing.assert_allclose(cam.projection_matrix(n_, f_), M, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(cam.projection_matrix(near=n_, far=f_), M, rtol=1e-12, atol=1e-12)
     rng = np.random.default_rng(0)
     for _ in range(20):
         X = rng.uniform([-2, -2, -9], [2, 2, -1])
@@ -57,8 +57,8 @@ def test_unproject_inverts_project(ortho):
 
 def test_from_projection_off_centre_and_orthographic_round_trip():
     for cam in [Camera.from_intrinsics(300.0, 310.0, 170.0, 110.0, 320, 240), Camera.orthographic(2.0, 64, 48),
-                Camera(64, 48, 30.0, 20.0, 40.0, 10.0, True)]:
-        back = Camera.from_projection(cam.projection_matrix(0.5, 50.0), cam.width, cam.height)
+                Camera(64, 48, 30.0, 20.0, 40.0, 10.0, ortho=True)]:
+        back = Camera.from_projection(cam.projection_matrix(near=0.5, far=50.0), cam.width, cam.height)
         for a in ("fx", "fy", "cx", "cy"):
             assert getattr(back, a) == pytest.approx(getattr(cam, a), rel=1e-12)
         assert back.ortho == cam.ortho
@@ -102,3 +102,26 @@ def test_bad_camera_values():
     with pytest.raises(ValueError, match="last row"):
         Camera.from_projection(np.eye(4) * 2, 10, 10)
     assert Camera.from_json(Camera.perspective(45, 8, 6).to_json()) == Camera.perspective(45, 8, 6)
+
+
+def test_options_are_keyword_only_and_the_old_positional_form_warns():
+    # issue 17: options are keyword-only; the 0.1 positional calls still work for one release, warned.
+    cam = Camera.perspective(60.0, 8, 6)
+    with pytest.raises(TypeError):
+        Camera(8, 6, 1.0, 1.0, 4.0, 3.0, True)  # ortho is keyword-only (a dataclass field, no shim)
+    assert Camera(8, 6, 1.0, 1.0, 4.0, 3.0, ortho=True).ortho
+    with pytest.warns(DeprecationWarning, match="near, far"):
+        old = cam.projection_matrix(0.5, 50.0)
+    np.testing.assert_array_equal(old, cam.projection_matrix(near=0.5, far=50.0))
+    with pytest.warns(DeprecationWarning, match="dtype"):
+        xs, _ = cam.pixel_centers(np.float32)
+    assert xs.dtype == np.float32
+    d = np.full(cam.shape, 2.0)
+    with pytest.warns(DeprecationWarning, match="dtype"):
+        assert cam.eye_positions(d, np.float32).dtype == np.float32
+    from hbao_ref.geometry import check_depth
+
+    with pytest.warns(DeprecationWarning, match="camera"):
+        check_depth(d, cam)
+    with pytest.raises(ValueError, match="but the camera is"):
+        check_depth(np.ones((2, 2)), camera=cam)  # the keyword reaches the check

@@ -384,7 +384,7 @@ def test_comparison_detects_wrong_port(wrong):
     elif wrong == "steps":
         kw["glsl_params"] = p.replace(steps=5)
     elif wrong == "pixel_centre":  # pixel centres at integers: the classic half-pixel bug
-        kw["glsl_camera"] = Camera(cam.width, cam.height, cam.fx, cam.fy, cam.cx + 0.5, cam.cy + 0.5, cam.ortho)
+        kw["glsl_camera"] = Camera(cam.width, cam.height, cam.fx, cam.fy, cam.cx + 0.5, cam.cy + 0.5, ortho=cam.ortho)
     elif wrong == "noise_transposed":  # (j, i) instead of (i, j)
         tile = noise_texture(size=4, seed=5)
         kw["noise"] = tile

@@ -361,7 +361,7 @@ def _zero_to_one(n, f, *, ortho=False, reversed_=False, infinite=False):
 
 def matrices(camera):
     """(encoding, far, matrix, value_of(ndc)) for every hardware encoding tested."""
-    P = camera.projection_matrix(NEAR, FAR)  # OpenGL [-1, 1]
+    P = camera.projection_matrix(near=NEAR, far=FAR)  # OpenGL [-1, 1]
     out = []
 
     def with_z(a, b):
@@ -406,7 +406,7 @@ def test_hardware_depth_encodings(tmp_path, rng, cam, ocam, which):
         # sanity of the test's own matrices: near and far planes land on the ends of the NDC range
         lo, hi = _ndc_range(enc)
         zn, zf = (hi, lo) if enc.endswith("_reversed") else (lo, hi)
-        probe = Camera(1, 1, 1.0, 1.0, 0.5, 0.5, camera.ortho)
+        probe = Camera(1, 1, 1.0, 1.0, 0.5, 0.5, ortho=camera.ortho)
         assert project_depth(probe, np.array([[NEAR]]), P)[0, 0] == pytest.approx(zn, abs=1e-12)
         if math.isfinite(far):
             assert project_depth(probe, np.array([[far]]), P)[0, 0] == pytest.approx(zf, abs=1e-12)
@@ -473,7 +473,7 @@ def test_hardware_depth_parameter_errors(cam, ocam):
     with pytest.raises(InputError) as e:
         hio.depth_to_linear(v, "gl_window", camera=cam, near=-1.0, far=5)
     assert_names(e, "near")
-    P = cam.projection_matrix(0.1, 10)
+    P = cam.projection_matrix(near=0.1, far=10)
     Prev = P.copy()
     Prev[2] = -P[2]
     with pytest.raises(InputError) as e:
@@ -495,7 +495,7 @@ def test_hardware_depth_parameter_errors(cam, ocam):
 
 def test_integer_depth_images(tmp_path, cam):
     d = np.linspace(NEAR * 1.1, FAR * 0.9, cam.width * cam.height).reshape(cam.shape)
-    P = cam.projection_matrix(NEAR, FAR)
+    P = cam.projection_matrix(near=NEAR, far=FAR)
     win = (project_depth(cam, d, P) + 1) / 2
     p = tmp_path / "depth16.png"
     iio.imwrite(p, np.rint(win * 65535).astype(np.uint16), plugin="pillow")
@@ -744,7 +744,7 @@ def test_camera_file_forms(tmp_path):
     ref = Camera.perspective(60, 640, 480)
     assert cf.camera == ref and cf.camera_to_world is None and cf.near is None and cf.projection is None
     assert cf.depth_kwargs() == {}
-    P = ref.projection_matrix(0.1, 100.0)
+    P = ref.projection_matrix(near=0.1, far=100.0)
     M = np.eye(4)
     M[:3, 3] = [1, 2, 3]
     p = _write_json(
@@ -764,7 +764,7 @@ def test_camera_file_forms(tmp_path):
     p = _write_json(tmp_path / "intr.json", {"width": 64, "height": 32, "fx": 50, "fy": 50, "cx": 32.5, "cy": 16})
     assert hio.load_camera(p).camera == Camera.from_intrinsics(50, 50, 32.5, 16, 64, 32)
     # redundant descriptions that agree (the bundled scenes: fovy_deg + Blender's float32 projection)
-    P32 = ref.projection_matrix(0.05, 100.0).astype(np.float32).astype(np.float64)
+    P32 = ref.projection_matrix(near=0.05, far=100.0).astype(np.float32).astype(np.float64)
     p = _write_json(
         tmp_path / "both.json",
         {"width": 640, "height": 480, "fovy_deg": 60, "projection": P32.tolist(), "near": 0.05, "far": 100.0},
@@ -784,7 +784,7 @@ def test_camera_file_roundtrip(tmp_path, cam, ocam):
         (cam, {}),
         (ocam, {"near": 0.5, "far": 9.0}),
         (cam, {"near": 0.1, "far": math.inf, "camera_to_world": M}),
-        (cam, {"projection": cam.projection_matrix(0.2, 20.0), "near": 0.2, "far": 20.0}),
+        (cam, {"projection": cam.projection_matrix(near=0.2, far=20.0), "near": 0.2, "far": 20.0}),
     ):
         p = tmp_path / "cam.json"
         hio.save_camera(p, camera, **kw)
@@ -816,7 +816,7 @@ def test_camera_file_roundtrip(tmp_path, cam, ocam):
         ({"width": 640, "height": 480, "fovy_deg": 60, "projection": np.eye(4).tolist()}, ["different cameras"]),
         (
             {"width": 640, "height": 480, "fovy_deg": 50,
-             "projection": Camera.perspective(60, 640, 480).projection_matrix(0.1, 100).tolist()},
+             "projection": Camera.perspective(60, 640, 480).projection_matrix(near=0.1, far=100).tolist()},
             ["'fovy_deg'", "'projection'", "different cameras"],
         ),
         ({"width": 640, "height": 480, "projection": [[1, 0], [0, 1]]}, ["projection", "4x4"]),
@@ -831,7 +831,7 @@ def test_camera_file_roundtrip(tmp_path, cam, ocam):
         ({"width": 64, "height": 48, "fovy_deg": 60, "camera_to_world": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [1, 2, 3, 1]]},
          ["camera_to_world", "last row"]),
         (
-            {"width": 640, "height": 480, "projection": Camera.perspective(60, 640, 480).projection_matrix(0.1, 100).tolist(),
+            {"width": 640, "height": 480, "projection": Camera.perspective(60, 640, 480).projection_matrix(near=0.1, far=100).tolist(),
              "near": 0.1, "far": 200},
             ["disagree"],
         ),

@@ -161,7 +161,7 @@ def test_camera_builders_raise_value_error_or_give_a_usable_camera(value, which,
         else:
             cam = Camera.perspective(60, w, h)
             near, far = (value, 1e3) if which == "near" else (0.1, value)
-            m = cam.projection_matrix(near, far)
+            m = cam.projection_matrix(near=near, far=far)
             assert np.all(np.isfinite(m))
     except ValueError as e:
         assert str(e), which

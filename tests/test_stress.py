@@ -204,7 +204,7 @@ def test_scale_invariance_random_scenes(seed, log_k, ortho, with_normals):
     d, cam = random_scene(rng, H=10, W=12, ortho=ortho)
     k = 10.0 ** log_k
     if ortho:  # an orthographic camera's pixels-per-unit scale with 1/k
-        cam_k = Camera(cam.width, cam.height, cam.fx / k, cam.fy / k, cam.cx, cam.cy, True)
+        cam_k = Camera(cam.width, cam.height, cam.fx / k, cam.fy / k, cam.cx, cam.cy, ortho=True)
     else:
         cam_k = cam
     n = random_normals(rng, d.shape) if with_normals else None

@@ -24,10 +24,11 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._compat import keyword_only_options
 from ._errstate import own_errstate
 
 from . import _validate as _v
@@ -86,7 +87,7 @@ class Camera:
         Principal point in pixel coordinates (``x`` right, ``y`` down; the
         image centre is ``(width/2, height/2)``).
     ortho : bool
-        True for an orthographic projection.
+        True for an orthographic projection (keyword-only).
     """
 
     width: int
@@ -95,7 +96,7 @@ class Camera:
     fy: float
     cx: float
     cy: float
-    ortho: bool = False
+    ortho: bool = field(default=False, kw_only=True)
 
     def __post_init__(self):
         object.__setattr__(self, "width", _size("width", self.width))
@@ -128,7 +129,7 @@ class Camera:
         t = math.tan(math.radians(fovy) / 2.0)
         fy = _derived("fy", (height / 2.0) / t if t > 0 else math.inf, f"fovy_deg={fovy_deg!r}")
         fx = _derived("fx", fy * (width / height) / aspect, f"fovy_deg={fovy_deg!r} with aspect={aspect!r}")
-        return cls(width, height, fx, fy, width / 2.0, height / 2.0, False)
+        return cls(width, height, fx, fy, width / 2.0, height / 2.0, ortho=False)
 
     @classmethod
     def from_intrinsics(cls, fx: float, fy: float, cx: float, cy: float, width: int, height: int) -> "Camera":
@@ -138,7 +139,7 @@ class Camera:
         pixel ``(i, j)`` is ``(j + 0.5, i + 0.5)``; an OpenCV principal point
         (pixel centres at integers) converts as ``cx = cx_cv + 0.5``.
         """
-        return cls(width, height, fx, fy, cx, cy, False)
+        return cls(width, height, fx, fy, cx, cy, ortho=False)
 
     @classmethod
     def orthographic(cls, view_height: float, width: int, height: int, *, view_width: float | None = None) -> "Camera":
@@ -154,7 +155,7 @@ class Camera:
         src = f"view_height={view_height!r}" if view_width is None else f"view_width={view_width!r}"
         fx = _derived("fx", width / vw if vw > 0 else math.inf, src)
         fy = _derived("fy", height / vh, f"view_height={view_height!r}")
-        return cls(width, height, fx, fy, width / 2.0, height / 2.0, True)
+        return cls(width, height, fx, fy, width / 2.0, height / 2.0, ortho=True)
 
     @classmethod
     def from_projection(cls, matrix, width: int, height: int) -> "Camera":
@@ -176,7 +177,7 @@ class Camera:
 
         def make(fx, fy, cx, cy, ortho):
             try:
-                return cls(width, height, fx, fy, cx, cy, ortho)
+                return cls(width, height, fx, fy, cx, cy, ortho=ortho)
             except ValueError as e:
                 raise ValueError(f"projection: {e} (from the matrix and the {width}x{height} size)") from None
 
@@ -205,8 +206,9 @@ class Camera:
             return 0.0, 1.0 / self.fx, 0.0, 1.0 / self.fy
         return 1.0 / self.fx, 0.0, 1.0 / self.fy, 0.0
 
+    @keyword_only_options
     @own_errstate
-    def projection_matrix(self, near: float = 0.1, far: float = 1000.0) -> np.ndarray:
+    def projection_matrix(self, *, near: float = 0.1, far: float = 1000.0) -> np.ndarray:
         """The 4x4 OpenGL projection matrix (row-major) of this camera for the given near/far."""
         n = _positive_finite("near", near)
         f = _positive_finite("far", far)
@@ -235,8 +237,9 @@ class Camera:
         return m
 
     # ------------------------------------------------------------------ mapping
+    @keyword_only_options
     @own_errstate
-    def pixel_centers(self, dtype=np.float64):
+    def pixel_centers(self, *, dtype=np.float64):
         """``(x, y)`` pixel-centre coordinates, each ``(H, W)``: ``x = j + 0.5``, ``y = i + 0.5``."""
         xs = (np.arange(self.width, dtype=np.float64) + 0.5).astype(dtype)
         ys = (np.arange(self.height, dtype=np.float64) + 0.5).astype(dtype)
@@ -256,8 +259,9 @@ class Camera:
         Y = -(y - self.cy) * (ay * d + by)
         return X, Y, -d
 
+    @keyword_only_options
     @own_errstate
-    def eye_positions(self, depth, dtype=np.float64) -> np.ndarray:
+    def eye_positions(self, depth, *, dtype=np.float64) -> np.ndarray:
         """``(H, W, 3)`` eye-space positions of every pixel centre of a depth image.
 
         Non-finite or non-positive depth gives non-finite or meaningless
@@ -266,7 +270,7 @@ class Camera:
         depth = np.asarray(depth)
         if depth.shape != self.shape:
             raise ValueError(f"depth has shape {depth.shape}, camera expects {self.shape}")
-        xs, ys = self.pixel_centers(np.float64)
+        xs, ys = self.pixel_centers(dtype=np.float64)
         with np.errstate(invalid="ignore", over="ignore"):
             X, Y, Z = self.unproject(xs, ys, depth.astype(np.float64))
         return np.stack([X, Y, Z], axis=-1).astype(dtype)
@@ -319,7 +323,7 @@ class Camera:
         missing = [k for k in ("width", "height", "fx", "fy", "cx", "cy") if k not in d]
         if missing:
             raise ValueError(f"camera dict is missing {', '.join(missing)}")
-        return cls(d["width"], d["height"], d["fx"], d["fy"], d["cx"], d["cy"], d.get("ortho", False))
+        return cls(d["width"], d["height"], d["fx"], d["fy"], d["cx"], d["cy"], ortho=d.get("ortho", False))
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2)

@@ -48,7 +48,7 @@ References
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -112,15 +112,16 @@ class Prepared:
     radius: float  # R
     depth_r: np.ndarray  # (H*W,) d / R in the working dtype; ``far`` at background
     far: float  # the bound of depth_r
-    edge_depth: bool = False  # offscreen="edge_depth": off-screen neighbours take the edge texel's depth
-    sky_depth: float | None = None  # background neighbours read at this depth (None: unused)
+    #: offscreen="edge_depth": off-screen neighbours take the edge texel's depth (keyword-only, as the next)
+    edge_depth: bool = field(default=False, kw_only=True)
+    sky_depth: float | None = field(default=None, kw_only=True)  # background neighbours read at this depth, or None
 
     def geometry_at(self, idx):
         """Positions, view vectors and normals used at flat pixels ``idx``: column triples of ``(K,)`` float64."""
         rows, cols = np.divmod(idx, self.camera.width)
         P = positions_at(self.depth, self.background, self.camera, rows, cols)
         V = view_at(P, self.camera)
-        n = normals_at(self.depth, self.background, self.camera, idx, self.given_normals, P, V,
+        n = normals_at(self.depth, self.background, self.camera, idx, normals=self.given_normals, P=P, V=V,
                        edge_depth=self.edge_depth, sky_depth=self.sky_depth)
         return P, V, n
 
@@ -160,9 +161,9 @@ def prepare(depth, camera: Camera, *, radius: float, normals=None, background_de
         raise ValueError(f"camera must be a hbao_ref.Camera, got {type(camera).__name__}")
     if camera.height * camera.width >= 2**31:
         raise ValueError(f"depth has {camera.height * camera.width} pixels; at most 2**31 - 1 are supported")
-    d = check_depth(depth, camera)
+    d = check_depth(depth, camera=camera)
     given = _check_normals(normals, d.shape)
-    bg = background_mask(d, background_depth)
+    bg = background_mask(d, background_depth=background_depth)
     # R_px = R * fy / d (perspective) or R * fy (orthographic), computed without overflow.
     if camera.ortho:
         rpx = np.full(d.shape, radius * camera.fy)
@@ -188,7 +189,7 @@ def prepare(depth, camera: Camera, *, radius: float, normals=None, background_de
         if sky_depth is not None:  # background texels read as geometry at sky_depth
             dr = np.where(bg, min(sky_depth / radius, far), dr)
     return Prepared(camera, d.reshape(-1), bg.reshape(-1), given, rpx, float(radius), dr.reshape(-1).astype(dtype),
-                    far, bool(edge_depth), sky_depth)
+                    far, edge_depth=bool(edge_depth), sky_depth=sky_depth)
 
 
 def _prepare(depth, camera, params: HBAOParams, normals, dt) -> Prepared:

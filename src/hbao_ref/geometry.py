@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._compat import keyword_only_options
 from ._errstate import own_errstate
 from .camera import Camera
 from ._validate import is_real_dtype
@@ -26,8 +27,9 @@ from .pixels import normals_at, view_at
 
 __all__ = ["background_mask", "view_vectors", "reconstruct_normals", "check_depth"]
 
+@keyword_only_options
 @own_errstate
-def check_depth(depth, camera: Camera | None = None, name: str = "depth") -> np.ndarray:
+def check_depth(depth, *, camera: Camera | None = None, name: str = "depth") -> np.ndarray:
     """Validate a depth image and return it as float64 (a copy; the input is never modified).
 
     Accepts any real floating or integer dtype, any memory layout; rejects
@@ -49,7 +51,7 @@ def check_depth(depth, camera: Camera | None = None, name: str = "depth") -> np.
 
 
 @own_errstate
-def background_mask(depth: np.ndarray, background_depth: float = np.inf) -> np.ndarray:
+def background_mask(depth: np.ndarray, *, background_depth: float = np.inf) -> np.ndarray:
     """True where a pixel is background: depth non-finite, ``<= 0`` or ``>= background_depth``."""
     d = np.asarray(depth, dtype=np.float64)
     bg = ~np.isfinite(d)
@@ -89,12 +91,12 @@ def reconstruct_normals(depth, camera: Camera, *, background_depth: float = np.i
     :func:`hbao_ref.pixels.normals_at` over every pixel, the very code the
     estimator runs tile by tile. See ``docs/conventions.md``.
     """
-    d = check_depth(depth, camera)
+    d = check_depth(depth, camera=camera)
     given = None
     if normals is not None:
         given = np.asarray(normals)
         if given.shape != d.shape + (3,):
             raise ValueError(f"normals must have shape {d.shape + (3,)} (H, W, 3) to match depth, got {given.shape}")
-    bg = background_mask(d, background_depth)
-    n = normals_at(d.reshape(-1), bg.reshape(-1), camera, np.arange(d.size), given)
+    bg = background_mask(d, background_depth=background_depth)
+    n = normals_at(d.reshape(-1), bg.reshape(-1), camera, np.arange(d.size), normals=given)
     return np.stack(n, axis=-1).reshape(d.shape + (3,))

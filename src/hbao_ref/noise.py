@@ -26,7 +26,7 @@ import numpy as np
 from ._compat import keyword_only_options
 from ._errstate import own_errstate
 
-__all__ = ["noise_texture", "tile_noise", "noise_from_cos_sin"]
+__all__ = ["noise_texture", "tile_noise", "noise_from_cos_sin", "check_noise"]
 
 _QUANT = 2.0**16
 
@@ -82,7 +82,7 @@ def tile_noise(noise: np.ndarray, rows: np.ndarray, cols: np.ndarray):
 
 
 @own_errstate
-def check_noise(noise, name: str = "noise") -> np.ndarray:
+def check_noise(noise, *, name: str = "noise") -> np.ndarray:
     """Validate a caller-supplied noise array: ``(h, w, 2)``, finite, values in ``[0, 1)``."""
     from ._validate import is_real_dtype
 
@@ -138,4 +138,4 @@ def noise_from_cos_sin(baked, directions: int, *, quantize: bool = False) -> np.
         u = np.rint(u * _QUANT) / _QUANT
         s = np.rint(s * _QUANT) / _QUANT
     u = np.where(u >= 1.0, 0.0, u)  # -0 rounding below a whole turn is the same direction set
-    return check_noise(np.stack([u, s], axis=-1), "recovered noise")
+    return check_noise(np.stack([u, s], axis=-1), name="recovered noise")

@@ -110,7 +110,7 @@ class _JSONMixin:
         return dataclasses.replace(self, **changes)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class HBAOParams(_JSONMixin):
     """Parameters of the horizon-based estimator (:func:`hbao_ref.hbao`).
 
@@ -176,6 +176,7 @@ class HBAOParams(_JSONMixin):
 
     Presets of the SDK and the DX11 sample: :meth:`preset` (docs/porting.md).
     Conventions: ``docs/conventions.md``; algorithm: ``docs/algorithm.md``.
+    Every field is keyword-only.
     """
 
     radius: float = 1.0
@@ -264,7 +265,7 @@ PRESETS = {
 }
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class BlurParams(_JSONMixin):
     """Parameters of the cross bilateral blur (:func:`hbao_ref.cross_bilateral_blur`).
 
@@ -291,7 +292,7 @@ class BlurParams(_JSONMixin):
         Taps outside the image: ``"nearest"`` repeats the edge pixel
         (scipy.ndimage's ``mode='nearest'``); ``"skip"`` drops them.
 
-    Conventions: ``docs/conventions.md``.
+    Conventions: ``docs/conventions.md``. Every field is keyword-only.
     """
 
     radius_px: int = 7

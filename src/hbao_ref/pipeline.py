@@ -137,7 +137,7 @@ def render(depth, camera: Camera, params: HBAOParams | None = None, *, normals=N
         raise ValueError(f"resolution must be one of {', '.join(map(repr, RESOLUTIONS))}, got {resolution!r}")
     if not isinstance(camera, Camera):
         raise ValueError(f"camera must be a hbao_ref.Camera, got {type(camera).__name__}")
-    d = check_depth(depth, camera)
+    d = check_depth(depth, camera=camera)
     stages = {}
     if resolution == "full":
         raw = hbao(d, camera, params, normals=normals, dtype=dtype, workers=workers, return_stages=return_stages,

@@ -175,7 +175,7 @@ _NEIGHBOURS = ((0, 1), (0, -1), (-1, 0), (1, 0))
 
 
 @own_errstate
-def reconstructed_normals_at(depth, background, camera: Camera, idx, P=None, V=None, *, edge_depth=False,
+def reconstructed_normals_at(depth, background, camera: Camera, idx, *, P=None, V=None, edge_depth=False,
                              sky_depth=None):
     """Face normals (SDK ``min_diff``) of flat pixels ``idx`` — geometry.reconstruct_normals at those pixels.
 
@@ -214,7 +214,7 @@ def _face_camera(n, V, P):
 
 
 @own_errstate
-def normals_at(depth, background, camera: Camera, idx, normals=None, P=None, V=None, *, edge_depth=False,
+def normals_at(depth, background, camera: Camera, idx, *, normals=None, P=None, V=None, edge_depth=False,
                sky_depth=None):
     """The normals the estimator uses at flat pixels ``idx`` (geometry.reconstruct_normals over those pixels).
 
@@ -230,7 +230,7 @@ def normals_at(depth, background, camera: Camera, idx, normals=None, P=None, V=N
         V = view_at(P, camera)
     rules = dict(edge_depth=edge_depth, sky_depth=sky_depth)
     if normals is None:
-        return reconstructed_normals_at(depth, background, camera, idx, P, V, **rules)
+        return reconstructed_normals_at(depth, background, camera, idx, P=P, V=V, **rules)
     flat = np.asarray(normals).reshape(-1, 3)
     a = tuple(flat[idx, k].astype(np.float64) for k in range(3))
     finite = np.isfinite(a[0]) & np.isfinite(a[1]) & np.isfinite(a[2])
@@ -248,8 +248,8 @@ def normals_at(depth, background, camera: Camera, idx, normals=None, P=None, V=N
     n = tuple(c / safe for c in q)
     if not good.all():
         bad = ~good
-        sub = reconstructed_normals_at(depth, background, camera, idx[bad], tuple(c[bad] for c in P),
-                                       tuple(c[bad] for c in V), **rules)
+        sub = reconstructed_normals_at(depth, background, camera, idx[bad], P=tuple(c[bad] for c in P),
+                                       V=tuple(c[bad] for c in V), **rules)
         n = tuple(np.where(bad, 0.0, c) for c in n)
         for c, s in zip(n, sub):
             c[bad] = s

@@ -48,7 +48,7 @@ def half_camera(camera: Camera) -> Camera:
     (600, 800)
     """
     return Camera((camera.width + 1) // 2, (camera.height + 1) // 2, camera.fx / 2, camera.fy / 2,
-                  camera.cx / 2, camera.cy / 2, camera.ortho)
+                  camera.cx / 2, camera.cy / 2, ortho=camera.ortho)
 
 
 @own_errstate
@@ -86,7 +86,7 @@ def downsample_depth(depth, *, normals=None, background_depth: float = np.inf):
     d = check_depth(depth)
     H, W = d.shape
     h, w = (H + 1) // 2, (W + 1) // 2
-    bg = background_mask(d, background_depth)
+    bg = background_mask(d, background_depth=background_depth)
     key = np.where(bg, np.inf, d)
     # Pad odd sizes with background so that every block is 2x2.
     pad = np.full((2 * h, 2 * w), np.inf)

@@ -166,7 +166,7 @@ def _camera_from_dict(d: dict, src) -> CameraFile:
                 ortho = d.get("ortho", False)
                 if not isinstance(ortho, bool):
                     raise InputError(f"camera file {_where(src)}: 'ortho' must be true or false, got {ortho!r}")
-                cams[model] = Camera(w, h, vals["fx"], vals["fy"], vals["cx"], vals["cy"], ortho)
+                cams[model] = Camera(w, h, vals["fx"], vals["fy"], vals["cx"], vals["cy"], ortho=ortho)
         except InputError:
             raise
         except ValueError as e:

@@ -174,7 +174,7 @@ def _ray_scale(camera: Camera, shape) -> np.ndarray:
         raise InputError(f"depth has shape {tuple(shape)} but the camera expects {camera.shape}")
     if camera.ortho:
         return np.ones(camera.shape)
-    xs, ys = camera.pixel_centers(np.float64)
+    xs, ys = camera.pixel_centers(dtype=np.float64)
     u = (xs - camera.cx) / camera.fx
     v = (ys - camera.cy) / camera.fy
     return np.sqrt(1.0 + u * u + v * v)

@@ -39,6 +39,7 @@ from importlib import resources
 
 import numpy as np
 
+from .._compat import keyword_only_options
 from .._errstate import own_errstate
 from ..camera import Camera
 from ..estimator import MAX_RADIUS_PX as _MAX_RADIUS_PX  # the estimator's cap on R_px
@@ -56,7 +57,8 @@ _ctx_error: str | None = None
 _programs: dict = {}
 
 
-def shader_source(name: str = "hbao.comp") -> str:
+@keyword_only_options
+def shader_source(*, name: str = "hbao.comp") -> str:
     """The GLSL source of one of the port's shaders (shipped next to this module)."""
     return resources.files(__package__).joinpath(name).read_text(encoding="utf-8")
 
@@ -117,7 +119,7 @@ def _program(name: str, defines=()):
     key = (name, tuple(defines))
     prog = _programs.get(key)
     if prog is None:
-        prog = ctx.compute_shader(_with_defines(shader_source(name), defines))
+        prog = ctx.compute_shader(_with_defines(shader_source(name=name), defines))
         _programs[key] = prog
     return prog
 
@@ -159,7 +161,8 @@ class GLSLHBAO:
     compiles the shader with deliberate bugs (:data:`BUGS`) for negative controls.
     """
 
-    def __init__(self, bugs=()):
+    @keyword_only_options
+    def __init__(self, *, bugs=()):
         bad = [b for b in bugs if b not in BUGS]
         if bad:
             raise ValueError(f"bugs must be among {', '.join(BUGS)}, got {', '.join(map(str, bad))}")
@@ -280,7 +283,7 @@ def run_glsl_hbao(depth, camera: Camera, params: HBAOParams | None = None, *, no
     tile ``params.noise`` asks for). Raises ``RuntimeError`` when no OpenGL 4.3
     EGL context can be created (see :func:`gl_available`).
     """
-    return GLSLHBAO(bugs).run(depth, camera, params, normals=normals, noise=noise, stages=stages)
+    return GLSLHBAO(bugs=bugs).run(depth, camera, params, normals=normals, noise=noise, stages=stages)
 
 
 @own_errstate
