@@ -88,6 +88,13 @@ class Camera:
         image centre is ``(width/2, height/2)``).
     ortho : bool
         True for an orthographic projection (keyword-only).
+
+    >>> cam = Camera.perspective(60.0, 640, 480)
+    >>> cam.shape, round(cam.fy, 3)  # (H, W); fy = (H/2) / tan(fovy/2)
+    ((480, 640), 415.692)
+    >>> x, y, d = cam.project(0.0, 0.0, -2.0)  # a point on the optical axis, 2 units ahead
+    >>> float(x), float(y), float(d)  # lands on the image centre
+    (320.0, 240.0, 2.0)
     """
 
     width: int

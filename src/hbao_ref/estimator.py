@@ -304,6 +304,16 @@ def hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=Non
         exactly 1. With ``return_stages``, ``(ao, stages)``.
 
     Conventions: docs/conventions.md. Algorithm and sources: docs/algorithm.md.
+
+    >>> import numpy as np
+    >>> from hbao_ref import Camera, HBAOParams
+    >>> depth = np.full((16, 16), 4.0)
+    >>> depth[:, 8:] = 3.0  # a step: the right half is nearer
+    >>> ao = hbao(depth, Camera.perspective(60, 16, 16), HBAOParams(radius=2.0, directions=8, steps=4))
+    >>> ao.shape, ao.dtype
+    ((16, 16), dtype('float64'))
+    >>> bool(ao[8, 7] < 1.0 == ao[8, 0])  # the far side is occluded next to the step, not far from it
+    True
     """
     params = HBAOParams() if params is None else params
     if not isinstance(params, HBAOParams):

@@ -90,6 +90,12 @@ def reconstruct_normals(depth, camera: Camera, *, background_depth: float = np.i
     Normals face the camera; background pixels get NaN. The computation is
     :func:`hbao_ref.pixels.normals_at` over every pixel, the very code the
     estimator runs tile by tile. See ``docs/conventions.md``.
+
+    >>> import numpy as np
+    >>> from hbao_ref import Camera
+    >>> n = reconstruct_normals(np.full((4, 4), 3.0), Camera.orthographic(2.0, 4, 4))
+    >>> n[1, 1]  # a plane facing an orthographic camera: +Z, toward the eye
+    array([0., 0., 1.])
     """
     d = check_depth(depth, camera=camera)
     given = None

@@ -177,6 +177,16 @@ class HBAOParams(_JSONMixin):
     Presets of the SDK and the DX11 sample: :meth:`preset` (docs/porting.md).
     Conventions: ``docs/conventions.md``; algorithm: ``docs/algorithm.md``.
     Every field is keyword-only.
+
+    >>> p = HBAOParams(radius=0.5, directions=8)
+    >>> p.steps, p.angle_bias_deg  # the defaults of the rest
+    (6, 30.0)
+    >>> p.replace(steps=4).steps  # frozen: a changed copy
+    4
+    >>> HBAOParams(radius=-1.0)
+    Traceback (most recent call last):
+    ...
+    ValueError: radius must be > 0, got -1.0
     """
 
     radius: float = 1.0
@@ -293,6 +303,14 @@ class BlurParams(_JSONMixin):
         (scipy.ndimage's ``mode='nearest'``); ``"skip"`` drops them.
 
     Conventions: ``docs/conventions.md``. Every field is keyword-only.
+
+    >>> b = BlurParams(radius_px=4, separable=False)  # the exact 2-D filter
+    >>> b.sigma_range, b.range_mode
+    (0.05, 'relative')
+    >>> BlurParams(radius_px=-1)
+    Traceback (most recent call last):
+    ...
+    ValueError: radius_px must be an integer in [0, 65536], got -1
     """
 
     radius_px: int = 7
