@@ -230,6 +230,19 @@ def _half_taps(parity, r, n_half, border, sigma):
     return _axis_taps(lo, hi, n_half, border, lambda k: float(_ln_spatial(2.0 * k + 0.5 - parity, sigma)))
 
 
+def _parity_taps(parity, r, n_half, n_full, full, border, sigma):
+    """``(k, ln_w)`` of one axis for the full-resolution pixels ``full`` of one parity: every half-res tap
+    ``k`` and its log spatial weight, a float shared by all of them (:func:`_half_taps`, a footprint wider
+    than the half image) or a ``(len(full),)`` array (from the half-res centres, :func:`_half_centres`)."""
+    taps = _half_taps(parity, r, n_half, border, sigma)
+    if taps is not None:
+        yield from taps
+        return
+    lo, hi = _tap_range(parity, r)
+    for k in range(lo, hi + 1):
+        yield k, _ln_spatial(_half_centres(np.arange(full.size) + k, n_full) - (full + 0.5), sigma)
+
+
 def _upsample_exact(ah, bh, zh, zf, rng, r, sigma, border, pad, work):
     h, w = zf.shape
     hh, wh = ah.shape
@@ -242,28 +255,20 @@ def _upsample_exact(ah, bh, zh, zf, rng, r, sigma, border, pad, work):
         n = rows.size
         if n == 0:
             continue
-        ly, hy = _tap_range(pi, r)
-        ys = _half_taps(pi, r, hh, border, sigma)
         for pj in (0, 1):
             cols = np.arange(pj, w, 2)
             m = cols.size
             if m == 0:
                 continue
-            lx, hx = _tap_range(pj, r)
-            xs = _half_taps(pj, r, wh, border, sigma)
             index = (slice(pi, None, 2), slice(pj, None, 2))
             zc = zf[index]
             sub = None if rng is None else rng.view(index)
 
-            def taps():
-                for ky, ln_y in ys if ys is not None else ((k, None) for k in range(ly, hy + 1)):
-                    if ln_y is None:
-                        dy = _half_centres(np.arange(n) + ky, h) - (rows + 0.5)
-                        ln_y = _ln_spatial(dy, sigma)[:, None]
-                    for kx, ln_x in xs if xs is not None else ((k, None) for k in range(lx, hx + 1)):
-                        if ln_x is None:
-                            dx = _half_centres(np.arange(m) + kx, w) - (cols + 0.5)
-                            ln_x = _ln_spatial(dx, sigma)[None, :]
+            def taps(pi=pi, pj=pj, rows=rows, cols=cols, n=n, m=m):
+                for ky, ln_y in _parity_taps(pi, r, hh, h, rows, border, sigma):
+                    ln_y = ln_y[:, None] if np.ndim(ln_y) else ln_y
+                    for kx, ln_x in _parity_taps(pj, r, wh, w, cols, border, sigma):
+                        ln_x = ln_x[None, :] if np.ndim(ln_x) else ln_x
                         ln_s = np.asarray(ln_y + ln_x)
                         sl = (slice(pad_y + ky, pad_y + ky + n), slice(pad_x + kx, pad_x + kx + m))
                         yield ln_s.astype(work), ap[sl], bp[sl], zp[sl]
@@ -289,19 +294,14 @@ def _upsample_separable(ah, bh, zh, zf, vf, rng, r, sigma, border, pad, work):
         m = cols.size
         if m == 0:
             continue
-        lx, hx = _tap_range(pj, r)
-        xs = _half_taps(pj, r, wh, border, sigma)
         index = (slice(None), slice(pj, None, 2))
         sub = None if rng is None else rng.view(index)
 
-        def taps():
-            for kx, ln_x in xs if xs is not None else ((k, None) for k in range(lx, hx + 1)):
+        def taps(pj=pj, cols=cols, m=m):
+            for kx, ln_x in _parity_taps(pj, r, wh, w, cols, border, sigma):
                 sl = (slice(None), slice(pad + kx, pad + kx + m))
-                if ln_x is None:
-                    dx = _half_centres(np.arange(m) + kx, w) - (cols + 0.5)
-                    yield _ln_spatial(dx, sigma)[None, :].astype(work), ap[sl], bp[sl], zp[sl]
-                else:
-                    yield np.asarray(ln_x).astype(work), ap[sl], bp[sl], zp[sl]
+                ln_x = np.asarray(ln_x)
+                yield (ln_x[None, :] if ln_x.ndim else ln_x).astype(work), ap[sl], bp[sl], zp[sl]
 
         nu, de = _accumulate(taps(), zf[index], sub, (h, m), work)
         nx[index] = nu
