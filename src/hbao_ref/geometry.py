@@ -1,7 +1,9 @@
 """Steps 1 and 2 of the estimator: eye-space positions and the normals used.
 
 * Step 1 (seed appendix, "eye-space position of a sample"): every pixel centre
-  is unprojected with its own linear depth (``docs/conventions.md``).
+  is unprojected with its own linear depth (``docs/conventions.md``):
+  :func:`hbao_ref.pixels.positions_at` at any list of pixels (what the
+  estimator uses), :meth:`hbao_ref.Camera.eye_positions` for a whole image.
 * Step 2 (seed, "Normals": use the per-pixel face normal, never the smoothed
   one; SDK ``min_diff``): when no normals are given, the face normal is
   reconstructed from one-sided differences of eye-space positions, keeping
