@@ -30,6 +30,12 @@ Vectorisation: Python loops run over tiles of pixels, directions and steps,
 never over pixels; each tile is sorted by its step count so that the pixels
 still marching at step ``j`` are a prefix of the tile.
 
+Layout: this module holds :func:`prepare` (unprojection coefficients and the
+projected radius), :func:`hbao`, its tile loop and the stage recording
+(:data:`STAGES`); the per-sample update (``_TileConstants.sample``) and the
+step counts are in :mod:`hbao_ref.march`; :func:`converged_hbao` is in
+:mod:`hbao_ref.converged` and re-exported here.
+
 References
 ----------
 - L. Bavoil, M. Sainz and R. Dimitrov, "Image-Space Horizon-Based Ambient
@@ -42,7 +48,7 @@ References
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -54,6 +60,7 @@ from .pixels import direction_tangents_at, normals_at, positions_at, view_at
 from .noise import check_noise, noise_texture, tile_noise
 from .parallel import resolve_workers, run_parallel
 from .params import HBAOParams
+from .march import _TileConstants, _round, _sample_counts
 
 __all__ = ["hbao", "converged_hbao", "prepare", "Prepared"]
 
@@ -105,15 +112,16 @@ class Prepared:
     radius: float  # R
     depth_r: np.ndarray  # (H*W,) d / R in the working dtype; ``far`` at background
     far: float  # the bound of depth_r
-    edge_depth: bool = False  # offscreen="edge_depth": off-screen neighbours take the edge texel's depth
-    sky_depth: float | None = None  # background neighbours read at this depth (None: unused)
+    #: offscreen="edge_depth": off-screen neighbours take the edge texel's depth (keyword-only, as the next)
+    edge_depth: bool = field(default=False, kw_only=True)
+    sky_depth: float | None = field(default=None, kw_only=True)  # background neighbours read at this depth, or None
 
     def geometry_at(self, idx):
         """Positions, view vectors and normals used at flat pixels ``idx``: column triples of ``(K,)`` float64."""
         rows, cols = np.divmod(idx, self.camera.width)
         P = positions_at(self.depth, self.background, self.camera, rows, cols)
         V = view_at(P, self.camera)
-        n = normals_at(self.depth, self.background, self.camera, idx, self.given_normals, P, V,
+        n = normals_at(self.depth, self.background, self.camera, idx, normals=self.given_normals, P=P, V=V,
                        edge_depth=self.edge_depth, sky_depth=self.sky_depth)
         return P, V, n
 
@@ -153,9 +161,9 @@ def prepare(depth, camera: Camera, *, radius: float, normals=None, background_de
         raise ValueError(f"camera must be a hbao_ref.Camera, got {type(camera).__name__}")
     if camera.height * camera.width >= 2**31:
         raise ValueError(f"depth has {camera.height * camera.width} pixels; at most 2**31 - 1 are supported")
-    d = check_depth(depth, camera)
+    d = check_depth(depth, camera=camera)
     given = _check_normals(normals, d.shape)
-    bg = background_mask(d, background_depth)
+    bg = background_mask(d, background_depth=background_depth)
     # R_px = R * fy / d (perspective) or R * fy (orthographic), computed without overflow.
     if camera.ortho:
         rpx = np.full(d.shape, radius * camera.fy)
@@ -181,7 +189,7 @@ def prepare(depth, camera: Camera, *, radius: float, normals=None, background_de
         if sky_depth is not None:  # background texels read as geometry at sky_depth
             dr = np.where(bg, min(sky_depth / radius, far), dr)
     return Prepared(camera, d.reshape(-1), bg.reshape(-1), given, rpx, float(radius), dr.reshape(-1).astype(dtype),
-                    far, bool(edge_depth), sky_depth)
+                    far, edge_depth=bool(edge_depth), sky_depth=sky_depth)
 
 
 def _prepare(depth, camera, params: HBAOParams, normals, dt) -> Prepared:
@@ -190,230 +198,6 @@ def _prepare(depth, camera, params: HBAOParams, normals, dt) -> Prepared:
                    max_radius_px=params.max_radius_px if params.step_count == "floor" else None, dtype=dt,
                    edge_depth=params.offscreen == "edge_depth", sky_depth=params.sky_depth)
 
-
-def _round(x):
-    """Round half away from zero (the shaders' ``round`` in the SDK's snap_uv_offset), elementwise."""
-    return np.copysign(np.floor(np.abs(x) + 0.5), x)
-
-
-def _sample_counts(radius_px, jitter, params: HBAOParams):
-    """Step 3's samples per direction (int64) and step length in pixels (float64), by ``params.step_count``.
-
-    ``"floor"``: ``n = min(steps, floor(R_px))``, ``step = R_px / (n + 1)``, 0 samples when ``R_px < 1``.
-    ``"sdk"`` (the SDK's ``ComputeSteps``): ``n = min(steps, R_px)``, ``step = R_px / (n + 1)``; with
-    ``M = max_radius_px``, where ``M / step < n``: ``n = max(floor(M / step + jitter), 1)``,
-    ``step = M / n``; ``floor(n)`` samples, none where ``R_px <= 1``.
-    """
-    r = np.asarray(radius_px, dtype=np.float64)
-    if params.step_count == "floor":
-        ns = np.minimum(params.steps, np.floor(r)).astype(np.int64)
-        return ns, r / (ns + 1)
-    n = np.minimum(float(params.steps), r)
-    step = r / (n + 1)
-    M = params.max_radius_px
-    if M is not None:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            q = M / step
-            cut = q < n
-            n = np.where(cut, np.maximum(np.floor(q + jitter), 1.0), n)
-            step = np.where(cut, M / n, step)
-    ns = np.where(r > 1, np.floor(n), 0).astype(np.int64)
-    return ns, step
-
-
-class _TileConstants:
-    """Per-pixel constants of one tile for the sample update (prefix-sliceable): the march's state-free part."""
-
-    def __init__(self, prep: Prepared, idx: np.ndarray, dtype, params: HBAOParams):
-        cam = prep.camera
-        R = prep.radius
-        self.width, self.height = cam.width, cam.height
-        self.dtype = dtype
-        self.idx = idx
-        col = (idx % self.width).astype(dtype)
-        row = (idx // self.width).astype(dtype)
-        self.col, self.row = col, row
-        # The flat index row * W + col is exact in the working dtype up to 2^24 (float32) pixels;
-        # above, it is formed in integers (float32 would round odd indices to their neighbours).
-        self.float_index = self.width * self.height <= 2.0 ** (np.finfo(dtype).nmant + 1)
-        # Unprojection in units of R: X' = (x - cx)(ax d' + bx'), Y' = -(y - cy)(ay d' + by').
-        ax, bx, ay, by = cam.unproject_coefficients()
-        self.ortho = cam.ortho
-        self.ax, self.ay = dtype(ax), dtype(ay)
-        self.bx, self.by = dtype(bx / R), dtype(by / R)
-        self.dp = prep.depth_r[idx]
-        self.kx = ((col.astype(np.float64) + 0.5 - cam.cx) * ax).astype(dtype)
-        self.ky = ((row.astype(np.float64) + 0.5 - cam.cy) * ay).astype(dtype)
-        P, V, nrm = prep.geometry_at(idx)
-        self.direction = params.tangent == "direction"
-        if self.direction:
-            # One tangent per direction from the SDK's dPdu, dPdv (step 5); no per-sample slice.
-            tu, tv = prep.tangents_at(idx, nrm, P)
-            self.tu = tuple(c.astype(dtype) for c in tu)
-            self.tv = tuple(c.astype(dtype) for c in tv)
-        else:
-            self.nx, self.ny, self.nz = (c.astype(dtype) for c in nrm)
-            self.vx, self.vy, self.vz = (c.astype(dtype) for c in V)
-            c = nrm[0] * V[0] + nrm[1] * V[1] + nrm[2] * V[2]  # n . V >= 0 (normals face the camera)
-            self.c = c.astype(dtype)
-        bias_deg = params.angle_bias_deg
-        b = math.radians(bias_deg)
-        self.cos_b = dtype(math.cos(b))
-        self.sin_b = dtype(math.sin(b))
-        self.tan_b = dtype(math.tan(b))
-        self.biased = bias_deg != 0.0
-        self.tangent_bias = params.angle_bias_mode == "tangent"
-        self.quadratic = params.falloff == "quadratic"
-        self.clamp = params.offscreen == "clamp"
-        self.edge = params.offscreen == "edge_depth"
-        self.tiny = dtype(np.finfo(dtype).tiny)
-        self.depth_r = prep.depth_r
-
-    def _biased_sine(self, Tz, Txy2, inv_T):
-        """sin h0 of the tangent (Tz, |Txy|) by angle_bias_mode; ``inv_T = 1 / |T|`` (step 5)."""
-        if self.tangent_bias:
-            # tan h0 = tan t + tan b:  sin h0 = (Tz + tan b |Txy|) / sqrt(|Txy|^2 + (Tz + tan b |Txy|)^2)
-            num = np.sqrt(Txy2)
-            num *= self.tan_b
-            num += Tz
-            return num / np.sqrt(Txy2 + num * num + self.tiny)
-        sin_t = Tz * inv_T
-        if not self.biased:
-            return sin_t
-        cos_t = np.sqrt(Txy2) * inv_T  # cos t = |T.xy| / |T| >= 0 (t in [-90, 90] deg)
-        sin_tb = sin_t * self.cos_b
-        sin_tb += cos_t * self.sin_b  # sin(t + b) = sin t cos b + cos t sin b
-        return sin_tb
-
-    def horizon(self, ux: np.ndarray, uy: np.ndarray):
-        """``tangent="direction"``: ``(sin h0, defined)`` of one direction, step vector ``(ux, uy)`` px (y down).
-
-        ``T = ux dPdu + (-uy) dPdv`` (dPdv points up), ``tan t = T.z / |T.xy|``, the
-        horizon starting at ``t + bias`` by ``angle_bias_mode`` (``t + bias >= 90 deg``:
-        ``sin h0 = 1``). Undefined where ``T = 0`` (no sample counts there).
-        """
-        up = -uy
-        Tx = ux * self.tu[0]
-        Tx += up * self.tv[0]
-        Ty = ux * self.tu[1]
-        Ty += up * self.tv[1]
-        Tz = ux * self.tu[2]
-        Tz += up * self.tv[2]
-        Txy2 = Tx * Tx
-        Txy2 += Ty * Ty
-        T2 = Txy2 + Tz * Tz
-        inv_T = 1 / np.sqrt(T2 + self.tiny)
-        h0 = self._biased_sine(Tz, Txy2, inv_T)
-        if not self.tangent_bias:
-            h0 = np.where(Tz * inv_T >= self.cos_b, self.dtype(1), h0)
-        return h0, T2 > 0
-
-    def sample(self, n: int, ox: np.ndarray, oy: np.ndarray, a_max: np.ndarray, wao: np.ndarray, record=None,
-               active=None, horizon=None):
-        """Evaluate one sample for the first ``n`` pixels at offset ``(ox, oy)`` pixels from their centres.
-
-        Updates ``a_max`` and ``wao`` (length ``n`` views) in place. ``active``
-        (optional mask) excludes pixels that do not take this sample.
-        ``horizon``: with ``tangent="direction"``, the direction's ``(sin h0, defined)``
-        from :meth:`horizon`; the update is then the SDK's (step 6).
-        """
-        W, H = self.width, self.height
-        # Snap to the texel containing (j + 0.5 + ox, i + 0.5 + oy): floor(j + 0.5 + ox) = j + floor(0.5 + ox)
-        # exactly, and the right-hand side never rounds the absolute coordinate (float32: fewer texel flips).
-        colf = np.floor(ox + 0.5)
-        colf += self.col[:n]
-        rowf = np.floor(oy + 0.5)
-        rowf += self.row[:n]
-        ok = None
-        if self.edge:
-            # offscreen="edge_depth": the texel keeps its own (off-screen) centre, with the edge texel's depth.
-            dcol = colf - self.col[:n]
-            drow = rowf - self.row[:n]
-            np.clip(colf, 0, W - 1, out=colf)
-            np.clip(rowf, 0, H - 1, out=rowf)
-        else:
-            if not self.clamp:
-                ok = (colf >= 0) & (colf < W) & (rowf >= 0) & (rowf < H)
-            np.clip(colf, 0, W - 1, out=colf)  # clamped to the image (offscreen="clamp"; "skip" masks them)
-            np.clip(rowf, 0, H - 1, out=rowf)
-        if self.float_index:
-            s = (rowf * W + colf).astype(np.intp)  # np.take's native index type
-        else:
-            s = rowf.astype(np.intp)
-            s *= W
-            s += colf.astype(np.intp)
-        if not self.edge:
-            dcol = colf - self.col[:n]
-            drow = rowf - self.row[:n]
-        g = np.take(self.depth_r, s)  # the sample's d' (background: far, or sky_depth / R)
-        # D' = (S - P) / R from the texel offset and the depth difference:
-        #   D'x = dcol (ax g + bx') - kx D'z,  D'y = -drow (ay g + by') + ky D'z,  D'z = d'_P - g
-        Dz = self.dp[:n] - g
-        if self.ortho:
-            Dx = dcol * self.bx
-            Dy = drow * -self.by
-        else:
-            Dx = dcol * (self.ax * g)
-            Dx -= self.kx[:n] * Dz
-            Dy = drow * (-self.ay * g)
-            Dy += self.ky[:n] * Dz
-        r2 = Dx * Dx
-        r2 += Dy * Dy
-        r2 += Dz * Dz
-        # sin(phi) = D.z / |D|   (+ tiny: no division by zero; it changes no r2 above 1e-30)
-        sin_phi = Dz / np.sqrt(r2 + self.tiny)
-        if horizon is not None:
-            # The SDK's rule: the horizon h starts at h0; a sample counts when tan S > tan h, i.e.
-            # sin S - sin h0 > a_max (a_max = sin h - sin h0), and adds W(r)(sin S - sin h).
-            sin_tb = horizon[0][:n]
-            valid = (r2 < 1) & (r2 > 0) & horizon[1][:n]
-        else:
-            # The tangent in the sample's slice (the plane through P spanned by its view vector V and D):
-            #   T = (n.V) D - (n.D) V,   sin t = T.z / |T|
-            nD = self.nx[:n] * Dx
-            nD += self.ny[:n] * Dy
-            nD += self.nz[:n] * Dz
-            c = self.c[:n]
-            Tx = c * Dx
-            Tx -= nD * self.vx[:n]
-            Ty = c * Dy
-            Ty -= nD * self.vy[:n]
-            Tz = c * Dz
-            Tz -= nD * self.vz[:n]
-            Txy2 = Tx * Tx
-            Txy2 += Ty * Ty
-            T2 = Tz * Tz
-            T2 += Txy2
-            inv_T = 1 / np.sqrt(T2 + self.tiny)
-            # Counts only inside the radius (r < 1), with a defined tangent (|T| > 0), and
-            # (bias, "angle") while t + bias < 90 deg: beyond, sin(t + bias) is clamped to 1 and a <= 0.
-            valid = (r2 < 1) & (T2 > 0)
-            if self.tangent_bias:
-                sin_tb = self._biased_sine(Tz, Txy2, inv_T)
-            else:  # the default, written out (no call, sin t computed once: the hot path)
-                sin_t = Tz * inv_T
-                if self.biased:
-                    valid &= sin_t <= self.cos_b
-                    cos_t = np.sqrt(Txy2) * inv_T  # cos t = |T.xy| / |T| >= 0 (t in [-90, 90] deg)
-                    sin_tb = sin_t * self.cos_b
-                    sin_tb += cos_t * self.sin_b  # sin(t + b) = sin t cos b + cos t sin b
-                else:
-                    sin_tb = sin_t
-        if ok is not None:
-            valid &= ok
-        if active is not None:
-            valid &= active
-        # if a > a_max: WAO += W(r) (a - a_max); a_max = a
-        delta = sin_phi - sin_tb  # a
-        delta -= a_max
-        rises = valid & (delta > 0)
-        delta *= rises
-        if record is not None:
-            record(n, rises, sin_phi, sin_tb)
-        a_max += delta
-        if self.quadratic:
-            delta *= 1 - r2
-        wao += delta
 
 
 def _tile_plan(shape, sel, tile: int, workers: int = 1):
@@ -520,6 +304,16 @@ def hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=Non
         exactly 1. With ``return_stages``, ``(ao, stages)``.
 
     Conventions: docs/conventions.md. Algorithm and sources: docs/algorithm.md.
+
+    >>> import numpy as np
+    >>> from hbao_ref import Camera, HBAOParams
+    >>> depth = np.full((16, 16), 4.0)
+    >>> depth[:, 8:] = 3.0  # a step: the right half is nearer
+    >>> ao = hbao(depth, Camera.perspective(60, 16, 16), HBAOParams(radius=2.0, directions=8, steps=4))
+    >>> ao.shape, ao.dtype
+    ((16, 16), dtype('float64'))
+    >>> bool(ao[8, 7] < 1.0 == ao[8, 0])  # the far side is occluded next to the step, not far from it
+    True
     """
     params = HBAOParams() if params is None else params
     if not isinstance(params, HBAOParams):
@@ -711,175 +505,5 @@ def _run_tiles(fn, tiles, workers, progress=False):
             bar.close()
 
 
-_UNSET = object()
-#: The keywords converged_hbao took before it took an HBAOParams (deprecated; removed in the next release),
-#: with the defaults they had then (angle_bias_deg was 0 there, 30 in HBAOParams).
-_CONVERGED_KEYWORDS = dict(radius=_UNSET, angle_bias_deg=0.0, falloff="quadratic", offscreen="clamp",
-                           background_depth=math.inf, max_radius_px=None)
-#: With offscreen="edge_depth" off-screen samples keep moving (their own centres), so the converged march
-#: cannot stop where the image ends: it goes to R_px, which must then stay below this (pixels).
-CONVERGED_EDGE_LIMIT_PX = 1e5
-#: The settings of HBAOParams that have no converged meaning and that converged_hbao ignores (see its docstring).
-CONVERGED_IGNORES = ("directions", "steps", "noise", "noise_size", "seed", "snapping", "step_count")
-
-
-def _converged_params(params, old) -> HBAOParams:
-    given = {k: v for k, v in old.items() if v is not _UNSET}
-    if not given:
-        params = HBAOParams() if params is None else params
-        if not isinstance(params, HBAOParams):
-            raise ValueError(f"params must be an HBAOParams, got {type(params).__name__}")
-        return params
-    if params is not None:
-        raise ValueError(f"converged_hbao: pass the settings in params, not also as keywords "
-                         f"({', '.join(sorted(given))})")
-    import warnings
-
-    warnings.warn(f"converged_hbao({', '.join(f'{k}=' for k in sorted(given))}...) is deprecated: pass "
-                  f"params=HBAOParams(...) instead (these keywords are removed in the next release)",
-                  DeprecationWarning, stacklevel=4)  # past own_errstate's wrapper
-    if "radius" not in given:
-        raise ValueError("converged_hbao: radius is required with the deprecated keywords")
-    kw = {k: v for k, v in _CONVERGED_KEYWORDS.items() if v is not _UNSET}
-    kw.update(given)
-    return HBAOParams(**kw)
-
-
-@own_errstate
-def converged_hbao(depth, camera: Camera, params: HBAOParams | None = None, *, directions: int = 256, normals=None,
-                   pixels=None, dtype=np.float64, progress: bool = False, workers: int | None = None,
-                   radius=_UNSET, angle_bias_deg=_UNSET, falloff=_UNSET, offscreen=_UNSET, background_depth=_UNSET,
-                   max_radius_px=_UNSET):
-    """The continuous limit of :func:`hbao`: no noise, a sample at every texel, many directions.
-
-    Direction ``k`` of ``N`` is at angle ``2 pi k / N`` (no rotation); along it
-    the march visits one sample per texel column (or row, whichever axis the
-    direction is closer to) at distances ``m / max(|cos|, |sin|)``,
-    ``m = 1, 2, ...`` while the distance is ``<= R_px``. Everything else
-    (snapping to the texel, tangent, bias, falloff, background, off-screen
-    rule) is the sampled estimator's, so the difference between the two is the
-    sampled estimator's sampling error. See docs/algorithm.md.
-
-    Which settings of ``params`` have a converged meaning:
-
-    - honoured: ``radius``, ``angle_bias_deg``, ``angle_bias_mode``, ``falloff``,
-      ``tangent`` (``"direction"``: one tangent per direction along ``(cos, -sin)``,
-      and the SDK's update rule), ``offscreen`` (all three), ``sky_depth``,
-      ``background_depth``, ``contrast``, and ``max_radius_px``, which always
-      clamps the radius here;
-    - ignored, having no converged meaning (:data:`CONVERGED_IGNORES`):
-      ``directions`` (the keyword sets them), ``steps``, the noise
-      (``noise``, ``noise_size``, ``seed``), ``snapping`` (the march above
-      defines where the samples are) and ``step_count`` (``"sdk"`` only changes
-      how a finite number of steps is chosen; the limit marches to ``R_px``).
-
-    Parameters
-    ----------
-    depth, camera, normals
-        As for :func:`hbao` (docs/conventions.md).
-    params : HBAOParams, optional
-        Estimator settings (default ``HBAOParams()``), read as above.
-    directions : int
-        Number of directions (default 256).
-    pixels : (K, 2) int array_like, optional
-        ``(row, col)`` of the pixels to evaluate; returns a ``(K,)`` array.
-        Default: every pixel, an ``(H, W)`` array.
-    dtype : float32 or float64
-        Working and output dtype.
-    progress : bool
-        Show a progress bar over directions (when standard error is a terminal).
-    workers : int, optional
-        Threads over tiles (default: the number of CPUs); the result does not depend on it.
-    radius, angle_bias_deg, falloff, offscreen, background_depth, max_radius_px
-        Deprecated (one release): the settings as keywords, with the old
-        defaults (``angle_bias_deg=0``); they raise a ``DeprecationWarning``.
-
-    Returns
-    -------
-    ndarray of ``dtype``
-        Ambient accessibility in ``[0, 1]``.
-
-    Conventions: docs/conventions.md.
-
-    >>> import numpy as np
-    >>> from hbao_ref import Camera, HBAOParams
-    >>> a = converged_hbao(np.full((8, 8), 5.0), Camera.perspective(60, 8, 8), HBAOParams(radius=1.0), directions=8)
-    >>> bool(np.all(a > 1 - 1e-9))  # a plane facing the camera occludes nothing
-    True
-    """
-    old = dict(radius=radius, angle_bias_deg=angle_bias_deg, falloff=falloff, offscreen=offscreen,
-               background_depth=background_depth, max_radius_px=max_radius_px)
-    base = _converged_params(params, old)
-    p = base.replace(directions=directions, steps=1, noise="none", snapping="sample", step_count="floor")
-    dt = _check_dtype(dtype)
-    prep = _prepare(depth, camera, p, normals, dt)
-    H, W = camera.shape
-    rpx = prep.radius_px.reshape(-1)
-    sel = None if pixels is None else _check_pixels(pixels, camera.shape)
-    out = np.ones(H * W if sel is None else sel.size, dtype=dt)
-    N = p.directions
-    if p.offscreen == "edge_depth" and rpx.size and rpx.max() > CONVERGED_EDGE_LIMIT_PX:
-        raise ValueError(f"converged_hbao with offscreen='edge_depth' marches every texel out to R_px, here up to "
-                         f"{rpx.max():.3g} px; set max_radius_px <= {CONVERGED_EDGE_LIMIT_PX:g}")
-    contrast = None if p.contrast == 1.0 else dt(p.contrast)
-    workers = resolve_workers(workers)
-    plan = _tile_plan((H, W), sel, _tile_pixels(dt), workers)
-    bar = _progress_bar(progress, N * len(plan), "converged_hbao", unit="dir")
-
-    def tile(item):
-        pos, idx = _tile_positions(item, W, sel)
-        # Sort by radius (descending): along any direction, the pixels still marching are a prefix.
-        r = rpx[idx]
-        keep = np.flatnonzero(r >= 1)
-        keep = keep[_descending(r[keep], math.inf)]
-        if keep.size == 0:
-            if bar is not None:
-                bar.update(N)
-            return
-        pos, idx, r = pos[keep], idx[keep], r[keep]
-        tc = _TileConstants(prep, idx, dt, p)
-        total = np.zeros(idx.size, dt)
-        for k in range(N):
-            theta = 2 * math.pi * k / N
-            c, s = math.cos(theta), -math.sin(theta)
-            unit = 1.0 / max(abs(c), abs(s))  # pixels per step: one texel along the major axis
-            m_max = int(math.floor(r[0] / unit)) if r.size else 0
-            # Past the distance at which every coordinate that moves has left the image, each sample
-            # is the same clamped texel (offscreen="clamp") or is ignored ("skip"), so it changes
-            # nothing: stop there. (A coordinate that moves less than 1/4 texel over the whole
-            # radius never leaves its texel.) Without this a radius larger than the image marches
-            # R_px samples per direction, up to MAX_RADIUS_PX = 1e15. With "edge_depth" the samples
-            # keep moving off the image (their own centres), so the march goes on to R_px.
-            if not tc.edge:
-                reach = 0.0
-                for v, size in ((c, W), (s, H)):
-                    if r.size and abs(v) * r[0] >= 0.25:
-                        reach = max(reach, size / abs(v))
-                m_max = min(m_max, int(math.floor(reach / unit)) + 1)
-            counts = np.searchsorted(-r, -(np.arange(1, m_max + 1) * unit), side="right")
-            horizon = None
-            if tc.direction:
-                horizon = tc.horizon(np.full(idx.size, dt(c), dtype=dt), np.full(idx.size, dt(s), dtype=dt))
-            a_max = np.zeros(idx.size, dt)
-            wao = np.zeros(idx.size, dt)
-            for m in range(1, m_max + 1):
-                n = int(counts[m - 1])
-                if n == 0:
-                    break
-                dist = dt(m * unit)
-                ox = np.full(n, dist * dt(c), dtype=dt)
-                tc.sample(n, ox, np.full(n, dist * dt(s), dtype=dt), a_max[:n], wao[:n], horizon=horizon)
-            total += wao
-            if bar is not None:
-                bar.update(1)
-        if contrast is None:
-            out[pos] = np.clip(1 - total / dt(N), 0, 1)
-        else:
-            out[pos] = np.clip(1 - contrast * (total / dt(N)), 0, 1)
-
-    try:
-        _run_tiles(tile, plan, workers)
-    finally:
-        if bar is not None:
-            bar.close()
-    return out.reshape(H, W) if pixels is None else out
+# converged_hbao lives in converged.py (it imports this module's tile loop helpers); re-exported here.
+from .converged import CONVERGED_EDGE_LIMIT_PX, CONVERGED_IGNORES, converged_hbao  # noqa: E402,F401

@@ -1,7 +1,9 @@
 """Steps 1 and 2 of the estimator: eye-space positions and the normals used.
 
 * Step 1 (seed appendix, "eye-space position of a sample"): every pixel centre
-  is unprojected with its own linear depth (``docs/conventions.md``).
+  is unprojected with its own linear depth (``docs/conventions.md``):
+  :func:`hbao_ref.pixels.positions_at` at any list of pixels (what the
+  estimator uses), :meth:`hbao_ref.Camera.eye_positions` for a whole image.
 * Step 2 (seed, "Normals": use the per-pixel face normal, never the smoothed
   one; SDK ``min_diff``): when no normals are given, the face normal is
   reconstructed from one-sided differences of eye-space positions, keeping
@@ -19,15 +21,17 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._compat import keyword_only_options
 from ._errstate import own_errstate
 from .camera import Camera
 from ._validate import is_real_dtype
-from .pixels import MIN_NORMAL_LENGTH, normals_at, view_at  # noqa: F401  (MIN_NORMAL_LENGTH re-exported)
+from .pixels import normals_at, view_at
 
-__all__ = ["background_mask", "eye_positions", "view_vectors", "reconstruct_normals", "check_depth"]
+__all__ = ["background_mask", "view_vectors", "reconstruct_normals", "check_depth"]
 
+@keyword_only_options
 @own_errstate
-def check_depth(depth, camera: Camera | None = None, name: str = "depth") -> np.ndarray:
+def check_depth(depth, *, camera: Camera | None = None, name: str = "depth") -> np.ndarray:
     """Validate a depth image and return it as float64 (a copy; the input is never modified).
 
     Accepts any real floating or integer dtype, any memory layout; rejects
@@ -49,36 +53,13 @@ def check_depth(depth, camera: Camera | None = None, name: str = "depth") -> np.
 
 
 @own_errstate
-def background_mask(depth: np.ndarray, background_depth: float = np.inf) -> np.ndarray:
+def background_mask(depth: np.ndarray, *, background_depth: float = np.inf) -> np.ndarray:
     """True where a pixel is background: depth non-finite, ``<= 0`` or ``>= background_depth``."""
     d = np.asarray(depth, dtype=np.float64)
     bg = ~np.isfinite(d)
     with np.errstate(invalid="ignore"):
         bg |= ~(d > 0) | (d >= background_depth)
     return bg
-
-
-@own_errstate
-def eye_positions(depth: np.ndarray, camera: Camera, background: np.ndarray) -> np.ndarray:
-    """``(H, W, 3)`` float64 eye-space positions of all pixel centres; background pixels are NaN."""
-    d = np.where(background, 1.0, depth)
-    ax, bx, ay, by = camera.unproject_coefficients()
-    x = np.arange(camera.width, dtype=np.float64) + 0.5
-    y = np.arange(camera.height, dtype=np.float64) + 0.5
-    P = np.empty(depth.shape + (3,))
-    # Robustness (docs/stability.md, "Huge depth"): for a finite depth near float64's maximum,
-    # X = (x - cx) d / fx can overflow. Such a coordinate is saturated at +/-DBL_MAX (and the
-    # 0 * inf of a pixel centre on the principal point, whose true value is 0, becomes 0), so a
-    # valid pixel always has a finite position and no overflow warning is raised.
-    with np.errstate(over="ignore", invalid="ignore"):
-        P[..., 0] = (x[None, :] - camera.cx) * (ax * d + bx)
-        P[..., 1] = -(y[:, None] - camera.cy) * (ay * d + by)
-    P[..., 2] = -d
-    if not np.isfinite(P).all():
-        big = np.finfo(np.float64).max
-        np.nan_to_num(P, copy=False, nan=0.0, posinf=big, neginf=-big)
-    P[background] = np.nan
-    return P
 
 
 @own_errstate
@@ -105,19 +86,25 @@ def reconstruct_normals(depth, camera: Camera, *, background_depth: float = np.i
     used. A pixel with only one usable axis gets the normal closest to the view
     vector that is perpendicular to that tangent; a pixel with none gets the
     view vector. With ``normals``: those, cleaned by the rule of
-    ``docs/conventions.md`` (non-finite or shorter than ``MIN_NORMAL_LENGTH`` ->
+    ``docs/conventions.md`` (non-finite or shorter than ``hbao_ref.pixels.MIN_NORMAL_LENGTH`` ->
     reconstructed; normalised; facing away -> flipped).
 
     Normals face the camera; background pixels get NaN. The computation is
     :func:`hbao_ref.pixels.normals_at` over every pixel, the very code the
     estimator runs tile by tile. See ``docs/conventions.md``.
+
+    >>> import numpy as np
+    >>> from hbao_ref import Camera
+    >>> n = reconstruct_normals(np.full((4, 4), 3.0), Camera.orthographic(2.0, 4, 4))
+    >>> n[1, 1]  # a plane facing an orthographic camera: +Z, toward the eye
+    array([0., 0., 1.])
     """
-    d = check_depth(depth, camera)
+    d = check_depth(depth, camera=camera)
     given = None
     if normals is not None:
         given = np.asarray(normals)
         if given.shape != d.shape + (3,):
             raise ValueError(f"normals must have shape {d.shape + (3,)} (H, W, 3) to match depth, got {given.shape}")
-    bg = background_mask(d, background_depth)
-    n = normals_at(d.reshape(-1), bg.reshape(-1), camera, np.arange(d.size), given)
+    bg = background_mask(d, background_depth=background_depth)
+    n = normals_at(d.reshape(-1), bg.reshape(-1), camera, np.arange(d.size), normals=given)
     return np.stack(n, axis=-1).reshape(d.shape + (3,))
