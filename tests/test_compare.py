@@ -121,6 +121,14 @@ def test_bad_input_raises_input_error(ref, tmp_path):
         compare(ref, ref, tolerance=float("nan"))
     with pytest.raises(InputError, match="max_fraction"):
         compare(ref, ref, max_fraction=2)
+    # hbao_ref._validate's checks, wrapped into InputError (issue 17): bools, strings and infinities refused
+    for kw, words in (({"tolerance": True}, "^tolerance must be a number"),
+                      ({"tolerance": "0.1"}, "^tolerance must be a number"),
+                      ({"tolerance": math.inf}, "^tolerance must be finite"),
+                      ({"max_fraction": -0.5}, "^max_fraction must be >= 0"),
+                      ({"max_fraction": 1.5}, "^max_fraction must be <= 1")):
+        with pytest.raises(InputError, match=words):
+            compare(ref, ref, **kw)
     with pytest.raises(InputError, match="dtype"):
         compare(np.array([["a"]]), ref)
     with pytest.raises(InputError, match="mask"):

@@ -839,6 +839,13 @@ def test_camera_file_roundtrip(tmp_path, cam, ocam):
         ("[1, 2, 3]", ["JSON object"]),
         ("   ", ["empty"]),
         ('{"width": 640, "height": 480, "fovy_deg": NaN}', ["'fovy_deg'", "finite"]),
+        # the checks of hbao_ref._validate (issue 17), wrapped into InputError naming the file and the key
+        ({"width": 6.5, "height": 48, "fovy_deg": 60}, ["'width'", "integer", "6.5"]),
+        ({"width": 64, "height": True, "fovy_deg": 60}, ["'height'", "integer", "True"]),
+        ({"width": 64, "height": 0, "fovy_deg": 60}, ["'height'", ">= 1"]),
+        ({"width": 64, "height": 48, "fovy_deg": "60"}, ["'fovy_deg'", "must be a number"]),
+        ('{"width": 64, "height": 48, "fovy_deg": 60, "near": 1, "far": -Infinity}', ["'far'", "+inf"]),
+        ('{"width": 64, "height": 48, "fovy_deg": 1e400}', ["'fovy_deg'", "finite"]),
     ],
 )
 def test_camera_file_errors(tmp_path, content, words):
@@ -860,6 +867,22 @@ def test_camera_file_missing_and_save_errors(tmp_path, cam):
     with pytest.raises(InputError):
         hio.save_camera(dest, cam, projection=Camera.perspective(30, W, H).projection_matrix())
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("fn", [hio.normals_to_eye, hio.normals_from_eye])
+@pytest.mark.parametrize("bad, words", [
+    (np.zeros((2, 2, 3), complex), ["normals", "real numeric", "complex"]),
+    (np.array([["a", "b", "c"]]), ["normals", "real numeric"]),
+    ([[0, 0, 1], [0, 1]], ["normals", "real numeric"]),
+    (np.zeros((2, 2, 2)), ["normals", "(..., 3)", "(2, 2, 2)"]),
+])
+def test_normal_encodings_check_their_input(fn, bad, words):
+    # io's one check of stored normals, for both directions (it was two copies; the decoding one
+    # turned strings into numbers and the encoding one let NumPy's own errors through).
+    with pytest.raises(InputError) as e:
+        fn(bad)
+    for w in words:
+        assert w in str(e.value), (w, str(e.value))
 
 
 def test_input_error_is_value_error():

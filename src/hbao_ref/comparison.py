@@ -34,7 +34,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import _validate
 from .io import InputError, write_png
+from .io._files import _input_error
 from .io.images import _as_float_array, load_image  # load_image lives in hbao_ref.io (issue 17); re-exported here
 
 __all__ = [
@@ -209,18 +211,9 @@ class CompareReport:
 
 
 def _check_tolerance(tolerance, max_fraction):
-    for name, v in (("tolerance", tolerance), ("max_fraction", max_fraction)):
-        if isinstance(v, bool):
-            raise InputError(f"{name} must be a number, got {v!r}")
-        try:
-            fv = float(v)
-        except (TypeError, ValueError):
-            raise InputError(f"{name} must be a number, got {v!r}") from None
-        if not math.isfinite(fv) or fv < 0:
-            raise InputError(f"{name} must be a finite number >= 0, got {v!r}")
-    if float(max_fraction) > 1:
-        raise InputError(f"max_fraction must lie in [0, 1], got {max_fraction!r}")
-    return float(tolerance), float(max_fraction)
+    with _input_error():
+        return (_validate.number("tolerance", tolerance, lo=0),
+                _validate.number("max_fraction", max_fraction, lo=0, hi=1))
 
 
 def _errors(c: np.ndarray, r: np.ndarray):

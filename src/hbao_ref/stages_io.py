@@ -53,7 +53,7 @@ import numpy as np
 
 from .estimator import STAGES
 from .io import InputError, _atomic_write, output_transaction, read_exr, read_json, write_exr
-from .params import is_real_dtype
+from ._validate import is_real_dtype
 
 __all__ = [
     "STAGE_DOCS",

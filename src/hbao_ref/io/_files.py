@@ -7,6 +7,7 @@ Part of :mod:`hbao_ref.io` (``docs/io.md``): everything here is about the file, 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from collections.abc import Iterable
@@ -54,6 +55,18 @@ class InputError(ValueError):
     The message names the file and the channel, or the parameter. A command
     line front end maps it to exit status 2.
     """
+
+
+@contextlib.contextmanager
+def _input_error(prefix: str = ""):
+    """The one place io turns a ``ValueError`` of :mod:`hbao_ref._validate` into its :class:`InputError`
+    (the message, which names the parameter, after ``prefix``: the file, for a value read from one)."""
+    try:
+        yield
+    except InputError:
+        raise
+    except ValueError as e:
+        raise InputError(f"{prefix}{e}") from None
 
 
 def _where(path, channel=None) -> str:

@@ -13,8 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import _validate
 from ..camera import Camera
-from ._files import InputError, _check_file, _where, read_json
+from ._files import InputError, _check_file, _input_error, _where, read_json
 from ._outputs import _atomic_write
 from .encodings import _camera_to_world, _matrix
 
@@ -77,22 +78,21 @@ class CameraFile:
 
 
 def _json_number(src, key, v, *, allow_inf=False) -> float:
+    """A number of the camera file (:func:`hbao_ref._validate.number`); ``allow_inf``: ``+inf`` (or the
+    string ``"inf"``, JSON having no infinity) is accepted, ``-inf`` never."""
     if isinstance(v, str) and allow_inf and v.strip().lower() in ("inf", "+inf", "infinity"):
         return math.inf
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise InputError(f"camera file {_where(src)}: {key!r} must be a number, got {v!r}")
-    f = float(v)
-    if math.isnan(f) or (math.isinf(f) and not (allow_inf and f > 0)):
-        raise InputError(f"camera file {_where(src)}: {key!r} must be finite, got {v!r}")
+    with _input_error(f"camera file {_where(src)}: "):
+        f = _validate.number(repr(key), v, allow_inf=allow_inf)
+        if f == -math.inf:
+            raise ValueError(f"{key!r} must be finite or +inf, got {v!r}")
     return f
 
 
 def _json_int(src, key, v) -> int:
-    if isinstance(v, bool) or not (isinstance(v, int) or (isinstance(v, float) and v.is_integer())):
-        raise InputError(f"camera file {_where(src)}: {key!r} must be a positive integer, got {v!r}")
-    if v < 1:
-        raise InputError(f"camera file {_where(src)}: {key!r} must be a positive integer, got {v!r}")
-    return int(v)
+    """A positive integer of the camera file (:func:`hbao_ref._validate.integer`)."""
+    with _input_error(f"camera file {_where(src)}: "):
+        return _validate.integer(repr(key), v, lo=1)
 
 
 def _planes_of(P: np.ndarray) -> list[tuple[float, float]]:

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._validate import is_real_dtype
 from ..camera import Camera
 from ..geometry import view_vectors
 from ._files import InputError
@@ -332,6 +333,20 @@ def _unit_or_zero(n: np.ndarray) -> np.ndarray:
     return out
 
 
+def _normals_array(values) -> np.ndarray:
+    """``values`` as a float64 copy of shape ``(..., 3)``: the one check of stored normals in io (the
+    core's, of eye-space normals given to ``hbao``, is ``hbao_ref.estimator._check_normals``)."""
+    try:
+        a = np.asarray(values)
+    except (TypeError, ValueError):  # ragged nested sequences
+        raise InputError("normals must be a real numeric array") from None
+    if not is_real_dtype(a.dtype) and a.dtype.kind != "b":
+        raise InputError(f"normals must be a real numeric array, got dtype {a.dtype}")
+    if a.ndim < 1 or a.shape[-1] != 3:
+        raise InputError(f"normals must have shape (..., 3), got {a.shape}")
+    return np.array(a, dtype=np.float64)
+
+
 def normals_to_eye(values, encoding: str = "eye_gl", *, camera_to_world=None) -> np.ndarray:
     """Decode stored normals into unit OpenGL eye-space normals (``docs/conventions.md``).
 
@@ -363,12 +378,7 @@ def normals_to_eye(values, encoding: str = "eye_gl", *, camera_to_world=None) ->
         oriented toward the camera: see :func:`orient_normals`.
     """
     _check_encoding(encoding, NORMAL_ENCODINGS, "normal")
-    try:
-        n = np.array(values, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InputError("normals must be a real numeric array") from None
-    if n.ndim < 1 or n.shape[-1] != 3:
-        raise InputError(f"normals must have shape (..., 3), got {n.shape}")
+    n = _normals_array(values)
     base = encoding[len("packed_") :] if encoding.startswith("packed_") else encoding
     if encoding.startswith("packed_"):
         missing = np.all(n == 0, axis=-1, keepdims=True)
@@ -393,9 +403,7 @@ def normals_from_eye(normals, encoding: str = "eye_gl", *, camera_to_world=None)
     Zero (missing) normals stay zero (packed: ``(0, 0, 0)``).
     """
     _check_encoding(encoding, NORMAL_ENCODINGS, "normal")
-    n = np.array(normals, dtype=np.float64)
-    if n.ndim < 1 or n.shape[-1] != 3:
-        raise InputError(f"normals must have shape (..., 3), got {n.shape}")
+    n = _normals_array(normals)
     n = _unit_or_zero(n)
     missing = np.all(n == 0, axis=-1, keepdims=True)
     base = encoding[len("packed_") :] if encoding.startswith("packed_") else encoding

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..params import is_real_dtype
+from .._validate import is_real_dtype
 from ._files import InputError, _check_file, _sniff, _where
 from ._outputs import _atomic_write
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..camera import Camera
-from ..params import is_real_dtype
+from .._validate import is_real_dtype
 from . import _files
 from ._files import _EXR_MAGIC, BYTES_PER_PIXEL, InputError, _check_file, _check_image_size, _sniff, _where, parse_spec
 from ._outputs import _atomic_write
