@@ -110,6 +110,16 @@ def test_multichannel_stage(tmp_path):
     assert compare(st["positions"], CASE / "stages" / "positions.exr", tolerance=0).passed
 
 
+def test_positional_reference_path_is_deprecated(ref, tmp_path):
+    # issue 17: compare_files's reference_path is keyword-only; the 0.1 positional form warns, same report.
+    write_exr(tmp_path / "r.exr", {"Y": ref})
+    write_exr(tmp_path / "c.exr", {"Y": ref + 0.01})
+    new = compare_files(tmp_path / "c.exr", reference_path=tmp_path / "r.exr", tolerance=1e-3)
+    with pytest.warns(DeprecationWarning, match="reference_path"):
+        old = compare_files(tmp_path / "c.exr", tmp_path / "r.exr", tolerance=1e-3)
+    assert not new.passed and new.to_dict() == old.to_dict()
+
+
 def test_bad_input_raises_input_error(ref, tmp_path):
     with pytest.raises(InputError, match="no such file"):
         compare(tmp_path / "missing.exr", ref)

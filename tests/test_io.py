@@ -412,13 +412,13 @@ def test_hardware_depth_encodings(tmp_path, rng, cam, ocam, which):
             assert project_depth(probe, np.array([[far]]), P)[0, 0] == pytest.approx(zf, abs=1e-12)
         stored = value_of(project_depth(camera, d, P))
         # float64 in memory, from near/far and from the matrix
-        got = hio.depth_to_linear(stored, enc, camera=camera, near=NEAR, far=far)
+        got = hio.depth_to_linear(stored, encoding=enc, camera=camera, near=NEAR, far=far)
         np.testing.assert_allclose(got, d, rtol=1e-9, err_msg=f"{enc} far={far}")
-        got = hio.depth_to_linear(stored, enc, camera=camera, projection=P)
+        got = hio.depth_to_linear(stored, encoding=enc, camera=camera, projection=P)
         np.testing.assert_allclose(got, d, rtol=1e-9, err_msg=f"{enc} far={far} (matrix)")
         # inverse converter
         np.testing.assert_allclose(
-            hio.linear_to_depth(d, enc, camera=camera, near=NEAR, far=far), stored, atol=1e-12, err_msg=enc
+            hio.linear_to_depth(d, encoding=enc, camera=camera, near=NEAR, far=far), stored, atol=1e-12, err_msg=enc
         )
         # through a float32 EXR file: 24 bits of window depth; loss grows like eps32 * d / near
         p = tmp_path / f"{enc}.exr"
@@ -429,9 +429,9 @@ def test_hardware_depth_encodings(tmp_path, rng, cam, ocam, which):
         slo, shi = (-1.0, 1.0) if enc.startswith("gl_ndc") else (0.0, 1.0)  # range of stored values
         far_value = slo if enc.endswith("_reversed") else shi
         beyond = shi + 0.5 if enc.endswith("_reversed") else slo - 0.5
-        bg = hio.depth_to_linear(np.array([far_value, np.nan, np.inf, beyond]), enc, camera=camera, near=NEAR, far=far)
+        bg = hio.depth_to_linear(np.array([far_value, np.nan, np.inf, beyond]), encoding=enc, camera=camera, near=NEAR, far=far)
         assert np.all(np.isposinf(bg)), (enc, bg)
-        assert hio.linear_to_depth(np.array([np.inf]), enc, camera=camera, near=NEAR, far=far)[0] == far_value
+        assert hio.linear_to_depth(np.array([np.inf]), encoding=enc, camera=camera, near=NEAR, far=far)[0] == far_value
 
 
 def test_ray_distance(rng, cam, ocam):
@@ -443,10 +443,10 @@ def test_ray_distance(rng, cam, ocam):
         else:
             r = np.linalg.norm(pos, axis=-1)  # distance from the eye
         r[0, 0] = 1e10
-        got = hio.depth_to_linear(r, "ray", camera=camera)
+        got = hio.depth_to_linear(r, encoding="ray", camera=camera)
         assert np.isposinf(got[0, 0])
         np.testing.assert_allclose(got.ravel()[1:], d.ravel()[1:], rtol=1e-12)
-        np.testing.assert_allclose(hio.linear_to_depth(d, "ray", camera=camera).ravel()[1:], r.ravel()[1:], rtol=1e-12)
+        np.testing.assert_allclose(hio.linear_to_depth(d, encoding="ray", camera=camera).ravel()[1:], r.ravel()[1:], rtol=1e-12)
 
 
 def test_linear_background_threshold():
@@ -459,37 +459,37 @@ def test_linear_background_threshold():
 def test_hardware_depth_parameter_errors(cam, ocam):
     v = np.full(cam.shape, 0.5)
     with pytest.raises(InputError) as e:
-        hio.depth_to_linear(v, "gl_window", camera=cam)
+        hio.depth_to_linear(v, encoding="gl_window", camera=cam)
     assert_names(e, "near", "far", "projection")
     with pytest.raises(InputError) as e:
-        hio.depth_to_linear(v, "gl_window", near=0.1, far=10)
+        hio.depth_to_linear(v, encoding="gl_window", near=0.1, far=10)
     assert_names(e, "camera")
     with pytest.raises(InputError) as e:
-        hio.depth_to_linear(v, "gl_window", camera=ocam, near=0.1, far=math.inf)
+        hio.depth_to_linear(v, encoding="gl_window", camera=ocam, near=0.1, far=math.inf)
     assert_names(e, "orthographic")
     with pytest.raises(InputError) as e:
-        hio.depth_to_linear(v, "gl_window", camera=cam, near=1.0, far=0.5)
+        hio.depth_to_linear(v, encoding="gl_window", camera=cam, near=1.0, far=0.5)
     assert_names(e, "far", "near")
     with pytest.raises(InputError) as e:
-        hio.depth_to_linear(v, "gl_window", camera=cam, near=-1.0, far=5)
+        hio.depth_to_linear(v, encoding="gl_window", camera=cam, near=-1.0, far=5)
     assert_names(e, "near")
     P = cam.projection_matrix(0.1, 10)
     Prev = P.copy()
     Prev[2] = -P[2]
     with pytest.raises(InputError) as e:
-        hio.depth_to_linear(v, "gl_window", camera=cam, projection=Prev)
+        hio.depth_to_linear(v, encoding="gl_window", camera=cam, projection=Prev)
     assert_names(e, "reversed", "gl_window_reversed")
     with pytest.raises(InputError) as e:
-        hio.depth_to_linear(v, "gl_window", camera=ocam, projection=P)
+        hio.depth_to_linear(v, encoding="gl_window", camera=ocam, projection=P)
     assert_names(e, "perspective", "orthographic")
     with pytest.raises(InputError) as e:
-        hio.depth_to_linear(v, "gl_window", camera=cam, projection=P, near=0.1, far=10)
+        hio.depth_to_linear(v, encoding="gl_window", camera=cam, projection=P, near=0.1, far=10)
     assert_names(e, "projection")
     with pytest.raises(InputError) as e:
-        hio.depth_to_linear(v, "opengl")
+        hio.depth_to_linear(v, encoding="opengl")
     assert_names(e, "opengl", "gl_window")
     with pytest.raises(InputError) as e:
-        hio.depth_to_linear(np.ones((3, 3)), "ray", camera=cam)
+        hio.depth_to_linear(np.ones((3, 3)), encoding="ray", camera=cam)
     assert_names(e, "shape")
 
 
@@ -501,7 +501,7 @@ def test_integer_depth_images(tmp_path, cam):
     iio.imwrite(p, np.rint(win * 65535).astype(np.uint16), plugin="pillow")
     got = hio.read_depth(p, camera=cam, encoding="gl_window", near=NEAR, far=FAR)
     # 16-bit window depth is coarse far away: compare in window space instead
-    back = hio.linear_to_depth(got, "gl_window", camera=cam, near=NEAR, far=FAR)
+    back = hio.linear_to_depth(got, encoding="gl_window", camera=cam, near=NEAR, far=FAR)
     np.testing.assert_allclose(back, win, atol=1.0 / 65535)
     with pytest.raises(InputError) as e:
         hio.read_depth(p, camera=cam)  # linear depth in an integer image: units unknown
@@ -521,9 +521,9 @@ def test_world_normals_match_eye_normals(tmp_path, rng, cam):
         M[:3, :3] = scale * R
         M[:3, 3] = rng.normal(size=3)
         n_world = n @ R.T  # R n for each normal
-        got = hio.normals_to_eye(n_world, "world", camera_to_world=M)
+        got = hio.normals_to_eye(n_world, encoding="world", camera_to_world=M)
         np.testing.assert_allclose(got, n, atol=1e-12)
-        np.testing.assert_allclose(hio.normals_from_eye(n, "world", camera_to_world=M), n_world, atol=1e-12)
+        np.testing.assert_allclose(hio.normals_from_eye(n, encoding="world", camera_to_world=M), n_world, atol=1e-12)
     # the same through files: world-space file + camera_to_world == eye-space file
     pw, pe = tmp_path / "world.exr", tmp_path / "eye.exr"
     hio.write_exr(pw, {f"Normal.{c}": n_world[..., i] for i, c in enumerate("XYZ")})
@@ -537,11 +537,11 @@ def test_dx_and_packed_normals(tmp_path, rng, cam):
     d = rng.uniform(1.0, 10.0, cam.shape)
     n = facing_normals(rng, cam, d)
     dx = n * [1.0, 1.0, -1.0]  # left-handed view space: +Z into the screen
-    np.testing.assert_allclose(hio.normals_to_eye(dx, "eye_dx"), n, atol=1e-12)
-    np.testing.assert_allclose(hio.normals_from_eye(n, "eye_dx"), dx, atol=1e-12)
+    np.testing.assert_allclose(hio.normals_to_eye(dx, encoding="eye_dx"), n, atol=1e-12)
+    np.testing.assert_allclose(hio.normals_from_eye(n, encoding="eye_dx"), dx, atol=1e-12)
     packed = (n + 1.0) / 2.0
-    np.testing.assert_allclose(hio.normals_to_eye(packed, "packed_eye_gl"), n, atol=1e-12)
-    np.testing.assert_allclose(hio.normals_to_eye((dx + 1) / 2, "packed_eye_dx"), n, atol=1e-12)
+    np.testing.assert_allclose(hio.normals_to_eye(packed, encoding="packed_eye_gl"), n, atol=1e-12)
+    np.testing.assert_allclose(hio.normals_to_eye((dx + 1) / 2, encoding="packed_eye_dx"), n, atol=1e-12)
     # 8-bit PNG normal map: quantisation of 1/255 per component
     p = tmp_path / "normals.png"
     img = np.rint(packed * 255).astype(np.uint8)
@@ -563,7 +563,7 @@ def test_orientation_and_missing_normals(rng, cam, ocam):
         stored[0, 0] = [np.nan, 0, 1]
         stored[0, 1] = [0, 0, 0]
         stored[0, 2] = [1e-9, 0, 0]
-        got = hio.orient_normals(hio.normals_to_eye(stored, "eye_gl"), d, camera)
+        got = hio.orient_normals(hio.normals_to_eye(stored, encoding="eye_gl"), d, camera)
         assert np.all(np.isfinite(got))
         np.testing.assert_array_equal(got[0, :3], 0.0)
         np.testing.assert_allclose(got.reshape(-1, 3)[3:], n.reshape(-1, 3)[3:], atol=1e-12)
@@ -576,18 +576,18 @@ def test_orientation_and_missing_normals(rng, cam, ocam):
 def test_world_normals_errors(cam):
     n = np.zeros(cam.shape + (3,))
     with pytest.raises(InputError) as e:
-        hio.normals_to_eye(n, "world")
+        hio.normals_to_eye(n, encoding="world")
     assert_names(e, "camera_to_world")
     M = np.eye(4)
     M[3, :3] = [1, 2, 3]  # transposed (column-major) matrix
     with pytest.raises(InputError) as e:
-        hio.normals_to_eye(n, "world", camera_to_world=M)
+        hio.normals_to_eye(n, encoding="world", camera_to_world=M)
     assert_names(e, "camera_to_world", "last row")
     with pytest.raises(InputError) as e:
-        hio.normals_to_eye(n, "world", camera_to_world=np.zeros((4, 4)) + np.diag([0, 0, 0, 1]))
+        hio.normals_to_eye(n, encoding="world", camera_to_world=np.zeros((4, 4)) + np.diag([0, 0, 0, 1]))
     assert_names(e, "camera_to_world", "singular")
     with pytest.raises(InputError) as e:
-        hio.normals_to_eye(n, "object")
+        hio.normals_to_eye(n, encoding="object")
     assert_names(e, "object", "eye_gl")
 
 
@@ -896,3 +896,19 @@ def test_docs_camera_example_loads(tmp_path):
     example = re.search(r"```json\n(.*?)```", doc, re.S).group(1)
     cf = hio.load_camera(_write_json(tmp_path / "example.json", example))
     assert cf.camera.width == 640 and cf.near == 0.1 and cf.camera_to_world is not None
+
+
+def test_positional_encodings_are_deprecated_and_still_work():
+    # issue 17: io's ``encoding`` is keyword-only; the 0.1 positional form warns and gives the same values.
+    cam = Camera.perspective(60, 4, 3)
+    d = np.linspace(0.5, 5.0, 12).reshape(3, 4)
+    stored = hio.linear_to_depth(d, encoding="gl_window", camera=cam, near=0.1, far=10.0)
+    with pytest.warns(DeprecationWarning, match="encoding"):
+        old = hio.depth_to_linear(stored, "gl_window", camera=cam, near=0.1, far=10.0)
+    np.testing.assert_allclose(old, d, rtol=1e-9)
+    n = np.array([[0.0, 0.6, 0.8]])
+    with pytest.warns(DeprecationWarning, match="encoding"):
+        dx = hio.normals_from_eye(n, "eye_dx")
+    np.testing.assert_array_equal(dx, [[0.0, 0.6, -0.8]])
+    with pytest.raises(TypeError, match="multiple values"):
+        hio.normals_to_eye(n, "eye_dx", encoding="eye_gl")

@@ -535,7 +535,7 @@ def _run_compare(args, tx):
         if rc is not None:
             rep = compare_files(args.candidate, recompute=rc, output=args.stage, **kw)
         else:
-            rep = compare_files(args.candidate, args.reference, **kw)
+            rep = compare_files(args.candidate, reference_path=args.reference, **kw)
         if args.json_out:
             _write_json(args.json_out, rep.to_dict())
     return rep

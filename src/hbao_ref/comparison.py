@@ -30,11 +30,12 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import KW_ONLY, dataclass, field
 
 import numpy as np
 
 from . import _validate
+from ._compat import keyword_only_options
 from .io import InputError, write_png
 from .io._files import _input_error
 from .io.images import _as_float_array, load_image  # load_image lives in hbao_ref.io (issue 17); re-exported here
@@ -98,6 +99,7 @@ class Worst:
     cand: float
     ref: float
     diff: float
+    _: KW_ONLY
     channel: int | None = None
 
     def __iter__(self):
@@ -133,6 +135,7 @@ class CompareReport:
     p99: float
     p999: float
     frac_beyond: float
+    _: KW_ONLY
     worst: list = field(default_factory=list)
     candidate: str = "candidate"
     reference: str = "reference"
@@ -263,7 +266,8 @@ def _heat_colour(d: np.ndarray, tolerance: float) -> np.ndarray:
     return out
 
 
-def heatmap_image(diff: np.ndarray, tolerance: float, mask: np.ndarray | None = None) -> np.ndarray:
+@keyword_only_options
+def heatmap_image(diff: np.ndarray, tolerance: float, *, mask: np.ndarray | None = None) -> np.ndarray:
     """The signed heat map of per-pixel differences ``candidate - reference``, ``(H, W, 3)`` uint8.
 
     A diverging map (:data:`HEAT_DARKER`, :data:`HEAT_BRIGHTER`): near-white where equal; **blue where the
@@ -293,7 +297,8 @@ def _legend_bar(width: int, tolerance: float) -> np.ndarray:
     return d
 
 
-def heatmap_with_legend(diff: np.ndarray, tolerance: float, mask: np.ndarray | None = None) -> np.ndarray:
+@keyword_only_options
+def heatmap_with_legend(diff: np.ndarray, tolerance: float, *, mask: np.ndarray | None = None) -> np.ndarray:
     """:func:`heatmap_image` with a legend strip below it, ``(H + LEGEND_ROWS, max(W, 360), 3)`` uint8.
 
     The map sits at the top left, pixel for pixel (row ``i``, column ``j`` of the image is pixel ``(i, j)``);
@@ -302,7 +307,7 @@ def heatmap_with_legend(diff: np.ndarray, tolerance: float, mask: np.ndarray | N
     """
     from PIL import Image, ImageDraw
 
-    hm = heatmap_image(diff, tolerance, mask)
+    hm = heatmap_image(diff, tolerance, mask=mask)
     H, W = hm.shape[:2]
     CW = max(W, 360)
     canvas = np.full((H + LEGEND_ROWS, CW, 3), 255, np.uint8)
@@ -469,12 +474,12 @@ def compare(candidate, reference, *, tolerance: float = 1e-3, max_fraction: floa
             i, j = divmod(int(f), pix.shape[1])
             if e.ndim == 3:
                 ch = int(np.argmax(e[i, j]))
-                worst_list.append(Worst(i, j, float(c[i, j, ch]), float(r[i, j, ch]), float(e[i, j, ch]), ch))
+                worst_list.append(Worst(i, j, float(c[i, j, ch]), float(r[i, j, ch]), float(e[i, j, ch]), channel=ch))
             else:
                 worst_list.append(Worst(i, j, float(c[i, j]), float(r[i, j]), float(e[i, j])))
     hm = None
     if heatmap is not None:
-        write_png(heatmap, heatmap_with_legend(signed, tol, sel))
+        write_png(heatmap, heatmap_with_legend(signed, tol, mask=sel))
         hm = os.fspath(heatmap)
     return CompareReport(
         shape=tuple(c.shape), tolerance=tol, max_fraction=frac_allowed, n_pixels=n, n_beyond=beyond,

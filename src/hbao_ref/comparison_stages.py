@@ -20,11 +20,12 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import KW_ONLY, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
+from ._compat import keyword_only_options
 from .comparison import EXIT_FAIL, EXIT_PASS, CompareReport, _check_tolerance, _errors, compare
 from .io import InputError, load_image, parse_spec, read_exr, read_json
 from .stages_io import INDEX_NAME, read_stages
@@ -92,6 +93,7 @@ class Recompute:
     depth: object
     camera: object
     params: object = None
+    _: KW_ONLY
     normals: object = None
     blur: object = None
     resolution: str = "full"
@@ -188,7 +190,8 @@ def _as_recompute(recompute) -> Recompute:
     raise InputError(f"recompute must be a case directory, a Recompute or a mapping, got {type(recompute).__name__}")
 
 
-def compare_files(candidate_path, reference_path=None, *, recompute=None, output: str = "blurred_ao",
+@keyword_only_options
+def compare_files(candidate_path, *, reference_path=None, recompute=None, output: str = "blurred_ao",
                   workers: int | None = None, **kwargs) -> CompareReport:
     """Compare a candidate file with a reference file, or with a reference recomputed from inputs.
 
@@ -338,6 +341,7 @@ class StagesReport:
     reports: dict
     first_failure: str | None
     missing: list
+    _: KW_ONLY
     no_effect: list = field(default_factory=list)
     skipped: list = field(default_factory=list)
     all_values: dict = field(default_factory=dict)
@@ -502,4 +506,4 @@ def compare_stages(candidate_dir, reference_dir, *, tolerance: float | None = No
             first = n
         elif not affects:
             no_effect.append(n)
-    return StagesReport(reports, first, missing, no_effect, skipped)
+    return StagesReport(reports, first, missing, no_effect=no_effect, skipped=skipped)

@@ -51,6 +51,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._compat import keyword_only_options
 from .estimator import STAGES
 from .io import InputError, _atomic_write, output_transaction, read_exr, read_json, write_exr
 from ._validate import is_real_dtype
@@ -138,11 +139,12 @@ def split_float64(a) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, float]:
     return hi, lo1, lo2, exact, err
 
 
-def join_float64(hi, lo1=None, lo2=None) -> np.ndarray:
-    """``hi + lo1 + lo2`` in float64 (the inverse of :func:`split_float64`); missing terms are 0."""
+def join_float64(hi, *lo) -> np.ndarray:
+    """``hi + lo1 + lo2`` in float64 (the inverse of :func:`split_float64`), ``lo = (lo1, lo2)``;
+    missing (or ``None``) terms are 0."""
     out = np.asarray(hi, dtype=np.float64).copy()
     with np.errstate(invalid="ignore"):
-        for t in (lo1, lo2):
+        for t in lo:
             if t is not None:
                 t = np.asarray(t, dtype=np.float64)
                 add = np.isfinite(out) & (t != 0)  # adding +0 would turn -0.0 into +0.0
@@ -166,7 +168,8 @@ def _layout_of(name: str, a: np.ndarray) -> str:
     return "vector" if a.shape[2] == 3 else "per_direction"
 
 
-def stage_channels(layout: str, n: int = 1) -> list[str]:
+@keyword_only_options
+def stage_channels(layout: str, *, n: int = 1) -> list[str]:
     """Channel names of a stage: ``["Y"]``, ``["X", "Y", "Z"]`` or ``["k00", ..., "k<N-1>"]``."""
     if layout == "scalar":
         return ["Y"]
@@ -178,7 +181,8 @@ def stage_channels(layout: str, n: int = 1) -> list[str]:
     raise InputError(f"unknown stage layout {layout!r}")
 
 
-def decode_channels(chans: Mapping[str, np.ndarray], names: list[str], where: str = "file") -> np.ndarray:
+@keyword_only_options
+def decode_channels(chans: Mapping[str, np.ndarray], names: list[str], *, where: str = "file") -> np.ndarray:
     """Stack the named channels (with their ``lo1.``/``lo2.`` residuals when present) into float64.
 
     ``(H, W)`` for one name, ``(H, W, C)`` otherwise.
@@ -266,7 +270,7 @@ def write_stages(directory, stages: Mapping[str, np.ndarray | None], *, meta: Ma
                 continue
             layout = _layout_of(name, arr)
             n = 1 if arr.ndim == 2 else arr.shape[2]
-            names = stage_channels(layout, n)
+            names = stage_channels(layout, n=n)
             planes = [arr] if arr.ndim == 2 else [arr[..., c] for c in range(n)]
             chans = {}
             exact, err = True, 0.0

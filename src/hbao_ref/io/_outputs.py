@@ -34,6 +34,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
+from .._compat import keyword_only_options
 from ._files import InputError, _where, read_json
 
 #: Every temporary file or directory hbao-ref creates starts with this, then ``<pid>-<8 hex>-``.
@@ -413,8 +414,9 @@ def _on_sigterm(signum, frame):
     raise Terminated(128 + signal.SIGTERM)
 
 
+@keyword_only_options
 @contextlib.contextmanager
-def output_transaction(inputs: Iterable = ()):
+def output_transaction(*, inputs: Iterable = ()):
     """Open the output transaction of one run (or join the one already open in this context).
 
     Every output written inside goes to a temporary ``.hbao-ref-tmp-<pid>-<hex>-<name>`` next to

@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +18,12 @@ from ..camera import Camera
 from ._files import InputError, _check_file, _input_error, _where, read_json
 from ._outputs import _atomic_write
 from .encodings import _camera_to_world, _matrix
+
+__all__ = [
+    "CameraFile",
+    "load_camera",
+    "save_camera",
+]
 
 # =============================================================================================
 # Camera files
@@ -62,6 +68,7 @@ class CameraFile:
     """
 
     camera: Camera
+    _: KW_ONLY
     camera_to_world: np.ndarray | None = None
     near: float | None = None
     far: float | None = None
@@ -214,7 +221,8 @@ def _camera_from_dict(d: dict, src) -> CameraFile:
         c2w.setflags(write=False)
     if projection is not None:
         projection.setflags(write=False)
-    return CameraFile(cam, c2w, near, far, projection, Path(src) if src is not None else None)
+    return CameraFile(cam, camera_to_world=c2w, near=near, far=far, projection=projection,
+                      path=Path(src) if src is not None else None)
 
 
 def load_camera(path) -> CameraFile:

@@ -12,10 +12,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._compat import keyword_only_options
 from .._validate import is_real_dtype
 from ..camera import Camera
 from ..geometry import view_vectors
 from ._files import InputError
+
+__all__ = [
+    "DEPTH_ENCODINGS",
+    "NORMAL_ENCODINGS",
+    "BLENDER_BACKGROUND",
+    "depth_to_linear",
+    "linear_to_depth",
+    "normals_to_eye",
+    "normals_from_eye",
+    "orient_normals",
+]
 
 #: Depth encodings understood by :func:`depth_to_linear` (see ``docs/io.md``).
 DEPTH_ENCODINGS = (
@@ -181,10 +193,11 @@ def _ray_scale(camera: Camera, shape) -> np.ndarray:
     return np.sqrt(1.0 + u * u + v * v)
 
 
+@keyword_only_options
 def depth_to_linear(
     values,
-    encoding: str = "linear",
     *,
+    encoding: str = "linear",
     camera: Camera | None = None,
     near: float | None = None,
     far: float | None = None,
@@ -265,10 +278,11 @@ def depth_to_linear(
     return d
 
 
+@keyword_only_options
 def linear_to_depth(
     depth,
-    encoding: str = "linear",
     *,
+    encoding: str = "linear",
     camera: Camera | None = None,
     near: float | None = None,
     far: float | None = None,
@@ -347,7 +361,8 @@ def _normals_array(values) -> np.ndarray:
     return np.array(a, dtype=np.float64)
 
 
-def normals_to_eye(values, encoding: str = "eye_gl", *, camera_to_world=None) -> np.ndarray:
+@keyword_only_options
+def normals_to_eye(values, *, encoding: str = "eye_gl", camera_to_world=None) -> np.ndarray:
     """Decode stored normals into unit OpenGL eye-space normals (``docs/conventions.md``).
 
     Parameters
@@ -396,7 +411,8 @@ def normals_to_eye(values, encoding: str = "eye_gl", *, camera_to_world=None) ->
     return _unit_or_zero(n)
 
 
-def normals_from_eye(normals, encoding: str = "eye_gl", *, camera_to_world=None) -> np.ndarray:
+@keyword_only_options
+def normals_from_eye(normals, *, encoding: str = "eye_gl", camera_to_world=None) -> np.ndarray:
     """Inverse of :func:`normals_to_eye`: encode unit OpenGL eye-space normals.
 
     World: ``n_world = M^{-T} n_eye``, normalised; packed: ``c = (n + 1) / 2``.

@@ -22,6 +22,15 @@ from .._validate import is_real_dtype
 from ._files import InputError, _check_file, _sniff, _where
 from ._outputs import _atomic_write
 
+__all__ = [
+    "read_exr",
+    "read_channels",
+    "write_exr",
+    "AmbiguousChannels",
+    "find_depth_channel",
+    "find_normal_channels",
+]
+
 
 # =============================================================================================
 # EXR

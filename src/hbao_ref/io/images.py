@@ -24,6 +24,15 @@ from ._outputs import _atomic_write
 from .encodings import BLENDER_BACKGROUND, DEPTH_ENCODINGS, NORMAL_ENCODINGS, _check_encoding, depth_to_linear, normals_to_eye, orient_normals
 from .exr import _decoded, _exr_channels, _lookup, _resolve_normal_choice, read_channels, find_depth_channel, find_normal_channels, read_exr, write_exr
 
+__all__ = [
+    "read_image",
+    "read_depth",
+    "read_normals",
+    "write_ao_exr",
+    "write_png",
+    "load_image",
+]
+
 # =============================================================================================
 # Generic image reading (EXR / PNG / TIFF)
 # =============================================================================================
@@ -225,7 +234,7 @@ def read_depth(
         raise InputError(f"depth file {where}: image is {_size_str(values.shape)} but the camera is {_size_str(camera.shape)}")
     try:
         return depth_to_linear(
-            values, encoding, camera=camera, near=near, far=far, projection=projection, background=background
+            values, encoding=encoding, camera=camera, near=near, far=far, projection=projection, background=background
         )
     except InputError as e:
         raise InputError(f"depth file {where}: {e}") from None
@@ -282,7 +291,7 @@ def read_normals(
             f"normals file {where}: image is {_size_str(values.shape)} but the camera is {_size_str(camera.shape)}"
         )
     try:
-        n = normals_to_eye(values, encoding, camera_to_world=camera_to_world)
+        n = normals_to_eye(values, encoding=encoding, camera_to_world=camera_to_world)
     except InputError as e:
         raise InputError(f"normals file {where}: {e}") from None
     return orient_normals(n, d, camera)
@@ -418,7 +427,7 @@ def _exr_choice(chans: Mapping[str, np.ndarray], choice: str | None, where: str)
 
     per_dir = sorted(n for n in base if len(n) >= 3 and n[0] == "k" and n[1:].isdigit())
     if per_dir and len(per_dir) == len(base):
-        want = stage_channels("per_direction", len(per_dir))
+        want = stage_channels("per_direction", n=len(per_dir))
         if per_dir == want:
             return want
     if set(base) == {"X", "Y", "Z"}:
