@@ -410,6 +410,21 @@ def compare(candidate, reference, *, tolerance: float = 1e-3, max_fraction: floa
     InputError
         Missing or unreadable files, shape mismatch, bad parameters, or
         nothing to compare (the mask, or the foreground, selects no pixel).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from hbao_ref import compare
+    >>> ref = np.full((4, 4), 0.5)
+    >>> cand = ref.copy()
+    >>> cand[1, 2] = 0.52                      # one pixel 0.02 brighter
+    >>> rep = compare(cand, ref, tolerance=1e-3)
+    >>> rep.passed, rep.n_beyond, round(rep.max_abs, 6)
+    (False, 1, 0.02)
+    >>> tuple(rep.worst[0])[:2]                # (row, col) of the worst pixel
+    (1, 2)
+    >>> compare(cand, ref, tolerance=0.05).passed
+    True
     """
     tol, frac_allowed = _check_tolerance(tolerance, max_fraction)
     if isinstance(worst, bool) or not isinstance(worst, (int, np.integer)) or worst < 0:

@@ -117,6 +117,15 @@ def split_float64(a) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, float]:
     ``hi`` with zero residuals. ``exact`` is False when some finite value
     lies outside ``[2**-97, 3.4e38)`` in magnitude (float32 cannot carry all
     its bits); ``max_error`` is then the largest absolute reconstruction error.
+
+    >>> import numpy as np
+    >>> from hbao_ref.stages_io import join_float64, split_float64
+    >>> x = np.array([1 / 3, np.pi])
+    >>> hi, lo1, lo2, exact, max_error = split_float64(x)
+    >>> hi.dtype, exact
+    (dtype('float32'), True)
+    >>> bool(np.array_equal(join_float64(hi, lo1, lo2), x))
+    True
     """
     x = np.asarray(a, dtype=np.float64)
     with np.errstate(over="ignore", invalid="ignore"):
@@ -236,6 +245,16 @@ def write_stages(directory, stages: Mapping[str, np.ndarray | None], *, meta: Ma
     Returns
     -------
     Path of the index file.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> import numpy as np
+    >>> from hbao_ref.stages_io import read_stages, write_stages
+    >>> dump = os.path.join(tempfile.mkdtemp(), "dump")
+    >>> _ = write_stages(dump, {"ao": np.full((2, 3), 0.75)})
+    >>> read_stages(dump)["ao"].tolist()
+    [[0.75, 0.75, 0.75], [0.75, 0.75, 0.75]]
     """
     d = Path(os.fspath(directory))
     if not isinstance(stages, Mapping) or not stages:

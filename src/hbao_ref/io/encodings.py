@@ -248,6 +248,21 @@ def depth_to_linear(
         Linear eye depth; background (non-finite or ``<= 0`` samples, the
         threshold above, hardware values at or beyond the far-plane value,
         outside the encoding's range) is exactly ``+inf``.
+
+    Examples
+    --------
+    OpenGL window depth ``(z_ndc + 1) / 2`` with ``near = 0.5``, ``far = 100``; the far plane is
+    background:
+
+    >>> import numpy as np
+    >>> from hbao_ref import Camera
+    >>> from hbao_ref.io import depth_to_linear, linear_to_depth
+    >>> cam = Camera.perspective(fovy_deg=60, width=2, height=2)
+    >>> stored = np.array([[0.502513, 0.753769], [0.879397, 1.0]])
+    >>> depth_to_linear(stored, encoding="gl_window", camera=cam, near=0.5, far=100.0).round(3).tolist()
+    [[1.0, 2.0], [4.0, inf]]
+    >>> linear_to_depth(np.array([1.0, np.inf]), encoding="gl_window", camera=cam, near=0.5, far=100.0).round(6).tolist()
+    [0.502513, 1.0]
     """
     _check_encoding(encoding, DEPTH_ENCODINGS, "depth")
     try:
@@ -391,6 +406,15 @@ def normals_to_eye(values, *, encoding: str = "eye_gl", camera_to_world=None) ->
         Unit normals; non-finite or shorter than ``1e-6`` ones are zero
         vectors (the core replaces them by reconstructed normals). Not yet
         oriented toward the camera: see :func:`orient_normals`.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from hbao_ref.io import normals_to_eye
+    >>> normals_to_eye(np.array([0.5, 0.5, 1.0]), encoding="packed_eye_gl").tolist()
+    [0.0, 0.0, 1.0]
+    >>> normals_to_eye(np.array([0.0, 0.0, 2.0]), encoding="eye_dx").tolist()   # D3D: +Z into the screen
+    [0.0, 0.0, -1.0]
     """
     _check_encoding(encoding, NORMAL_ENCODINGS, "normal")
     n = _normals_array(values)
@@ -417,6 +441,11 @@ def normals_from_eye(normals, *, encoding: str = "eye_gl", camera_to_world=None)
 
     World: ``n_world = M^{-T} n_eye``, normalised; packed: ``c = (n + 1) / 2``.
     Zero (missing) normals stay zero (packed: ``(0, 0, 0)``).
+
+    >>> import numpy as np
+    >>> from hbao_ref.io import normals_from_eye
+    >>> normals_from_eye(np.array([[0.0, 0.6, 0.8], [0.0, 0.0, 0.0]]), encoding="packed_eye_gl").tolist()
+    [[0.5, 0.8, 0.9], [0.0, 0.0, 0.0]]
     """
     _check_encoding(encoding, NORMAL_ENCODINGS, "normal")
     n = _normals_array(normals)

@@ -222,6 +222,18 @@ def read_depth(
     InputError
         Any problem with the file, its channels or the parameters; the
         message names the file and channel.
+
+    Examples
+    --------
+    A linear depth EXR (channel ``Z``) whose last pixel is Blender's sky (``1e10``):
+
+    >>> import os, tempfile
+    >>> import numpy as np
+    >>> from hbao_ref.io import read_depth, write_exr
+    >>> path = os.path.join(tempfile.mkdtemp(), "depth.exr")
+    >>> write_exr(path, {"Z": np.array([[1.5, 2.0, 1e10]])})
+    >>> read_depth(path).tolist()
+    [[1.5, 2.0, inf]]
     """
     _check_encoding(encoding, DEPTH_ENCODINGS, "depth")
     values, where, integer = read_image(spec, kind="depth")
@@ -339,6 +351,16 @@ def write_ao_exr(path, ao, *, half: bool = False) -> None:
     InputError
         Wrong shape, non-finite or out-of-range values, unwritable path;
         nothing is written then.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> import numpy as np
+    >>> from hbao_ref.io import load_image, write_ao_exr
+    >>> path = os.path.join(tempfile.mkdtemp(), "ao.exr")
+    >>> write_ao_exr(path, np.array([[1.0, 0.25]]))
+    >>> load_image(path).tolist()
+    [[1.0, 0.25]]
     """
     path = Path(os.fspath(path))
     a = np.asarray(ao)
