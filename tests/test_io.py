@@ -912,3 +912,16 @@ def test_positional_encodings_are_deprecated_and_still_work():
     np.testing.assert_array_equal(dx, [[0.0, 0.6, -0.8]])
     with pytest.raises(TypeError, match="multiple values"):
         hio.normals_to_eye(n, "eye_dx", encoding="eye_gl")
+
+
+def test_arrays_given_to_io_are_checked_in_one_place(tmp_path):
+    # io._real_array: the writers, load_image (compare's arrays) and the normal encodings refuse the same
+    # non-numeric arrays with the same words, naming what they got; nothing is written.
+    for call, words in ((lambda: hio.write_ao_exr(tmp_path / "ao.exr", np.zeros((2, 2), complex)), ["ao", "complex"]),
+                        (lambda: hio.write_png(tmp_path / "ao.png", np.array([["a"]])), ["image", "<U1"]),
+                        (lambda: hio.load_image(np.zeros((2, 2), complex), what="mask"), ["mask", "complex"]),
+                        (lambda: hio.normals_to_eye(np.zeros((1, 3), complex)), ["normals", "complex"])):
+        with pytest.raises(InputError) as e:
+            call()
+        assert_names(e, "must be a real numeric array", *words)
+    assert list(tmp_path.iterdir()) == []

@@ -362,15 +362,22 @@ def _unit_or_zero(n: np.ndarray) -> np.ndarray:
     return out
 
 
+def _real_array(a, what: str, *, allow_bool: bool = False) -> np.ndarray:
+    """``np.asarray(a)``, which must be real numeric (:func:`hbao_ref._validate.is_real_dtype`; bools with
+    ``allow_bool``): io's one check of an array given to it. ``what`` leads the message."""
+    try:
+        arr = np.asarray(a)
+    except Exception:  # ragged nested sequences, objects whose __array__ fails
+        raise InputError(f"{what} must be a real numeric array, got {type(a).__name__}") from None
+    if not (is_real_dtype(arr.dtype) or (allow_bool and arr.dtype.kind == "b")):
+        raise InputError(f"{what} must be a real numeric array, got dtype {arr.dtype}")
+    return arr
+
+
 def _normals_array(values) -> np.ndarray:
     """``values`` as a float64 copy of shape ``(..., 3)``: the one check of stored normals in io (the
     core's, of eye-space normals given to ``hbao``, is ``hbao_ref.estimator._check_normals``)."""
-    try:
-        a = np.asarray(values)
-    except (TypeError, ValueError):  # ragged nested sequences
-        raise InputError("normals must be a real numeric array") from None
-    if not is_real_dtype(a.dtype) and a.dtype.kind != "b":
-        raise InputError(f"normals must be a real numeric array, got dtype {a.dtype}")
+    a = _real_array(values, "normals", allow_bool=True)
     if a.ndim < 1 or a.shape[-1] != 3:
         raise InputError(f"normals must have shape (..., 3), got {a.shape}")
     return np.array(a, dtype=np.float64)

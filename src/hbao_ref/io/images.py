@@ -17,11 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from ..camera import Camera
-from .._validate import is_real_dtype
 from . import _files
 from ._files import _EXR_MAGIC, BYTES_PER_PIXEL, InputError, _check_file, _check_image_size, _sniff, _where, parse_spec
 from ._outputs import _atomic_write
-from .encodings import BLENDER_BACKGROUND, DEPTH_ENCODINGS, NORMAL_ENCODINGS, _check_encoding, depth_to_linear, normals_to_eye, orient_normals
+from .encodings import BLENDER_BACKGROUND, DEPTH_ENCODINGS, NORMAL_ENCODINGS, _check_encoding, _real_array, depth_to_linear, normals_to_eye, orient_normals
 from .exr import _decoded, _exr_channels, _lookup, _resolve_normal_choice, read_channels, find_depth_channel, find_normal_channels, read_exr, write_exr
 
 __all__ = [
@@ -315,12 +314,7 @@ def read_normals(
 
 
 def _unit_interval(name, img, path, *, tol=1e-6) -> np.ndarray:
-    try:
-        a = np.asarray(img)
-    except Exception:
-        raise InputError(f"cannot write {_where(path)}: {name} is not an array") from None
-    if not is_real_dtype(a.dtype):
-        raise InputError(f"cannot write {_where(path)}: {name} must be a real numeric array, got dtype {a.dtype}")
+    a = _real_array(img, f"cannot write {_where(path)}: {name}")
     a = a.astype(np.float64)
     if not np.all(np.isfinite(a)):
         raise InputError(f"cannot write {_where(path)}: {name} has {int(np.sum(~np.isfinite(a)))} non-finite value(s)")
@@ -421,12 +415,7 @@ def write_png(path, img, *, bits: int = 8) -> None:
 
 
 def _as_float_array(a, what: str) -> np.ndarray:
-    try:
-        arr = np.asarray(a)
-    except Exception:
-        raise InputError(f"{what}: not an array") from None
-    if not is_real_dtype(arr.dtype):
-        raise InputError(f"{what}: expected a real numeric array, got dtype {arr.dtype}")
+    arr = _real_array(a, what)
     if arr.ndim not in (2, 3) or 0 in arr.shape:
         raise InputError(f"{what}: expected a non-empty (H, W) or (H, W, C) array, got shape {arr.shape}")
     return arr.astype(np.float64)
