@@ -110,6 +110,16 @@ def test_multichannel_stage(tmp_path):
     assert compare(st["positions"], CASE / "stages" / "positions.exr", tolerance=0).passed
 
 
+def test_positional_reference_path_is_deprecated(ref, tmp_path):
+    # issue 17: compare_files's reference_path is keyword-only; the 0.1 positional form warns, same report.
+    write_exr(tmp_path / "r.exr", {"Y": ref})
+    write_exr(tmp_path / "c.exr", {"Y": ref + 0.01})
+    new = compare_files(tmp_path / "c.exr", reference_path=tmp_path / "r.exr", tolerance=1e-3)
+    with pytest.warns(DeprecationWarning, match="reference_path"):
+        old = compare_files(tmp_path / "c.exr", tmp_path / "r.exr", tolerance=1e-3)
+    assert not new.passed and new.to_dict() == old.to_dict()
+
+
 def test_bad_input_raises_input_error(ref, tmp_path):
     with pytest.raises(InputError, match="no such file"):
         compare(tmp_path / "missing.exr", ref)
@@ -121,6 +131,14 @@ def test_bad_input_raises_input_error(ref, tmp_path):
         compare(ref, ref, tolerance=float("nan"))
     with pytest.raises(InputError, match="max_fraction"):
         compare(ref, ref, max_fraction=2)
+    # hbao_ref._validate's checks, wrapped into InputError (issue 17): bools, strings and infinities refused
+    for kw, words in (({"tolerance": True}, "^tolerance must be a number"),
+                      ({"tolerance": "0.1"}, "^tolerance must be a number"),
+                      ({"tolerance": math.inf}, "^tolerance must be finite"),
+                      ({"max_fraction": -0.5}, "^max_fraction must be >= 0"),
+                      ({"max_fraction": 1.5}, "^max_fraction must be <= 1")):
+        with pytest.raises(InputError, match=words):
+            compare(ref, ref, **kw)
     with pytest.raises(InputError, match="dtype"):
         compare(np.array([["a"]]), ref)
     with pytest.raises(InputError, match="mask"):

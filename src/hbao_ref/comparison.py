@@ -6,18 +6,13 @@
   pixels beyond the tolerance and the worst pixels (darker or brighter), over
   the foreground when it is known and over all pixels; it can write a signed
   heat-map PNG with a legend (blue: port darker, red: port brighter).
-* :func:`compare_files` is the same for files, or against a reference
-  recomputed from inputs and parameters (:class:`Recompute`, e.g. a golden
-  case directory of ``data/golden/``); it decides the foreground from the
-  depth, or from the stage dump a reference file lies in.
-* :func:`compare_stages` compares two stage-dump directories
-  (``docs/stages.md``) stage by stage, in the order of the algorithm, each by
-  its rule of :data:`STAGE_RULES` (the table of ``docs/tolerances.md``), and
-  names the first stage where the candidate departs at values that change
-  the AO.
-* :func:`add_compare_arguments` / :func:`run_compare` are the
-  ``hbao-ref compare`` sub-command (exit status 0 within tolerance, 1 beyond,
-  2 on bad input).
+* :func:`compare_files`, :class:`Recompute` (against a reference recomputed
+  from inputs), :func:`compare_stages` and :data:`STAGE_RULES` (stage dumps)
+  live in :mod:`hbao_ref.comparison_stages`; :func:`add_compare_arguments` /
+  :func:`run_compare`, the ``hbao-ref compare`` sub-command (exit status 0
+  within tolerance, 1 beyond, 2 on bad input), in :mod:`hbao_ref.cli`. All
+  are re-exported here, so ``from hbao_ref.comparison import compare_files``
+  keeps working.
 
 Pass rule: a comparison passes when the fraction of judged pixels whose
 error exceeds ``tolerance`` is at most ``max_fraction`` (default 0: every
@@ -32,20 +27,18 @@ input (:class:`hbao_ref.io.InputError`; exit 2).
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 import os
-import sys
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
-from pathlib import Path
+from dataclasses import KW_ONLY, dataclass, field
 
 import numpy as np
 
-from .io import InputError, output_transaction, parse_spec, read_exr, read_json, write_png
+from . import _validate
+from ._compat import keyword_only_options
+from .io import InputError, write_png
+from .io._files import _input_error
 from .io.images import _as_float_array, load_image  # load_image lives in hbao_ref.io (issue 17); re-exported here
-from .stages_io import INDEX_NAME, read_stages
 
 __all__ = [
     "EXIT_PASS",
@@ -69,11 +62,6 @@ __all__ = [
 ]
 
 EXIT_PASS, EXIT_FAIL, EXIT_BAD_INPUT = 0, 1, 2
-
-#: Order of the stages in the algorithm (docs/stages.md): compare_stages reports the first that fails.
-STAGE_ORDER = ("depth_half", "normals_half", "positions", "normals", "radius_px", "steps", "rotation", "jitter",
-               "sin_t", "sin_h", "a_max", "wao", "ao", "raw_ao", "blurred_ao")
-
 
 def _load_mask(mask, shape) -> np.ndarray | None:
     if mask is None:
@@ -111,6 +99,7 @@ class Worst:
     cand: float
     ref: float
     diff: float
+    _: KW_ONLY
     channel: int | None = None
 
     def __iter__(self):
@@ -146,6 +135,7 @@ class CompareReport:
     p99: float
     p999: float
     frac_beyond: float
+    _: KW_ONLY
     worst: list = field(default_factory=list)
     candidate: str = "candidate"
     reference: str = "reference"
@@ -224,18 +214,9 @@ class CompareReport:
 
 
 def _check_tolerance(tolerance, max_fraction):
-    for name, v in (("tolerance", tolerance), ("max_fraction", max_fraction)):
-        if isinstance(v, bool):
-            raise InputError(f"{name} must be a number, got {v!r}")
-        try:
-            fv = float(v)
-        except (TypeError, ValueError):
-            raise InputError(f"{name} must be a number, got {v!r}") from None
-        if not math.isfinite(fv) or fv < 0:
-            raise InputError(f"{name} must be a finite number >= 0, got {v!r}")
-    if float(max_fraction) > 1:
-        raise InputError(f"max_fraction must lie in [0, 1], got {max_fraction!r}")
-    return float(tolerance), float(max_fraction)
+    with _input_error():
+        return (_validate.number("tolerance", tolerance, lo=0),
+                _validate.number("max_fraction", max_fraction, lo=0, hi=1))
 
 
 def _errors(c: np.ndarray, r: np.ndarray):
@@ -285,7 +266,8 @@ def _heat_colour(d: np.ndarray, tolerance: float) -> np.ndarray:
     return out
 
 
-def heatmap_image(diff: np.ndarray, tolerance: float, mask: np.ndarray | None = None) -> np.ndarray:
+@keyword_only_options
+def heatmap_image(diff: np.ndarray, tolerance: float, *, mask: np.ndarray | None = None) -> np.ndarray:
     """The signed heat map of per-pixel differences ``candidate - reference``, ``(H, W, 3)`` uint8.
 
     A diverging map (:data:`HEAT_DARKER`, :data:`HEAT_BRIGHTER`): near-white where equal; **blue where the
@@ -315,7 +297,8 @@ def _legend_bar(width: int, tolerance: float) -> np.ndarray:
     return d
 
 
-def heatmap_with_legend(diff: np.ndarray, tolerance: float, mask: np.ndarray | None = None) -> np.ndarray:
+@keyword_only_options
+def heatmap_with_legend(diff: np.ndarray, tolerance: float, *, mask: np.ndarray | None = None) -> np.ndarray:
     """:func:`heatmap_image` with a legend strip below it, ``(H + LEGEND_ROWS, max(W, 360), 3)`` uint8.
 
     The map sits at the top left, pixel for pixel (row ``i``, column ``j`` of the image is pixel ``(i, j)``);
@@ -324,7 +307,7 @@ def heatmap_with_legend(diff: np.ndarray, tolerance: float, mask: np.ndarray | N
     """
     from PIL import Image, ImageDraw
 
-    hm = heatmap_image(diff, tolerance, mask)
+    hm = heatmap_image(diff, tolerance, mask=mask)
     H, W = hm.shape[:2]
     CW = max(W, 360)
     canvas = np.full((H + LEGEND_ROWS, CW, 3), 255, np.uint8)
@@ -427,6 +410,21 @@ def compare(candidate, reference, *, tolerance: float = 1e-3, max_fraction: floa
     InputError
         Missing or unreadable files, shape mismatch, bad parameters, or
         nothing to compare (the mask, or the foreground, selects no pixel).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from hbao_ref import compare
+    >>> ref = np.full((4, 4), 0.5)
+    >>> cand = ref.copy()
+    >>> cand[1, 2] = 0.52                      # one pixel 0.02 brighter
+    >>> rep = compare(cand, ref, tolerance=1e-3)
+    >>> rep.passed, rep.n_beyond, round(rep.max_abs, 6)
+    (False, 1, 0.02)
+    >>> tuple(rep.worst[0])[:2]                # (row, col) of the worst pixel
+    (1, 2)
+    >>> compare(cand, ref, tolerance=0.05).passed
+    True
     """
     tol, frac_allowed = _check_tolerance(tolerance, max_fraction)
     if isinstance(worst, bool) or not isinstance(worst, (int, np.integer)) or worst < 0:
@@ -491,12 +489,12 @@ def compare(candidate, reference, *, tolerance: float = 1e-3, max_fraction: floa
             i, j = divmod(int(f), pix.shape[1])
             if e.ndim == 3:
                 ch = int(np.argmax(e[i, j]))
-                worst_list.append(Worst(i, j, float(c[i, j, ch]), float(r[i, j, ch]), float(e[i, j, ch]), ch))
+                worst_list.append(Worst(i, j, float(c[i, j, ch]), float(r[i, j, ch]), float(e[i, j, ch]), channel=ch))
             else:
                 worst_list.append(Worst(i, j, float(c[i, j]), float(r[i, j]), float(e[i, j])))
     hm = None
     if heatmap is not None:
-        write_png(heatmap, heatmap_with_legend(signed, tol, sel))
+        write_png(heatmap, heatmap_with_legend(signed, tol, mask=sel))
         hm = os.fspath(heatmap)
     return CompareReport(
         shape=tuple(c.shape), tolerance=tol, max_fraction=frac_allowed, n_pixels=n, n_beyond=beyond,
@@ -508,594 +506,24 @@ def compare(candidate, reference, *, tolerance: float = 1e-3, max_fraction: floa
     )
 
 
-# =============================================================================================
-# Recomputing the reference
-# =============================================================================================
 
-
-def _load_params(src, cls, what):
-    if src is None or isinstance(src, cls):
-        return src
-    if isinstance(src, Mapping):
-        try:
-            return cls.from_dict(dict(src))
-        except ValueError as e:
-            raise InputError(f"{what}: {e}") from None
-    p = Path(os.fspath(src))
-    d = read_json(p, what=what)  # any failure of the file itself: InputError naming it
-    try:
-        return cls.from_dict(d) if isinstance(d, dict) else cls.from_json(json.dumps(d))
-    except (ValueError, TypeError) as e:
-        raise InputError(f"{what} '{p}': {e}") from None
-
-
-@dataclass(frozen=True)
-class Recompute:
-    """Inputs and parameters from which the reference is recomputed (float64, ``render``).
-
-    Attributes
-    ----------
-    depth : str or os.PathLike
-        Depth spec ``FILE[:CHANNEL]`` (:func:`hbao_ref.io.read_depth`).
-    camera : str or os.PathLike
-        Camera JSON (``docs/io.md``).
-    params : str, os.PathLike, mapping, HBAOParams or None
-        HBAOParams JSON file (or object); ``None``: ``HBAOParams()``.
-    normals : str or os.PathLike, optional
-        Normals spec; ``None``: reconstructed from depth.
-    blur : str, os.PathLike, mapping, BlurParams or None
-        BlurParams JSON file (or object); ``None``: no blur.
-    resolution : {"full", "half"}
-    depth_encoding, normal_encoding : str
-        As for :func:`hbao_ref.io.read_depth` / :func:`hbao_ref.io.read_normals`.
-    noise : str or os.PathLike, optional
-        A noise EXR (channels ``R`` rotation, ``G`` jitter), checked to equal
-        the texture the parameters give (``render`` takes no other noise).
-    """
-
-    depth: object
-    camera: object
-    params: object = None
-    normals: object = None
-    blur: object = None
-    resolution: str = "full"
-    depth_encoding: str = "linear"
-    normal_encoding: str = "eye_gl"
-    noise: object = None
-
-    @classmethod
-    def from_case(cls, directory) -> "Recompute":
-        """A golden case directory (``data/golden/<case>/``, ``docs/stages.md``): ``depth.exr``,
-        ``camera.json``, ``params.json``, optional ``normals.exr``, ``blur.json``, ``noise.exr`` and
-        ``case.json`` (``resolution``)."""
-        d = Path(os.fspath(directory))
-        if not d.is_dir():
-            raise InputError(f"case directory '{d}': no such directory")
-        for f in ("depth.exr", "camera.json", "params.json"):
-            if not (d / f).is_file():
-                raise InputError(f"case directory '{d}': missing {f}")
-        resolution = "full"
-        if (d / "case.json").is_file():
-            case = read_json(d / "case.json", what=f"case directory '{d}':")
-            resolution = case.get("resolution", "full") if isinstance(case, dict) else "full"
-        opt = lambda f: d / f if (d / f).is_file() else None  # noqa: E731
-        return cls(depth=d / "depth.exr", camera=d / "camera.json", params=d / "params.json",
-                   normals=opt("normals.exr"), blur=opt("blur.json"), resolution=resolution,
-                   noise=opt("noise.exr"))
-
-    def describe(self) -> str:
-        parts = [f"depth {os.fspath(self.depth)}", f"camera {os.fspath(self.camera)}"]
-        if self.params is not None:
-            parts.append(f"params {self.params if not isinstance(self.params, (str, os.PathLike)) else os.fspath(self.params)}")
-        parts.append("normals " + (os.fspath(self.normals) if self.normals is not None else "reconstructed"))
-        parts.append("blur " + (os.fspath(self.blur) if isinstance(self.blur, (str, os.PathLike)) else
-                                ("none" if self.blur is None else "given")))
-        parts.append(f"{self.resolution} resolution")
-        return "recomputed (" + ", ".join(parts) + ")"
-
-    def stages(self, *, workers: int | None = None, with_foreground: bool = False):
-        """``render(..., return_stages=True)`` of these inputs in float64: every stage, ``docs/stages.md``.
-
-        With ``with_foreground``: ``(stages, foreground)``, the full-resolution foreground (depth finite,
-        ``> 0`` and ``< background_depth``: docs/conventions.md)."""
-        from .io import load_camera, read_depth, read_normals
-        from .noise import noise_texture
-        from .params import BlurParams, HBAOParams
-        from .pipeline import RESOLUTIONS, render
-
-        if self.resolution not in RESOLUTIONS:
-            raise InputError(f"resolution must be one of {', '.join(RESOLUTIONS)}, got {self.resolution!r}")
-        cf = load_camera(self.camera)
-        cam = cf.camera
-        params = _load_params(self.params, HBAOParams, "params") or HBAOParams()
-        blur = _load_params(self.blur, BlurParams, "blur")
-        depth = read_depth(self.depth, camera=cam, encoding=self.depth_encoding, **(
-            cf.depth_kwargs() if self.depth_encoding not in ("linear", "ray") else {}))
-        normals = None
-        if self.normals is not None:
-            normals = read_normals(self.normals, depth=depth, camera=cam, encoding=self.normal_encoding,
-                                   camera_to_world=cf.camera_to_world)
-        if self.noise is not None:
-            chans = read_exr(self.noise)
-            if "R" not in chans or "G" not in chans:
-                raise InputError(f"noise '{os.fspath(self.noise)}': expected channels R (rotation) and G (jitter)")
-            given = np.stack([chans["R"], chans["G"]], axis=-1).astype(np.float64)
-            want = np.zeros((1, 1, 2)) if params.noise == "none" else noise_texture(size=params.noise_size, seed=params.seed)
-            if given.shape != want.shape or not np.array_equal(given, want):
-                raise InputError(f"noise '{os.fspath(self.noise)}' is not the texture of the parameters "
-                                 f"(noise={params.noise!r}, noise_size={params.noise_size}, seed={params.seed})")
-        try:
-            _ao, st = render(depth, cam, params, normals=normals, blur=blur, resolution=self.resolution,
-                             dtype=np.float64, workers=workers, return_stages=True)
-        except InputError:
-            raise
-        except ValueError as e:
-            raise InputError(f"cannot recompute the reference: {e}") from None
-        if with_foreground:
-            d = np.asarray(depth, np.float64)
-            with np.errstate(invalid="ignore"):
-                fg_full = np.isfinite(d) & (d > 0) & (d < params.background_depth)
-            return st, fg_full
-        return st
-
-
-def _as_recompute(recompute) -> Recompute:
-    if isinstance(recompute, Recompute):
-        return recompute
-    if isinstance(recompute, Mapping):
-        try:
-            return Recompute(**recompute)
-        except TypeError as e:
-            raise InputError(f"recompute: {e}") from None
-    if isinstance(recompute, (str, os.PathLike)):
-        return Recompute.from_case(recompute)
-    raise InputError(f"recompute must be a case directory, a Recompute or a mapping, got {type(recompute).__name__}")
-
-
-def compare_files(candidate_path, reference_path=None, *, recompute=None, output: str = "blurred_ao",
-                  workers: int | None = None, **kwargs) -> CompareReport:
-    """Compare a candidate file with a reference file, or with a reference recomputed from inputs.
-
-    Parameters
-    ----------
-    candidate_path : file spec
-        The port's output (:func:`load_image`).
-    reference_path : file spec, optional
-        The reference image (e.g. ``data/golden/<case>/stages/blurred_ao.exr``,
-        read exactly in float64).
-    recompute : case directory, Recompute or mapping, optional
-        Instead of ``reference_path``: the inputs and parameters
-        (:class:`Recompute`, or a golden case directory for
-        :meth:`Recompute.from_case`). The reference is the stage ``output`` of
-        ``render(..., return_stages=True)`` in float64.
-    output : str
-        Which stage to compare with when recomputing (``docs/stages.md``):
-        ``"blurred_ao"`` (default: the final image), ``"raw_ao"``, or any
-        other stage (``"wao"`` against a ``k00..`` EXR, ...).
-    **kwargs
-        ``tolerance``, ``max_fraction``, ``mask``, ``heatmap``, ``worst`` of :func:`compare`.
-    """
-    if (reference_path is None) == (recompute is None):
-        raise InputError("give either a reference file or recompute inputs, not both or neither")
-    if reference_path is not None:
-        if kwargs.get("foreground") is None:
-            kwargs["foreground"] = _dump_foreground(reference_path)
-        return compare(candidate_path, reference_path, **kwargs)
-    rc = _as_recompute(recompute)
-    st, fg_full = rc.stages(workers=workers, with_foreground=True)
-    if output not in st or st[output] is None:
-        have = ", ".join(k for k, v in st.items() if v is not None)
-        raise InputError(f"no stage {output!r} to compare with (have {have})")
-    if kwargs.get("foreground") is None:
-        kwargs["foreground"] = _foreground_for(st[output].shape, st, fg_full)
-    return compare(candidate_path, st[output], reference_name=f"{rc.describe()}, stage {output}", **kwargs)
-
-
-def _foreground_for(shape, stages: Mapping, full=None) -> np.ndarray | None:
-    """The foreground at an image of ``shape``: the estimator's (``positions`` finite) when the shapes
-    match, else the full-resolution one (``full``, from the depth) when that matches; else None."""
-    pos = stages.get("positions")
-    if pos is not None and pos.shape[:2] == tuple(shape[:2]):
-        return np.isfinite(pos[..., 2])
-    if full is not None and full.shape == tuple(shape[:2]):
-        return full
-    return None
-
-
-def _dump_foreground(reference_path) -> np.ndarray | None:
-    """The foreground of a reference file that lies in a stage dump (``docs/stages.md``): from the dump's
-    ``positions`` when its size matches; None otherwise (a lone image does not say where the geometry is)."""
-    if not isinstance(reference_path, (str, os.PathLike, tuple)):
-        return None
-    path, _choice = parse_spec(reference_path)
-    d = path.parent
-    if not (d / INDEX_NAME).is_file():
-        return None
-    try:
-        from .stages_io import read_stage
-
-        pos = read_stage(d, "positions")
-    except InputError:
-        return None
-    if pos is None:
-        return None
-    try:
-        shape = load_image(reference_path, what="reference").shape
-    except InputError:
-        return None
-    return np.isfinite(pos[..., 2]) if pos.shape[:2] == shape[:2] else None
-
-
-# =============================================================================================
-# Stage dumps
-# =============================================================================================
-
-
-@dataclass(frozen=True)
-class StageRule:
-    """The pass rule of one stage in :func:`compare_stages` (one row of docs/tolerances.md's stage table).
-
-    ``relative``: ``None`` (absolute errors), ``"depth"`` (errors divided by the reference's depth ``|Z|``,
-    or by the value itself for a depth stage) or ``"self"`` (divided by ``|reference|``). ``counts``: which
-    values can change the AO, and so count for the verdict: ``"foreground"`` (pixels with geometry),
-    ``"marched"`` (pixels with ``steps > 0``), ``"rise"`` (directions of marched pixels where a sample
-    raised the horizon: ``sin_h`` finite in the reference).
-    """
-
-    tolerance: float
-    max_fraction: float
-    relative: str | None
-    counts: str
-    why: str
-
-
-#: Per-stage pass rules: the single source of the table in docs/tolerances.md (tests/test_compare.py checks
-#: that the document shows exactly this table). Measured sizes of each effect: docs/tolerances.md.
-STAGE_RULES: dict[str, StageRule] = {
-    "depth_half": StageRule(1e-6, 0.0, "self", "foreground", "float32 rounding of the depth"),
-    "normals_half": StageRule(1e-6, 0.0, None, "marched", "rounding of the given normals"),
-    "positions": StageRule(1e-6, 0.0, "depth", "foreground", "float32 rounding of P: ~6e-8 relative"),
-    "normals": StageRule(1e-4, 1e-3, None, "marched",
-                         "cancellation in reconstructed normals, about 2^-24 fy; min_diff ties"),
-    "radius_px": StageRule(1e-6, 0.0, "self", "foreground", "rounding"),
-    "steps": StageRule(0.0, 1e-4, None, "foreground", "floor(R_px) flips near integers"),
-    "rotation": StageRule(0.0, 0.0, None, "marched", "the noise texture is exact in float32"),
-    "jitter": StageRule(0.0, 0.0, None, "marched", "the noise texture is exact in float32"),
-    "sin_t": StageRule(1e-4, 1e-3, None, "rise", "rounding; snapping flips and ties"),
-    "sin_h": StageRule(1e-4, 1e-3, None, "rise", "rounding; snapping flips and ties"),
-    "a_max": StageRule(1e-4, 1e-3, None, "marched", "rounding; snapping flips"),
-    "wao": StageRule(1e-4, 1e-3, None, "marched", "rounding; snapping flips"),
-    "ao": StageRule(1e-3, 1e-3, None, "foreground", "a flip moves a pixel by up to 1/N"),
-    "raw_ao": StageRule(1e-3, 1e-3, None, "foreground", "as ao"),
-    "blurred_ao": StageRule(1e-3, 1e-3, None, "foreground", "the blur spreads flips: below ~1e-4"),
-}
-
-#: Stages whose value at a pixel feeds only that pixel's AO: their departure is named only where the AO
-#: departs at the same pixel. (positions, depth_half and normals_half also feed the neighbours' samples.)
-_PER_PIXEL = ("normals", "radius_px", "steps", "rotation", "jitter", "sin_t", "sin_h", "a_max", "wao", "ao",
-              "raw_ao")
-
-
-def stage_rules_markdown() -> str:
-    """The stage table of docs/tolerances.md, generated from :data:`STAGE_RULES`."""
-    rel = {None: "absolute", "depth": "relative to depth", "self": "relative"}
-    cnt = {"foreground": "foreground pixels", "marched": "marched pixels (`steps > 0`)",
-           "rise": "directions with a rise (`sin_h` finite)"}
-    lines = ["| stage | tolerance | max fraction | errors | counts for the verdict | why |",
-             "|---|---|---|---|---|---|"]
-    for name, r in STAGE_RULES.items():
-        lines.append(f"| `{name}` | `{r.tolerance:g}` | `{r.max_fraction:g}` | {rel[r.relative]} | "
-                     f"{cnt[r.counts]} | {r.why} |")
-    return "\n".join(lines)
-
-
-@dataclass(frozen=True)
-class StagesReport:
-    """Stage-by-stage comparison of two dumps.
-
-    ``first_failure`` is the first stage (in the algorithm's order) that departs where the AO depends on it
-    (see :func:`compare_stages`); ``no_effect`` the stages beyond tolerance only where the AO does not
-    change; ``missing`` the reference stages the candidate lacks (not compared, listed: a port need not
-    dump every stage); ``skipped`` stages with no value that could change the AO (e.g. ``sin_h`` where no
-    sample rose anywhere). Passes iff no stage departs where the AO depends on it."""
-
-    reports: dict
-    first_failure: str | None
-    missing: list
-    no_effect: list = field(default_factory=list)
-    skipped: list = field(default_factory=list)
-    all_values: dict = field(default_factory=dict)
-
-    @property
-    def passed(self) -> bool:
-        return self.first_failure is None
-
-    @property
-    def exit_code(self) -> int:
-        return EXIT_PASS if self.passed else EXIT_FAIL
-
-    def format(self) -> str:
-        lines = [f"{'stage':<13} {'tol':>8} {'max abs':>12} {'rmse':>12} {'frac beyond':>12}  result"]
-        for name, r in self.reports.items():
-            res = "PASS" if r.passed else ("FAIL" if name not in self.no_effect else "differs, no AO effect")
-            lines.append(f"{name:<13} {r.tolerance:8.2g} {r.max_abs:12.4g} {r.rmse:12.4g} {r.frac_beyond:12.4g}  "
-                         f"{res}")
-        for name in self.skipped:
-            lines.append(f"{name:<13} {'(no value that changes the AO: not compared)':>48}")
-        for name in self.missing:
-            lines.append(f"{name:<13} {'(not in the candidate: not compared)':>48}")
-        if self.first_failure:
-            r = self.reports[self.first_failure]
-            lines.append(f"first stage that departs: {self.first_failure} ({r.n_beyond} of {r.n_pixels} pixels "
-                         f"beyond {r.tolerance:.3g})")
-            lines += ["  " + s for s in r.format().splitlines() if s.startswith(("  (", "worst"))]
-        lines.append(f"result: {'PASS' if self.passed else 'FAIL'}")
-        return "\n".join(lines)
-
-    def to_dict(self) -> dict:
-        return {"stages": {k: v.to_dict() for k, v in self.reports.items()}, "missing": self.missing,
-                "no_effect": self.no_effect, "skipped": self.skipped, "first_failure": self.first_failure,
-                "passed": self.passed, "exit_code": self.exit_code}
-
-
-def _normals_unused(meta: Mapping) -> bool:
-    """True when the reference dump's index says the normals cannot change the AO: ``tangent="direction"``
-    with reconstructed normals (the SDK's normal mode takes its tangents from dPdu/dPdv, not the normal)."""
-    params = meta.get("params") if isinstance(meta, Mapping) else None
-    return (isinstance(params, Mapping) and params.get("tangent") == "direction"
-            and meta.get("normals") == "reconstructed")
-
-
-def _counts_mask(rule: StageRule, ref: Mapping, shape) -> np.ndarray | None:
-    """Which values of a stage of ``shape`` can change the AO, from the reference dump; None: all."""
-    H, W = shape[:2]
-    pos, steps, sin_h = ref.get("positions"), ref.get("steps"), ref.get("sin_h")
-    fg = np.isfinite(pos[..., 2]) if pos is not None and pos.shape[:2] == (H, W) else None
-    marched = steps > 0 if steps is not None and steps.shape[:2] == (H, W) else fg
-    m = {"foreground": fg, "marched": marched}.get(rule.counts)
-    if rule.counts == "rise":
-        m = marched
-        if sin_h is not None and tuple(sin_h.shape) == tuple(shape):
-            rise = np.isfinite(sin_h)
-            return rise if m is None else rise & m[..., None]
-    if m is None:
-        return None
-    if len(shape) == 3:
-        m = np.broadcast_to(m[..., None], tuple(shape)).copy()
-    return m
-
-
-def _scaled(rule: StageRule, cand: np.ndarray, ref: np.ndarray):
-    """Candidate and reference divided by the scale of a relative rule (:attr:`StageRule.relative`)."""
-    if rule.relative is None:
-        return cand, ref
-    if rule.relative == "depth" and ref.ndim == 3 and ref.shape[2] == 3:
-        scale = np.abs(ref[..., 2:3])
-    else:
-        scale = np.abs(ref)
-    scale = np.where(np.isfinite(scale) & (scale > 0), scale, 1.0)
-    with np.errstate(invalid="ignore", over="ignore"):
-        return cand / scale, ref / scale
-
-
-def compare_stages(candidate_dir, reference_dir, *, tolerance: float | None = None,
-                   max_fraction: float | None = None, tolerances: Mapping[str, float] | None = None,
-                   worst: int = 5) -> StagesReport:
-    """Compare two stage dumps (``write_stages`` directories) stage by stage.
-
-    Stages are visited in the order of the algorithm (:data:`STAGE_ORDER`,
-    then any others); stages only the candidate has are ignored. Each stage
-    has its own pass rule (:data:`STAGE_RULES`, the table of
-    docs/tolerances.md); ``tolerance`` / ``max_fraction`` replace the
-    tolerance / fraction of every stage, ``tolerances`` single stages'.
-
-    Only values that can change the AO count (:attr:`StageRule.counts`, from
-    the reference dump: foreground, marched pixels, directions with a rise).
-    A stage at the estimator's resolution that feeds only its own pixel
-    (normals, ``radius_px``, ..., ``wao``) is named as the first that departs
-    only if the AO (``ao``, else ``raw_ao``) also departs at one of the
-    pixels where it does; otherwise it is listed in ``no_effect`` and does
-    not fail the comparison. When the reference dump's index records
-    ``tangent="direction"`` with reconstructed normals (``hbao-ref ao
-    --dump-stages`` writes the parameters into ``meta``), the ``normals``
-    stage cannot change the AO and is not compared.
-
-    Raises
-    ------
-    InputError
-        Unreadable dumps, or nothing to compare: no stage in the reference,
-        or none that the candidate also has.
-    """
-    ref, ref_meta = read_stages(reference_dir, with_meta=True)
-    cand = read_stages(candidate_dir)
-    present = [n for n, v in ref.items() if v is not None]
-    if not present:
-        raise InputError(f"nothing to compare: the reference dump '{os.fspath(reference_dir)}' holds no stage")
-    common = [n for n in present if cand.get(n) is not None]
-    if not common:
-        raise InputError(f"nothing to compare: the dumps share no stage (reference has {', '.join(present)}; "
-                         f"candidate has {', '.join(n for n, v in cand.items() if v is not None) or 'none'})")
-    tol_all = None if tolerance is None else _check_tolerance(tolerance, 0)[0]
-    frac_all = None if max_fraction is None else _check_tolerance(0, max_fraction)[1]
-    names = [n for n in STAGE_ORDER if n in ref] + [n for n in ref if n not in STAGE_ORDER]
-    reports, missing, skipped, departing = {}, [], [], {}
-    default_rule = StageRule(1e-3, 0.0, None, "foreground", "")
-    for n in names:
-        if ref[n] is None:
-            continue
-        if cand.get(n) is None:
-            missing.append(n)
-            continue
-        rule = STAGE_RULES.get(n, default_rule)
-        tol = (tolerances or {}).get(n, rule.tolerance if tol_all is None else tol_all)
-        frac = rule.max_fraction if frac_all is None else frac_all
-        c, r = _scaled(rule, np.asarray(cand[n], np.float64), np.asarray(ref[n], np.float64))
-        if c.shape != r.shape:
-            raise InputError(f"stage {n!r}: candidate and reference differ in shape: {c.shape} vs {r.shape}")
-        counts = _counts_mask(rule, ref, r.shape)
-        if n == "normals" and _normals_unused(ref_meta):
-            counts = np.zeros(r.shape, bool)
-        if counts is not None and not counts.any():
-            skipped.append(n)
-            continue
-        try:
-            rep = compare(c, r, tolerance=tol, max_fraction=frac, mask=counts, region="all", worst=worst,
-                          candidate_name=f"{os.fspath(candidate_dir)}/{n}",
-                          reference_name=f"{os.fspath(reference_dir)}/{n}")
-        except InputError as e:
-            raise InputError(f"stage {n!r}: {e}") from None
-        if n not in ("ao", "raw_ao", "blurred_ao"):
-            rep = replace(rep, sense="value")
-        reports[n] = rep
-        if not rep.passed:
-            e, _ = _errors(c, r)
-            if counts is not None:
-                e = np.where(counts, e, 0.0)
-            departing[n] = (e if e.ndim == 2 else np.max(e, axis=-1)) > tol
-    ao_name = next((a for a in ("ao", "raw_ao") if a in reports), None)
-    ao_bad = departing.get(ao_name) if ao_name else None
-    first, no_effect = None, []
-    for n in reports:
-        if n not in departing:
-            continue
-        affects = True
-        if ao_name is not None and n in _PER_PIXEL and n != ao_name:
-            px = departing[n]
-            affects = ao_bad is not None and px.shape == ao_bad.shape and bool(np.any(px & ao_bad))
-        if affects and first is None:
-            first = n
-        elif not affects:
-            no_effect.append(n)
-    return StagesReport(reports, first, missing, no_effect, skipped)
-
-
-# =============================================================================================
-# Command line
-# =============================================================================================
-
-
-def add_compare_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add the arguments of ``hbao-ref compare`` to ``parser`` (a sub-command parser)."""
-    parser.add_argument("candidate", metavar="CANDIDATE",
-                        help="the port's output: EXR (FILE:CHANNEL allowed), PNG or TIFF; or a stage-dump directory")
-    parser.add_argument("reference", metavar="REFERENCE", nargs="?",
-                        help="the reference image (or stage-dump directory); omit with --recompute/--depth")
-    g = parser.add_argument_group("pass rule")
-    g.add_argument("--tolerance", type=float, default=None, metavar="T",
-                   help="largest acceptable absolute error per pixel (default 1e-3; stage dumps: each stage's "
-                        "own, docs/tolerances.md)")
-    g.add_argument("--max-fraction", type=float, default=None, metavar="F",
-                   help="fraction of pixels allowed beyond the tolerance (default 0; stage dumps: each stage's own)")
-    g.add_argument("--mask", metavar="MASK", help="image, nonzero where pixels are compared")
-    g.add_argument("--all-pixels", action="store_true",
-                   help="judge every pixel, background included (default: the foreground, where the depth or "
-                        "the reference's stage dump tells it; the report gives both)")
-    o = parser.add_argument_group("report")
-    o.add_argument("--heatmap", metavar="OUT.png", help="write a difference heat map (PNG)")
-    o.add_argument("--worst", type=int, default=10, metavar="K", help="list the K worst pixels (default 10)")
-    o.add_argument("--json", metavar="OUT.json", dest="json_out", help="also write the report as JSON")
-    o.add_argument("--quiet", action="store_true", help="print nothing; the exit status says it")
-    r = parser.add_argument_group("recompute the reference instead of reading it")
-    r.add_argument("--recompute", metavar="CASE_DIR",
-                   help="a golden case directory (data/golden/<case>) holding inputs and parameters")
-    r.add_argument("--depth", metavar="FILE[:CH]", help="linear depth (with --camera)")
-    r.add_argument("--camera", metavar="CAMERA.json")
-    r.add_argument("--normals", metavar="FILE[:CH]", help="eye-space normals (default: reconstructed)")
-    r.add_argument("--params", metavar="PARAMS.json", help="HBAOParams JSON (default: defaults)")
-    r.add_argument("--blur", metavar="BLUR.json", help="BlurParams JSON (default: no blur)")
-    r.add_argument("--resolution", choices=("full", "half"), default=None, help="default full (a case: its own)")
-    r.add_argument("--stage", default="blurred_ao", metavar="NAME",
-                   help="stage compared with (docs/stages.md; default blurred_ao, the final image; raw_ao: before blur)")
-
-
-def _recompute_from_args(args):
-    direct = [a for a in ("depth", "camera", "normals", "params", "blur") if getattr(args, a, None)]
-    if args.recompute and direct:
-        raise InputError(f"--recompute CASE_DIR cannot be combined with --{', --'.join(direct)}")
-    if args.recompute:
-        rc = Recompute.from_case(args.recompute)
-        if args.resolution:
-            rc = Recompute(**{**rc.__dict__, "resolution": args.resolution})
-        return rc
-    if direct:
-        if not args.depth or not args.camera:
-            raise InputError("recomputing needs at least --depth and --camera")
-        return Recompute(depth=args.depth, camera=args.camera, params=args.params, normals=args.normals,
-                         blur=args.blur, resolution=args.resolution or "full")
-    return None
-
-
-def _compare_inputs(args, rc) -> list[tuple[str, object]]:
-    """``(option, path)`` of everything ``compare`` reads: no report may overwrite one of them."""
-    out = [("CANDIDATE", args.candidate), ("REFERENCE", args.reference), ("--mask", args.mask),
-           ("--recompute", args.recompute)]
-    if rc is not None:
-        out += [(f"--{k}", getattr(rc, k)) for k in ("depth", "camera", "normals", "params", "blur", "noise")]
-    return [(opt, parse_spec(v)[0] if isinstance(v, str) else v) for opt, v in out
-            if isinstance(v, (str, os.PathLike))]
-
-
-def run_compare(args) -> int:
-    """Run ``hbao-ref compare`` for parsed ``args``; returns the exit status (0 pass, 1 fail, 2 bad input).
-
-    The reports (``--heatmap``, ``--json``) are the outputs of one transaction
-    (:func:`hbao_ref.io.output_transaction`): validated first (neither may be an input or the
-    other), written together, all or nothing.
-    """
-    try:
-        with output_transaction() as tx:
-            rep = _run_compare(args, tx)
-    except (InputError, ValueError, OSError) as e:
-        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
-        print(f"hbao-ref compare: error: {msg}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    if not args.quiet:
-        print(rep.format())
-    return rep.exit_code
-
-
-def _run_compare(args, tx):
-    rc = _recompute_from_args(args)
-    for opt, path in _compare_inputs(args, rc):
-        tx.add_input(path, what=opt)
-    if args.heatmap:
-        tx.output(args.heatmap, what="--heatmap")
-    if args.json_out:
-        tx.output(args.json_out, what="--json")
-    if rc is not None and args.reference:
-        raise InputError("give either REFERENCE or --recompute/--depth, not both")
-    if rc is None and not args.reference:
-        raise InputError("give a REFERENCE file, or --recompute CASE_DIR, or --depth/--camera/--params")
-    cand_dir = Path(args.candidate).is_dir()
-    if cand_dir:
-        if rc is not None or not args.reference or not Path(args.reference).is_dir():
-            raise InputError("a stage-dump directory is compared with another stage-dump directory")
-        if not (Path(args.candidate) / INDEX_NAME).is_file():
-            raise InputError(f"'{args.candidate}': not a stage dump (no {INDEX_NAME})")
-        rep = compare_stages(args.candidate, args.reference, tolerance=args.tolerance,
-                             max_fraction=args.max_fraction, worst=args.worst)
-        if args.json_out:
-            _write_json(args.json_out, rep.to_dict())
-    else:
-        kw = dict(tolerance=1e-3 if args.tolerance is None else args.tolerance,
-                  max_fraction=0.0 if args.max_fraction is None else args.max_fraction, mask=args.mask,
-                  region="all" if args.all_pixels else "foreground", heatmap=args.heatmap, worst=args.worst)
-        if rc is not None:
-            rep = compare_files(args.candidate, recompute=rc, output=args.stage, **kw)
-        else:
-            rep = compare_files(args.candidate, args.reference, **kw)
-        if args.json_out:
-            _write_json(args.json_out, rep.to_dict())
-    return rep
-
-
-def _write_json(path, obj):
-    from .io import _atomic_write
-
-    text = json.dumps(obj, indent=2) + "\n"
-
-    def write(tmp):
-        with open(tmp, "w", encoding="utf-8") as f:
-            f.write(text)
-
-    _atomic_write(path, write, "JSON report")
+# The stage-dump half (hbao_ref.comparison_stages) imports compare from here: re-exported at the end.
+from .comparison_stages import (  # noqa: E402
+    STAGE_ORDER,
+    STAGE_RULES,
+    Recompute,
+    StageRule,
+    StagesReport,
+    compare_files,
+    compare_stages,
+    stage_rules_markdown,
+)
+
+
+def __getattr__(name):
+    # The command line lives in hbao_ref.cli (issue 17), which imports this module: re-exported lazily.
+    if name in ("add_compare_arguments", "run_compare"):
+        from . import cli
+
+        return getattr(cli, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

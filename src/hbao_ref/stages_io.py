@@ -51,9 +51,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ._compat import keyword_only_options
 from .estimator import STAGES
 from .io import InputError, _atomic_write, output_transaction, read_exr, read_json, write_exr
-from .params import is_real_dtype
+from ._validate import is_real_dtype
 
 __all__ = [
     "STAGE_DOCS",
@@ -116,6 +117,15 @@ def split_float64(a) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, float]:
     ``hi`` with zero residuals. ``exact`` is False when some finite value
     lies outside ``[2**-97, 3.4e38)`` in magnitude (float32 cannot carry all
     its bits); ``max_error`` is then the largest absolute reconstruction error.
+
+    >>> import numpy as np
+    >>> from hbao_ref.stages_io import join_float64, split_float64
+    >>> x = np.array([1 / 3, np.pi])
+    >>> hi, lo1, lo2, exact, max_error = split_float64(x)
+    >>> hi.dtype, exact
+    (dtype('float32'), True)
+    >>> bool(np.array_equal(join_float64(hi, lo1, lo2), x))
+    True
     """
     x = np.asarray(a, dtype=np.float64)
     with np.errstate(over="ignore", invalid="ignore"):
@@ -138,11 +148,12 @@ def split_float64(a) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, float]:
     return hi, lo1, lo2, exact, err
 
 
-def join_float64(hi, lo1=None, lo2=None) -> np.ndarray:
-    """``hi + lo1 + lo2`` in float64 (the inverse of :func:`split_float64`); missing terms are 0."""
+def join_float64(hi, *lo) -> np.ndarray:
+    """``hi + lo1 + lo2`` in float64 (the inverse of :func:`split_float64`), ``lo = (lo1, lo2)``;
+    missing (or ``None``) terms are 0."""
     out = np.asarray(hi, dtype=np.float64).copy()
     with np.errstate(invalid="ignore"):
-        for t in (lo1, lo2):
+        for t in lo:
             if t is not None:
                 t = np.asarray(t, dtype=np.float64)
                 add = np.isfinite(out) & (t != 0)  # adding +0 would turn -0.0 into +0.0
@@ -166,7 +177,8 @@ def _layout_of(name: str, a: np.ndarray) -> str:
     return "vector" if a.shape[2] == 3 else "per_direction"
 
 
-def stage_channels(layout: str, n: int = 1) -> list[str]:
+@keyword_only_options
+def stage_channels(layout: str, *, n: int = 1) -> list[str]:
     """Channel names of a stage: ``["Y"]``, ``["X", "Y", "Z"]`` or ``["k00", ..., "k<N-1>"]``."""
     if layout == "scalar":
         return ["Y"]
@@ -178,7 +190,8 @@ def stage_channels(layout: str, n: int = 1) -> list[str]:
     raise InputError(f"unknown stage layout {layout!r}")
 
 
-def decode_channels(chans: Mapping[str, np.ndarray], names: list[str], where: str = "file") -> np.ndarray:
+@keyword_only_options
+def decode_channels(chans: Mapping[str, np.ndarray], names: list[str], *, where: str = "file") -> np.ndarray:
     """Stack the named channels (with their ``lo1.``/``lo2.`` residuals when present) into float64.
 
     ``(H, W)`` for one name, ``(H, W, C)`` otherwise.
@@ -232,6 +245,16 @@ def write_stages(directory, stages: Mapping[str, np.ndarray | None], *, meta: Ma
     Returns
     -------
     Path of the index file.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> import numpy as np
+    >>> from hbao_ref.stages_io import read_stages, write_stages
+    >>> dump = os.path.join(tempfile.mkdtemp(), "dump")
+    >>> _ = write_stages(dump, {"ao": np.full((2, 3), 0.75)})
+    >>> read_stages(dump)["ao"].tolist()
+    [[0.75, 0.75, 0.75], [0.75, 0.75, 0.75]]
     """
     d = Path(os.fspath(directory))
     if not isinstance(stages, Mapping) or not stages:
@@ -266,7 +289,7 @@ def write_stages(directory, stages: Mapping[str, np.ndarray | None], *, meta: Ma
                 continue
             layout = _layout_of(name, arr)
             n = 1 if arr.ndim == 2 else arr.shape[2]
-            names = stage_channels(layout, n)
+            names = stage_channels(layout, n=n)
             planes = [arr] if arr.ndim == 2 else [arr[..., c] for c in range(n)]
             chans = {}
             exact, err = True, 0.0

@@ -8,15 +8,22 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 from pathlib import Path
 
 import numpy as np
 
+from .. import _validate
 from ..camera import Camera
-from ._files import InputError, _check_file, _where, read_json
+from ._files import InputError, _check_file, _input_error, _where, read_json
 from ._outputs import _atomic_write
 from .encodings import _camera_to_world, _matrix
+
+__all__ = [
+    "CameraFile",
+    "load_camera",
+    "save_camera",
+]
 
 # =============================================================================================
 # Camera files
@@ -61,6 +68,7 @@ class CameraFile:
     """
 
     camera: Camera
+    _: KW_ONLY
     camera_to_world: np.ndarray | None = None
     near: float | None = None
     far: float | None = None
@@ -77,22 +85,21 @@ class CameraFile:
 
 
 def _json_number(src, key, v, *, allow_inf=False) -> float:
+    """A number of the camera file (:func:`hbao_ref._validate.number`); ``allow_inf``: ``+inf`` (or the
+    string ``"inf"``, JSON having no infinity) is accepted, ``-inf`` never."""
     if isinstance(v, str) and allow_inf and v.strip().lower() in ("inf", "+inf", "infinity"):
         return math.inf
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise InputError(f"camera file {_where(src)}: {key!r} must be a number, got {v!r}")
-    f = float(v)
-    if math.isnan(f) or (math.isinf(f) and not (allow_inf and f > 0)):
-        raise InputError(f"camera file {_where(src)}: {key!r} must be finite, got {v!r}")
+    with _input_error(f"camera file {_where(src)}: "):
+        f = _validate.number(repr(key), v, allow_inf=allow_inf)
+        if f == -math.inf:
+            raise ValueError(f"{key!r} must be finite or +inf, got {v!r}")
     return f
 
 
 def _json_int(src, key, v) -> int:
-    if isinstance(v, bool) or not (isinstance(v, int) or (isinstance(v, float) and v.is_integer())):
-        raise InputError(f"camera file {_where(src)}: {key!r} must be a positive integer, got {v!r}")
-    if v < 1:
-        raise InputError(f"camera file {_where(src)}: {key!r} must be a positive integer, got {v!r}")
-    return int(v)
+    """A positive integer of the camera file (:func:`hbao_ref._validate.integer`)."""
+    with _input_error(f"camera file {_where(src)}: "):
+        return _validate.integer(repr(key), v, lo=1)
 
 
 def _planes_of(P: np.ndarray) -> list[tuple[float, float]]:
@@ -214,7 +221,8 @@ def _camera_from_dict(d: dict, src) -> CameraFile:
         c2w.setflags(write=False)
     if projection is not None:
         projection.setflags(write=False)
-    return CameraFile(cam, c2w, near, far, projection, Path(src) if src is not None else None)
+    return CameraFile(cam, camera_to_world=c2w, near=near, far=far, projection=projection,
+                      path=Path(src) if src is not None else None)
 
 
 def load_camera(path) -> CameraFile:

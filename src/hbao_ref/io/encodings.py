@@ -12,9 +12,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._compat import keyword_only_options
+from .._validate import is_real_dtype
 from ..camera import Camera
 from ..geometry import view_vectors
 from ._files import InputError
+
+__all__ = [
+    "DEPTH_ENCODINGS",
+    "NORMAL_ENCODINGS",
+    "BLENDER_BACKGROUND",
+    "depth_to_linear",
+    "linear_to_depth",
+    "normals_to_eye",
+    "normals_from_eye",
+    "orient_normals",
+]
 
 #: Depth encodings understood by :func:`depth_to_linear` (see ``docs/io.md``).
 DEPTH_ENCODINGS = (
@@ -180,10 +193,11 @@ def _ray_scale(camera: Camera, shape) -> np.ndarray:
     return np.sqrt(1.0 + u * u + v * v)
 
 
+@keyword_only_options
 def depth_to_linear(
     values,
-    encoding: str = "linear",
     *,
+    encoding: str = "linear",
     camera: Camera | None = None,
     near: float | None = None,
     far: float | None = None,
@@ -234,6 +248,21 @@ def depth_to_linear(
         Linear eye depth; background (non-finite or ``<= 0`` samples, the
         threshold above, hardware values at or beyond the far-plane value,
         outside the encoding's range) is exactly ``+inf``.
+
+    Examples
+    --------
+    OpenGL window depth ``(z_ndc + 1) / 2`` with ``near = 0.5``, ``far = 100``; the far plane is
+    background:
+
+    >>> import numpy as np
+    >>> from hbao_ref import Camera
+    >>> from hbao_ref.io import depth_to_linear, linear_to_depth
+    >>> cam = Camera.perspective(fovy_deg=60, width=2, height=2)
+    >>> stored = np.array([[0.502513, 0.753769], [0.879397, 1.0]])
+    >>> depth_to_linear(stored, encoding="gl_window", camera=cam, near=0.5, far=100.0).round(3).tolist()
+    [[1.0, 2.0], [4.0, inf]]
+    >>> linear_to_depth(np.array([1.0, np.inf]), encoding="gl_window", camera=cam, near=0.5, far=100.0).round(6).tolist()
+    [0.502513, 1.0]
     """
     _check_encoding(encoding, DEPTH_ENCODINGS, "depth")
     try:
@@ -264,10 +293,11 @@ def depth_to_linear(
     return d
 
 
+@keyword_only_options
 def linear_to_depth(
     depth,
-    encoding: str = "linear",
     *,
+    encoding: str = "linear",
     camera: Camera | None = None,
     near: float | None = None,
     far: float | None = None,
@@ -332,7 +362,29 @@ def _unit_or_zero(n: np.ndarray) -> np.ndarray:
     return out
 
 
-def normals_to_eye(values, encoding: str = "eye_gl", *, camera_to_world=None) -> np.ndarray:
+def _real_array(a, what: str, *, allow_bool: bool = False) -> np.ndarray:
+    """``np.asarray(a)``, which must be real numeric (:func:`hbao_ref._validate.is_real_dtype`; bools with
+    ``allow_bool``): io's one check of an array given to it. ``what`` leads the message."""
+    try:
+        arr = np.asarray(a)
+    except Exception:  # ragged nested sequences, objects whose __array__ fails
+        raise InputError(f"{what} must be a real numeric array, got {type(a).__name__}") from None
+    if not (is_real_dtype(arr.dtype) or (allow_bool and arr.dtype.kind == "b")):
+        raise InputError(f"{what} must be a real numeric array, got dtype {arr.dtype}")
+    return arr
+
+
+def _normals_array(values) -> np.ndarray:
+    """``values`` as a float64 copy of shape ``(..., 3)``: the one check of stored normals in io (the
+    core's, of eye-space normals given to ``hbao``, is ``hbao_ref.estimator._check_normals``)."""
+    a = _real_array(values, "normals", allow_bool=True)
+    if a.ndim < 1 or a.shape[-1] != 3:
+        raise InputError(f"normals must have shape (..., 3), got {a.shape}")
+    return np.array(a, dtype=np.float64)
+
+
+@keyword_only_options
+def normals_to_eye(values, *, encoding: str = "eye_gl", camera_to_world=None) -> np.ndarray:
     """Decode stored normals into unit OpenGL eye-space normals (``docs/conventions.md``).
 
     Parameters
@@ -361,14 +413,18 @@ def normals_to_eye(values, encoding: str = "eye_gl", *, camera_to_world=None) ->
         Unit normals; non-finite or shorter than ``1e-6`` ones are zero
         vectors (the core replaces them by reconstructed normals). Not yet
         oriented toward the camera: see :func:`orient_normals`.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from hbao_ref.io import normals_to_eye
+    >>> normals_to_eye(np.array([0.5, 0.5, 1.0]), encoding="packed_eye_gl").tolist()
+    [0.0, 0.0, 1.0]
+    >>> normals_to_eye(np.array([0.0, 0.0, 2.0]), encoding="eye_dx").tolist()   # D3D: +Z into the screen
+    [0.0, 0.0, -1.0]
     """
     _check_encoding(encoding, NORMAL_ENCODINGS, "normal")
-    try:
-        n = np.array(values, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InputError("normals must be a real numeric array") from None
-    if n.ndim < 1 or n.shape[-1] != 3:
-        raise InputError(f"normals must have shape (..., 3), got {n.shape}")
+    n = _normals_array(values)
     base = encoding[len("packed_") :] if encoding.startswith("packed_") else encoding
     if encoding.startswith("packed_"):
         missing = np.all(n == 0, axis=-1, keepdims=True)
@@ -386,16 +442,20 @@ def normals_to_eye(values, encoding: str = "eye_gl", *, camera_to_world=None) ->
     return _unit_or_zero(n)
 
 
-def normals_from_eye(normals, encoding: str = "eye_gl", *, camera_to_world=None) -> np.ndarray:
+@keyword_only_options
+def normals_from_eye(normals, *, encoding: str = "eye_gl", camera_to_world=None) -> np.ndarray:
     """Inverse of :func:`normals_to_eye`: encode unit OpenGL eye-space normals.
 
     World: ``n_world = M^{-T} n_eye``, normalised; packed: ``c = (n + 1) / 2``.
     Zero (missing) normals stay zero (packed: ``(0, 0, 0)``).
+
+    >>> import numpy as np
+    >>> from hbao_ref.io import normals_from_eye
+    >>> normals_from_eye(np.array([[0.0, 0.6, 0.8], [0.0, 0.0, 0.0]]), encoding="packed_eye_gl").tolist()
+    [[0.5, 0.8, 0.9], [0.0, 0.0, 0.0]]
     """
     _check_encoding(encoding, NORMAL_ENCODINGS, "normal")
-    n = np.array(normals, dtype=np.float64)
-    if n.ndim < 1 or n.shape[-1] != 3:
-        raise InputError(f"normals must have shape (..., 3), got {n.shape}")
+    n = _normals_array(normals)
     n = _unit_or_zero(n)
     missing = np.all(n == 0, axis=-1, keepdims=True)
     base = encoding[len("packed_") :] if encoding.startswith("packed_") else encoding

@@ -17,12 +17,20 @@ from pathlib import Path
 import numpy as np
 
 from ..camera import Camera
-from ..params import is_real_dtype
 from . import _files
 from ._files import _EXR_MAGIC, BYTES_PER_PIXEL, InputError, _check_file, _check_image_size, _sniff, _where, parse_spec
 from ._outputs import _atomic_write
-from .encodings import BLENDER_BACKGROUND, DEPTH_ENCODINGS, NORMAL_ENCODINGS, _check_encoding, depth_to_linear, normals_to_eye, orient_normals
+from .encodings import BLENDER_BACKGROUND, DEPTH_ENCODINGS, NORMAL_ENCODINGS, _check_encoding, _real_array, depth_to_linear, normals_to_eye, orient_normals
 from .exr import _decoded, _exr_channels, _lookup, _resolve_normal_choice, read_channels, find_depth_channel, find_normal_channels, read_exr, write_exr
+
+__all__ = [
+    "read_image",
+    "read_depth",
+    "read_normals",
+    "write_ao_exr",
+    "write_png",
+    "load_image",
+]
 
 # =============================================================================================
 # Generic image reading (EXR / PNG / TIFF)
@@ -213,6 +221,18 @@ def read_depth(
     InputError
         Any problem with the file, its channels or the parameters; the
         message names the file and channel.
+
+    Examples
+    --------
+    A linear depth EXR (channel ``Z``) whose last pixel is Blender's sky (``1e10``):
+
+    >>> import os, tempfile
+    >>> import numpy as np
+    >>> from hbao_ref.io import read_depth, write_exr
+    >>> path = os.path.join(tempfile.mkdtemp(), "depth.exr")
+    >>> write_exr(path, {"Z": np.array([[1.5, 2.0, 1e10]])})
+    >>> read_depth(path).tolist()
+    [[1.5, 2.0, inf]]
     """
     _check_encoding(encoding, DEPTH_ENCODINGS, "depth")
     values, where, integer = read_image(spec, kind="depth")
@@ -225,7 +245,7 @@ def read_depth(
         raise InputError(f"depth file {where}: image is {_size_str(values.shape)} but the camera is {_size_str(camera.shape)}")
     try:
         return depth_to_linear(
-            values, encoding, camera=camera, near=near, far=far, projection=projection, background=background
+            values, encoding=encoding, camera=camera, near=near, far=far, projection=projection, background=background
         )
     except InputError as e:
         raise InputError(f"depth file {where}: {e}") from None
@@ -282,7 +302,7 @@ def read_normals(
             f"normals file {where}: image is {_size_str(values.shape)} but the camera is {_size_str(camera.shape)}"
         )
     try:
-        n = normals_to_eye(values, encoding, camera_to_world=camera_to_world)
+        n = normals_to_eye(values, encoding=encoding, camera_to_world=camera_to_world)
     except InputError as e:
         raise InputError(f"normals file {where}: {e}") from None
     return orient_normals(n, d, camera)
@@ -294,12 +314,7 @@ def read_normals(
 
 
 def _unit_interval(name, img, path, *, tol=1e-6) -> np.ndarray:
-    try:
-        a = np.asarray(img)
-    except Exception:
-        raise InputError(f"cannot write {_where(path)}: {name} is not an array") from None
-    if not is_real_dtype(a.dtype):
-        raise InputError(f"cannot write {_where(path)}: {name} must be a real numeric array, got dtype {a.dtype}")
+    a = _real_array(img, f"cannot write {_where(path)}: {name}")
     a = a.astype(np.float64)
     if not np.all(np.isfinite(a)):
         raise InputError(f"cannot write {_where(path)}: {name} has {int(np.sum(~np.isfinite(a)))} non-finite value(s)")
@@ -330,6 +345,16 @@ def write_ao_exr(path, ao, *, half: bool = False) -> None:
     InputError
         Wrong shape, non-finite or out-of-range values, unwritable path;
         nothing is written then.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> import numpy as np
+    >>> from hbao_ref.io import load_image, write_ao_exr
+    >>> path = os.path.join(tempfile.mkdtemp(), "ao.exr")
+    >>> write_ao_exr(path, np.array([[1.0, 0.25]]))
+    >>> load_image(path).tolist()
+    [[1.0, 0.25]]
     """
     path = Path(os.fspath(path))
     a = np.asarray(ao)
@@ -390,12 +415,7 @@ def write_png(path, img, *, bits: int = 8) -> None:
 
 
 def _as_float_array(a, what: str) -> np.ndarray:
-    try:
-        arr = np.asarray(a)
-    except Exception:
-        raise InputError(f"{what}: not an array") from None
-    if not is_real_dtype(arr.dtype):
-        raise InputError(f"{what}: expected a real numeric array, got dtype {arr.dtype}")
+    arr = _real_array(a, what)
     if arr.ndim not in (2, 3) or 0 in arr.shape:
         raise InputError(f"{what}: expected a non-empty (H, W) or (H, W, C) array, got shape {arr.shape}")
     return arr.astype(np.float64)
@@ -418,7 +438,7 @@ def _exr_choice(chans: Mapping[str, np.ndarray], choice: str | None, where: str)
 
     per_dir = sorted(n for n in base if len(n) >= 3 and n[0] == "k" and n[1:].isdigit())
     if per_dir and len(per_dir) == len(base):
-        want = stage_channels("per_direction", len(per_dir))
+        want = stage_channels("per_direction", n=len(per_dir))
         if per_dir == want:
             return want
     if set(base) == {"X", "Y", "Z"}:
