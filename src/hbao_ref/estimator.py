@@ -53,7 +53,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._errstate import own_errstate
-from ._validate import float_dtype, is_real_dtype
+from ._validate import float_dtype, real_image
 from .camera import Camera
 from .geometry import background_mask, check_depth
 from .pixels import direction_tangents_at, normals_at, positions_at, view_at
@@ -140,9 +140,7 @@ COORD_BOUND = 1e18
 def _check_normals(normals, shape):
     if normals is None:
         return None
-    a = np.asarray(normals)
-    if not is_real_dtype(a.dtype):
-        raise ValueError(f"normals must be a real-valued (H, W, 3) array, got dtype {a.dtype}")
+    a = real_image("normals", normals, 3, allow_bool=False)
     if a.shape != shape + (3,):
         raise ValueError(f"normals must have shape {shape + (3,)} (H, W, 3) to match depth, got {a.shape}")
     return a
