@@ -24,7 +24,7 @@ import pytest
 distributed = pytest.importorskip("distributed", reason="needs the 'distributed' extra: pip install 'hbao-ref[distributed]'")
 
 from hbao_ref import Camera, HBAOParams, converged_hbao  # noqa: E402
-from hbao_ref.batch import (MANIFEST_NAME, _write_frame_outputs, converged_bands, discover_frames,  # noqa: E402
+from hbao_ref.batch import (MANIFEST_NAME, converged_bands, discover_frames,  # noqa: E402
                             frame_path, parse_frames, run_batch)
 from hbao_ref.io import save_camera, write_exr  # noqa: E402
 from hbao_ref.scenes import load_scene  # noqa: E402
@@ -352,12 +352,11 @@ def test_frame_outputs_all_or_nothing(seq, reference, tmp_path):
     png.mkdir()  # not a regular file: refused
     args = ["ao", "--depth", str(seq / "depth.0001.exr"), "--normals", str(seq / "normals.0001.exr"),
             "--camera", str(seq / "camera.0001.json"), *OPTS, "--quiet"]
-    codes = []
-    _write_frame_outputs(lambda e, p: codes.append(main([*args, "-o", e, "--png", p])), str(exr), str(png))
+    codes = [main([*args, "-o", str(exr), "--png", str(png)])]
     assert codes == [2] and exr.read_bytes() == b"old exr" and png.is_dir()
     png.rmdir()
     png.write_bytes(b"old png")
-    _write_frame_outputs(lambda e, p: codes.append(main([*args, "-o", e, "--png", p])), str(exr), str(png))
+    codes.append(main([*args, "-o", str(exr), "--png", str(png)]))
     assert codes[-1] == 0
     assert (exr.read_bytes(), png.read_bytes()) == reference(1)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ao.exr", "ao.png"]  # no temporaries

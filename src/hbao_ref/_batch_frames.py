@@ -215,16 +215,6 @@ def _sha256(path) -> str:
     return h.hexdigest()
 
 
-def _write_frame_outputs(compute, exr: str, png: str | None) -> None:
-    """Run ``compute(exr, png)``: ``hbao-ref ao`` writes both files in one output transaction.
-
-    :func:`hbao_ref.cli.cmd_ao` opens :func:`hbao_ref.io.output_transaction`: the EXR and the PNG
-    go to temporaries and are renamed into place only when both are complete; any failure removes
-    both temporaries and leaves the old outputs (``docs/stability.md``, "The file contract").
-    """
-    compute(exr, png)
-
-
 def _frame_task(frame: int, fields: dict, exr: str, png: str | None) -> dict:
     """Compute one frame on a worker: ``hbao-ref ao`` (:func:`hbao_ref.cli.cmd_ao`) with ``fields``."""
     from .cli import cmd_ao
@@ -232,13 +222,12 @@ def _frame_task(frame: int, fields: dict, exr: str, png: str | None) -> dict:
     t0 = time.perf_counter()
     ns = _ao_namespace(fields)
     ns.quiet, ns.dump_stages = True, None
-
-    def compute(tmp_exr, tmp_png):
-        ns.output, ns.png = tmp_exr, tmp_png
-        cmd_ao(ns)
-
+    # cmd_ao writes the EXR and the PNG in one output transaction (hbao_ref.io.output_transaction): both
+    # go to temporaries and are renamed into place only when both are complete; a failure leaves the old
+    # outputs (docs/stability.md, "The file contract").
+    ns.output, ns.png = exr, png
     try:
-        _write_frame_outputs(compute, exr, png)
+        cmd_ao(ns)
     except (ValueError, OSError) as e:  # CLIError and io.InputError are ValueErrors
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
         return {"frame": frame, "error": msg, "seconds": time.perf_counter() - t0}

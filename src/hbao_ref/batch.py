@@ -57,7 +57,7 @@ from pathlib import Path
 import numpy as np
 
 from ._batch_frames import (BatchReport, FrameReport, _ao_fields, _ao_namespace, _frame_task,  # noqa: F401
-                            _sha256, _write_frame_outputs, discover_frames, frame_path, has_frame_token,
+                            _sha256, discover_frames, frame_path, has_frame_token,
                             parse_frames)
 from ._batch_manifest import _append_manifest, _outputs_unchanged, _read_manifest, _rel, _rewrite_manifest
 from .params import BlurParams, HBAOParams
