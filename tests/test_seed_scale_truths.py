@@ -42,7 +42,8 @@ def _have(scene, kind):
 
 #: The committed seed-scale truths (each of SEED_SCALE_SCENES x these kinds once all are made).
 RAYTRACED = ("bunny_1600", "blender_1600")
-CONVERGED = [("bunny_1600", "converged_b30"), ("blender_1600", "converged_b30"), ("bunny_1600", "converged_b0")]
+CONVERGED = [("bunny_1600", "converged_b30"), ("blender_1600", "converged_b30"), ("bunny_1600", "converged_b0"),
+             ("blender_1600", "converged_b0")]
 
 
 @pytest.fixture(scope="module")
