@@ -18,13 +18,15 @@ Pareto front) and every scene (1600x1200), three measurements:
      ``sqrt(max(bias^2 - var / K, 0))``, the same with the noise left in a
      mean of K images taken out;
    - ``std``: sqrt of the mean over pixels of the variance over seeds (ddof 1);
-   - ``rmse``: mean over seeds of the RMSE of one image.
+   - ``rmse``: root of the mean over seeds of the MSE of one image
+     (``bench/common.py``'s ``bias_variance``, which computes all four).
 
 2. **FLIP**, for the configurations of ``--flip`` (whole images, seed 0), when
-   the scene has the truth images: NVIDIA FLIP's mean error
-   (``flip_evaluator.evaluate(reference, test, "LDR")``: AO replicated to three
-   channels, the evaluator's default viewing conditions, 67 pixels per degree;
-   bench15's convention), with the whole image's RMSE.
+   the scene has the truth images: NVIDIA FLIP's mean error over the whole
+   image (``common.flip_metrics``' ``flip_all``: ``flip_evaluator.evaluate(
+   reference, test, "LDR")`` on AO replicated to three channels, the
+   evaluator's default viewing conditions, 67 pixels per degree; bench15's
+   convention), with the whole image's RMSE.
 
 3. **Time**: the process CPU seconds (all threads) and wall seconds of one
    ``hbao`` call on the centre crop ``--crop`` of the image (its own camera),
@@ -55,6 +57,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import common  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -124,25 +129,14 @@ def load(scene_dir: Path):
     return depth, cam, normals, truths, radius
 
 
-def flip_mean(reference, test) -> float:
-    import flip_evaluator
-
-    ref = np.repeat(np.clip(reference, 0, 1)[..., None], 3, axis=-1).astype(np.float32)
-    tst = np.repeat(np.clip(test, 0, 1)[..., None], 3, axis=-1).astype(np.float32)
-    return float(flip_evaluator.evaluate(ref, tst, "LDR")[1])
-
-
 def metrics(runs, truth, fg) -> dict:
-    """runs: (K, ...) images (or pixel vectors); truth and fg of the same trailing shape."""
-    r, t = runs[:, fg], truth[fg]
-    K = r.shape[0]
-    mean = r.mean(0)
-    bias = float(np.sqrt(np.mean((mean - t) ** 2)))
-    var = float(np.mean(r.var(0, ddof=1))) if K > 1 else float("nan")
-    out = {"bias": bias, "bias_corr": float(np.sqrt(max(bias**2 - var / K, 0.0))) if K > 1 else float("nan"),
-           "signed_mean": float(np.mean(mean - t)), "std": float(np.sqrt(var)),
-           "rmse": float(np.mean(np.sqrt(np.mean((r - t) ** 2, axis=1))))}
-    return out
+    """The bias/noise split of ``runs`` ((K, ...) images or pixel vectors, K >= 2) against ``truth`` over
+    ``fg`` (both of the trailing shape): :func:`common.bias_variance` under this script's names, and the
+    signed mean error of the mean image."""
+    s = common.bias_variance(runs, truth, fg)
+    signed = float(np.mean(np.asarray(runs, np.float64)[:, fg].mean(0) - np.asarray(truth, np.float64)[fg]))
+    return {"bias": s["rmse_of_mean"], "bias_corr": s["bias"], "signed_mean": signed, "std": s["noise"],
+            "rmse": s["rmse"]}
 
 
 def _truths_at(scene_dir, depth, cam, normals, truths, pix, base, workers):
@@ -246,7 +240,7 @@ def main(argv=None) -> int:
             a = hbao(depth, cam, base.replace(directions=N, steps=S, seed=0, **kw), normals=normals,
                      workers=args.workers)
             for stem in TRUTHS:
-                rows[n][stem]["flip"] = flip_mean(truths[stem], a)
+                rows[n][stem]["flip"] = common.flip_metrics(a, truths[stem], fg, prefix="t")["t_flip_all"]
                 rows[n][stem]["rmse_image"] = float(np.sqrt(np.mean((a[fg] - truths[stem][fg]) ** 2)))
             print(f"{scene_dir.name} {n}: FLIP {rows[n]['converged_b30']['flip']:.4f}", flush=True)
         if args.repeats:
@@ -288,7 +282,7 @@ def table(results) -> str:
     for scene, sr in results["scenes"].items():
         rows = sr["rows"]
         timed = "cpu_ratio" in rows["uniform"]
-        front = pareto_front([(r.get("cpu_ratio", 0), r["converged_b30"]["bias"]) for r in rows.values()]) \
+        front = common.pareto([(r.get("cpu_ratio", 0), r["converged_b30"]["bias"]) for r in rows.values()]) \
             if timed else set()
         for stem in TRUTHS:
             if stem not in rows["uniform"]:
@@ -329,7 +323,7 @@ def pareto_plot(results, path: Path) -> None:
     for ax, scene in zip(axes[0], scenes):
         rows = results["scenes"][scene]["rows"]
         pts = [(r["cpu_ratio"], r["converged_b30"]["bias"], n) for n, r in rows.items()]
-        front = pareto_front([(t, b) for t, b, _ in pts])
+        front = common.pareto([(t, b) for t, b, _ in pts])
         for i, (t, b, n) in enumerate(pts):
             ax.scatter(t, b, c="C3" if i in front else "C0")
             ax.annotate(n, (t, b), fontsize=7)
@@ -338,12 +332,6 @@ def pareto_plot(results, path: Path) -> None:
         ax.set_title(f"{scene}: red = Pareto front")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-
-
-def pareto_front(points) -> set:
-    """Indices of the points that no other point beats in both coordinates (less is better)."""
-    return {i for i, (t, e) in enumerate(points)
-            if not any((t2 <= t and e2 <= e) and (t2 < t or e2 < e) for t2, e2 in points)}
 
 
 if __name__ == "__main__":

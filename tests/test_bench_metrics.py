@@ -1,4 +1,5 @@
-"""The benchmark's own math (bench/common.py): the bias/noise split, the FLIP wrapper, the Pareto front.
+"""The benchmarks' own math (bench/common.py): the bias/noise split, the FLIP wrapper, the Pareto front,
+and what the scripts built on them (bench/seed_scale.py, bench/low_bias.py) make of them.
 
 No benchmark runs here: synthetic images with a known bias and noise (closed forms), and small images
 for FLIP (NVIDIA's ``flip_evaluator``, the ``bench`` extra).
@@ -6,6 +7,7 @@ for FLIP (NVIDIA's ``flip_evaluator``, the ``bench`` extra).
 
 from __future__ import annotations
 
+import importlib
 import sys
 from pathlib import Path
 
@@ -15,14 +17,18 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 
 
-@pytest.fixture(scope="module")
-def common():
+def _bench(name):
+    """Import ``bench/<name>.py``."""
     sys.path.insert(0, str(ROOT / "bench"))
     try:
-        import common as mod
+        return importlib.import_module(name)
     finally:
         sys.path.remove(str(ROOT / "bench"))
-    return mod
+
+
+@pytest.fixture(scope="module")
+def common():
+    return _bench("common")
 
 
 # ---------------------------------------------------------------- bias / noise
@@ -143,14 +149,39 @@ def test_pareto_front(common):
     pts = [(10, 0.5), (20, 0.3), (15, 0.6), (30, 0.3), (5, 0.9), (40, 0.1), (20, 0.2)]
     # (15, 0.6) is beaten by (10, 0.5); (20, 0.3) and (30, 0.3) by (20, 0.2)
     assert common.pareto(pts) == [4, 0, 6, 5]
+    pts = [(1.0, 0.5), (0.5, 1.0), (1.0, 1.0), (2.0, 0.4), (2.0, 0.6), (0.5, 1.2), (3.0, 0.4)]
+    # (1, 1) is beaten by (1, 0.5); (2, 0.6) by (2, 0.4); (0.5, 1.2) by (0.5, 1); (3, 0.4) by (2, 0.4)
+    assert common.pareto(pts) == [1, 0, 3]
+
+
+# ---------------------------------------------------------------- the scripts on top
+
+
+def test_low_bias_metrics_are_the_split_under_its_names():
+    """bench/low_bias.py's columns on K runs = truth + offset c + noise e_k, the noise summing to 0 over k
+    at every pixel: the mean over seeds is truth + c exactly, so bias = |c| and the signed mean c; the
+    variance is known; MSE = c^2 + mean e^2 (the cross term vanishes)."""
+    low_bias = _bench("low_bias")
+    rng = np.random.default_rng(1)
+    truth = rng.random(500)
+    e = rng.standard_normal((4, 500))
+    e -= e.mean(0)  # zero mean over the seeds at every pixel
+    runs = truth + 0.02 + 0.01 * e
+    m = low_bias.metrics(runs, truth, np.ones(500, bool))
+    assert m["bias"] == pytest.approx(0.02, rel=1e-9)
+    assert m["signed_mean"] == pytest.approx(0.02, rel=1e-9)
+    var = np.mean((0.01 * e).var(0, ddof=1))
+    assert m["std"] == pytest.approx(np.sqrt(var), rel=1e-9)
+    assert m["bias_corr"] == pytest.approx(np.sqrt(0.02**2 - var / 4), rel=1e-9)
+    assert m["rmse"] == pytest.approx(np.sqrt(0.02**2 + np.mean((0.01 * e) ** 2)), rel=1e-9)
+    # the mask selects the pixels (here: those of the first half, shifted by -c elsewhere)
+    runs[:, 250:] -= 0.04
+    half = np.arange(500) < 250
+    assert low_bias.metrics(runs, truth, half)["signed_mean"] == pytest.approx(0.02, rel=1e-9)
 
 
 def test_seed_scale_targets_pick_the_blur_that_wins_on_both_metrics_everywhere():
-    sys.path.insert(0, str(ROOT / "bench"))
-    try:
-        import seed_scale
-    finally:
-        sys.path.remove(str(ROOT / "bench"))
+    seed_scale = _bench("seed_scale")
 
     def row(scene, res, blur, t, rmse, flip, ds=(6, 6)):
         return {"scene": scene, "directions": ds[0], "steps": ds[1], "resolution": res, "blur": blur,
