@@ -86,7 +86,10 @@ def test_demo_png_shows_the_sdk_display_contrast(tmp_path, capsys):
     assert "clamp(1 - 2.8 (1 - A), 0, 1)" in capsys.readouterr().out
     a, p = read_y(tmp_path / "a" / "bunny_ao.exr"), read_png(tmp_path / "a" / "bunny_ao.png")
     k = 1.4 / (1 - math.sin(math.radians(30)))
-    np.testing.assert_array_equal(p, np.rint(255 * np.clip(1 - k * (1 - a.astype(np.float64)), 0, 1)))
+    # The PNG is made from the float64 AO, the EXR holds it as float32: rounding to 8 bits may land on
+    # the other side of a half step at a few pixels, never by more than one step.
+    off = np.abs(p - np.rint(255 * np.clip(1 - k * (1 - a.astype(np.float64)), 0, 1)))
+    assert off.max() <= 1 and (off > 0).mean() < 1e-3, (off.max(), (off > 0).mean())
     assert (p < 128).mean() > 5 * (np.rint(255 * a) < 128).mean()  # darker than A itself
     assert main(["demo", "--scene", "bunny", "-o", str(tmp_path / "b"), "--resolution", "half", "--quiet",
                  "--bias", "0", "--png-contrast", "1"]) == 0

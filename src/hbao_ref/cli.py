@@ -49,6 +49,12 @@ SEED_SCALE_RADIUS = 0.1
 #: blur covers 1 % of the width as in the seed, not 5 % as at 320 x 240.
 DEMO_SCENE = "bunny_1600"
 
+#: The resolution of ``hbao-ref demo`` unless given: the seed's pipeline, AO at half resolution and the
+#: (default, 5x5) blur, which the seed-scale benchmark puts on its time-FLIP Pareto front and closer to
+#: converged HBAO than the same samples without the blur (docs/benchmarks.md, "The defaults").
+#: ``hbao-ref ao`` and ``batch`` keep full resolution, as ``render()`` does.
+DEMO_RESOLUTION = "half"
+
 #: The DX10 SDK's host contrast (``m_Contrast = 1.4`` in HorizonBasedAOEngine.cpp), which its
 #: ``UpdateContrast`` uploads as ``m_Contrast / (1 - sin(m_AngleBias))``: how the SDK displays AO.
 SDK_HOST_CONTRAST = 1.4
@@ -132,7 +138,7 @@ def _add_blur_args(p: argparse.ArgumentParser):
     g.add_argument("--blur-params", metavar="JSON", help="BlurParams JSON file; the options below override it")
     g.add_argument("--no-blur", action="store_true", help="skip the cross bilateral blur")
     g.add_argument("--blur-radius", dest="radius_px", type=_integer_arg,
-                   help=f"kernel radius in pixels (default {d.radius_px}: 15x15)")
+                   help=f"kernel radius in pixels (default {d.radius_px}: {2 * d.radius_px + 1}x{2 * d.radius_px + 1}; the seed's 15x15 is 7)")
     g.add_argument("--sigma-spatial", type=float, help="spatial sigma, pixels (default (radius+1)/2)")
     g.add_argument("--sigma-range", type=float, help=f"range sigma (default {d.sigma_range})")
     g.add_argument("--range-mode", choices=("relative", "absolute"),
@@ -201,7 +207,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--dump-stages", metavar="DIR", help="write every intermediate stage (docs/stages.md) into DIR")
 
     demo = sub.add_parser("demo", help="run the whole pipeline on a bundled scene", description=(
-        "Run estimator + blur on a bundled scene (data/) and write OUTDIR/<scene>_ao.exr (the accessibility) "
+        "Run estimator + blur on a bundled scene (data/), by default the seed's pipeline (AO at half resolution, "
+        "then the bilateral upsampling blur), and write OUTDIR/<scene>_ao.exr (the accessibility) "
         "and .png (shown with the SDK's display contrast, docs/io.md). 'synthetic' is generated and needs no "
         "files. The radius defaults to the one of the scene's committed truths (bunny_1600: 0.1, a projected "
         f"radius of 43-95 px), {DEMO_RADIUS} for synthetic."))
@@ -215,6 +222,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_estimator_args(demo)
     _add_blur_args(demo)
     _add_run_args(demo)
+    demo.set_defaults(resolution=DEMO_RESOLUTION)
+    for a in demo._actions:  # its --help states the demo's own default
+        if a.dest == "resolution":
+            a.help = f"AO resolution (default {DEMO_RESOLUTION}: the seed's pipeline, docs/benchmarks.md)"
 
     cmp_ = sub.add_parser("compare", help="compare a port's AO with the reference", description=(
         "Compare a candidate AO EXR with a reference EXR (or with the reference recomputed from inputs). "
