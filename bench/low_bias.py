@@ -28,12 +28,14 @@ Pareto front) and every scene (1600x1200), three measurements:
    evaluator's default viewing conditions, 67 pixels per degree; bench15's
    convention), with the whole image's RMSE.
 
-3. **Time**: the process CPU seconds (all threads) and wall seconds of one
+3. **Time**: the CPU seconds (all threads, and ``hbao``'s worker processes) and wall seconds of one
    ``hbao`` call on the centre crop ``--crop`` of the image (its own camera),
    median of ``--repeats`` runs, the configurations interleaved within each
    repeat so that the load falls on all alike; reported as the ratio to
    uniform 6x6. On a shared, loaded machine the wall time of one call varies
-   by half; its CPU time much less.
+   by half; its CPU time much less. ``--timing-only`` times again and replaces
+   only the timing of an earlier run's ``results.json`` (its provenance kept
+   as ``timing_provenance``).
 
 Usage (from the repository root, with the project venv and ``flip-evaluator``)::
 
@@ -180,6 +182,75 @@ def _crop(depth, cam, normals, size):
     return np.ascontiguousarray(depth[sl]), ccam, np.ascontiguousarray(normals[sl])
 
 
+def _cpu_now() -> float:
+    """CPU seconds of this process and of its reaped children (``hbao``'s forked worker processes)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def time_configs(rows, names, depth, cam, normals, base, crop, repeats, workers, loads, label):
+    """Time one ``hbao`` call per configuration on the centre crop, interleaved, ``repeats`` rounds; the
+    medians and their ratios to uniform 6x6 go into ``rows``. CPU time counts the worker processes too."""
+    from hbao_ref import hbao
+
+    cd, ccam, cn = _crop(depth, cam, normals, crop)
+    wall = {n: [] for n in names}
+    cpu = {n: [] for n in names}
+    hbao(cd, ccam, base, normals=cn, workers=workers)  # warm-up
+    for _ in range(repeats):
+        for n in names:
+            N, S, kw = CONFIGS[n]
+            p = base.replace(directions=N, steps=S, **kw)
+            t0, c0 = time.perf_counter(), _cpu_now()
+            hbao(cd, ccam, p, normals=cn, workers=workers)
+            wall[n].append(time.perf_counter() - t0)
+            cpu[n].append(_cpu_now() - c0)
+            loads.append(os.getloadavg()[0])
+        print(f"{label} timing repeat: uniform {cpu['uniform'][-1]:.2f} s CPU, {wall['uniform'][-1]:.2f} s wall "
+              f"(load {loads[-1]:.1f})", flush=True)
+    c_uni, w_uni = float(np.median(cpu["uniform"])), float(np.median(wall["uniform"]))
+    for n in names:
+        rows[n].update(cpu_s=float(np.median(cpu[n])), cpu_ratio=float(np.median(cpu[n]) / c_uni),
+                       wall_s=float(np.median(wall[n])), wall_ratio=float(np.median(wall[n]) / w_uni),
+                       cpus_s=cpu[n], walls_s=wall[n])
+
+
+def retime(args, names, crop) -> int:
+    """``--timing-only``: time the configurations again and replace the timing of ``--out/results.json``."""
+    from hbao_ref import HBAOParams
+
+    f = args.out / "results.json"
+    if not f.is_file():
+        print(f"low_bias: --timing-only needs an earlier run's {f}", file=sys.stderr)
+        return 2
+    results = json.loads(f.read_text())
+    prov = provenance()
+    for scene_dir in args.scenes:
+        sr = results["scenes"].get(scene_dir.name)
+        if sr is None or any(n not in sr["rows"] for n in names):
+            print(f"low_bias: {f} has no rows of {scene_dir.name} for every --configs entry", file=sys.stderr)
+            return 2
+        depth, cam, normals, _, radius = load(scene_dir)
+        loads = []
+        time_configs(sr["rows"], names, depth, cam, normals, HBAOParams(radius=sr["radius"], angle_bias_deg=30.0),
+                     crop, args.repeats, args.workers, loads, scene_dir.name)
+        sr["timing_loadavg"] = [min(loads), float(np.median(loads)), max(loads)]
+    prov["loadavg_end"] = list(os.getloadavg())
+    results.update(timing_provenance=prov, crop=list(crop), repeats=args.repeats, workers=args.workers)
+    write(results, args.out)
+    return 0
+
+
+def write(results, out: Path) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / "results.json.tmp"
+    tmp.write_text(json.dumps(results, indent=1) + "\n")
+    tmp.replace(out / "results.json")
+    (out / "table.md").write_text(table(results))
+    pareto_plot(results, out / "pareto.png")
+    print(table(results))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("scenes", nargs="+", type=Path, help="scene directories (depth.exr or render.exr, camera.json)")
@@ -194,6 +265,8 @@ def main(argv=None) -> int:
                     help="AO radius (default: the truths' JSON, else 0.25); computed truths use it too")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "low_bias")
+    ap.add_argument("--timing-only", action="store_true",
+                    help="only time the configurations again, replacing the timing of --out/results.json")
     args = ap.parse_args(argv)
     from hbao_ref import HBAOParams, hbao
 
@@ -210,6 +283,8 @@ def main(argv=None) -> int:
         print(f"low_bias: --configs/--flip must name CONFIGS entries, --configs including 'uniform' "
               f"(unknown: {unknown}); --seeds >= 2, --pixels >= 1", file=sys.stderr)
         return 2
+    if args.timing_only:
+        return retime(args, names, crop)
     prov = provenance()
     results = {"provenance": prov, "seeds": args.seeds, "workers": args.workers, "crop": list(crop),
                "repeats": args.repeats, "scenes": {}}
@@ -248,36 +323,13 @@ def main(argv=None) -> int:
                 rows[n][stem]["rmse_image"] = float(np.sqrt(np.mean((a[fg] - truths[stem][fg]) ** 2)))
             print(f"{scene_dir.name} {n}: FLIP {rows[n]['converged_b30']['flip']:.4f}", flush=True)
         if args.repeats:
-            cd, ccam, cn = _crop(depth, cam, normals, crop)
-            wall = {n: [] for n in names}
-            cpu = {n: [] for n in names}
-            for _ in range(args.repeats):
-                for n in names:
-                    N, S, kw = CONFIGS[n]
-                    p = base.replace(directions=N, steps=S, **kw)
-                    t0, c0 = time.perf_counter(), time.process_time()
-                    hbao(cd, ccam, p, normals=cn, workers=args.workers)
-                    wall[n].append(time.perf_counter() - t0)
-                    cpu[n].append(time.process_time() - c0)
-                    loads.append(os.getloadavg()[0])
-                print(f"{scene_dir.name} timing repeat: uniform {cpu['uniform'][-1]:.2f} s CPU "
-                      f"(load {loads[-1]:.1f})", flush=True)
-            c_uni, w_uni = float(np.median(cpu["uniform"])), float(np.median(wall["uniform"]))
-            for n in names:
-                rows[n].update(cpu_s=float(np.median(cpu[n])), cpu_ratio=float(np.median(cpu[n]) / c_uni),
-                               wall_s=float(np.median(wall[n])), wall_ratio=float(np.median(wall[n]) / w_uni),
-                               cpus_s=cpu[n], walls_s=wall[n])
+            time_configs(rows, names, depth, cam, normals, base, crop, args.repeats, args.workers, loads,
+                         scene_dir.name)
         results["scenes"][scene_dir.name] = {"shape": list(depth.shape), "radius": radius, "pixels": len(pix),
                                              "truths": how, "rows": rows,
                                              "loadavg": [min(loads), float(np.median(loads)), max(loads)]}
     prov["loadavg_end"] = list(os.getloadavg())
-    args.out.mkdir(parents=True, exist_ok=True)
-    tmp = args.out / "results.json.tmp"
-    tmp.write_text(json.dumps(results, indent=1) + "\n")
-    tmp.replace(args.out / "results.json")
-    (args.out / "table.md").write_text(table(results))
-    pareto_plot(results, args.out / "pareto.png")
-    print(table(results))
+    write(results, args.out)
     return 0
 
 
