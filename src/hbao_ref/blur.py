@@ -428,6 +428,64 @@ def _rows(x, r0, r1):
 _BLOCK = 1 << 16
 
 
+class _Block:
+    """One block of output rows ``r0:r1`` of :func:`_accumulate`: its scratch rows (``w`` and
+    ``spares`` more), its views of ``num`` and ``den``, and the centre's depth and range constants
+    cut to its rows."""
+
+    def __init__(self, r0, r1, num, den, zc, rng, work, spares):
+        self.r0, self.r1 = r0, r1
+        self.w = np.empty((r1 - r0, num.shape[1]), dtype=work)
+        self.tmp = tuple(np.empty_like(self.w) for _ in range(spares))
+        self.nu, self.de = num[r0:r1], den[r0:r1]
+        self.zc = _rows(zc, r0, r1)
+        self.rng = rng
+        if rng is not None:
+            self.k = _rows(rng.k, r0, r1)
+            if rng.clip is not None:
+                self.lo, self.hi = _rows(rng.neg_clip, r0, r1), _rows(rng.clip, r0, r1)
+
+    def rows(self, x):
+        return _rows(x, self.r0, self.r1)
+
+    def weight(self, ln_s):
+        """``w = exp(ln_s - (k clip(w))^2)``, ``w`` holding the tap's depth residual on entry; or
+        ``exp(ln_s)`` without a range term."""
+        w = self.w
+        if self.rng is None:
+            w[...] = np.exp(ln_s)
+            return
+        if self.rng.clip is not None:
+            np.clip(w, self.lo, self.hi, out=w)
+        np.multiply(w, self.k, out=w)
+        np.multiply(w, w, out=w)
+        np.subtract(ln_s, w, out=w)
+        np.exp(w, out=w)
+
+    def add(self, a_q, b_q):
+        """``num += w A_q``, ``den += w B_q`` over the block's rows."""
+        tmp = self.tmp[0]
+        np.multiply(self.w, a_q[self.r0:self.r1], out=tmp)
+        self.nu += tmp
+        np.multiply(self.w, b_q[self.r0:self.r1], out=tmp)
+        self.de += tmp
+
+
+def _blocks(run, shape, zc, rng, work, workers, spares=1):
+    """``(num, den)``, zero, filled by ``run(block)`` for every :class:`_Block` of rows of ``shape``.
+
+    Blocks of rows are independent (they write disjoint rows of num and den), so they run in
+    threads (hbao_ref.parallel) and the result does not depend on the number of workers.
+    """
+    h, w_ = shape
+    num = np.zeros(shape, dtype=work)
+    den = np.zeros(shape, dtype=work)
+    step = max(1, _BLOCK // w_)
+    run_parallel(lambda r0: run(_Block(r0, min(r0 + step, h), num, den, zc, rng, work, spares)),
+                 range(0, h, step), resolve_workers(workers))
+    return num, den
+
+
 def _accumulate(taps, zc, rng, shape, work, geo=None, workers=None):
     """``num = sum_q w A_q``, ``den = sum_q w B_q`` with ``w = exp(ln_s - t^2)`` (or ``exp(ln_s)``).
 
@@ -440,83 +498,40 @@ def _accumulate(taps, zc, rng, shape, work, geo=None, workers=None):
     and ``w`` is multiplied by the normal term (see _Geometry).
     """
     if geo is not None:
-        return _accumulate_geometry(taps, zc, rng, shape, work, geo)
+        return _accumulate_geometry(taps, zc, rng, shape, work, geo, workers)
     taps = list(taps)
-    workers = resolve_workers(workers)
-    h, w_ = shape
-    num = np.zeros(shape, dtype=work)
-    den = np.zeros(shape, dtype=work)
-    step = max(1, _BLOCK // w_)
 
-    def block(r0):
-        # Blocks of rows are independent (they write disjoint rows of num and den), so they run in
-        # threads (hbao_ref.parallel) and the result does not depend on the number of workers.
-        r1 = min(r0 + step, h)
-        w = np.empty((r1 - r0, w_), dtype=work)
-        tmp = np.empty_like(w)
-        nu, de = num[r0:r1], den[r0:r1]
-        zcb = _rows(zc, r0, r1)
-        if rng is not None:
-            k = _rows(rng.k, r0, r1)
-            if rng.clip is not None:
-                lo, hi = _rows(rng.neg_clip, r0, r1), _rows(rng.clip, r0, r1)
+    def run(b):
         for ln_s, a_q, b_q, z_q in taps:
-            ln_s = _rows(ln_s, r0, r1)
-            if rng is None:
-                w[...] = np.exp(ln_s)
-            else:
-                np.subtract(z_q[r0:r1], zcb, out=w)
-                if rng.clip is not None:
-                    np.clip(w, lo, hi, out=w)
-                np.multiply(w, k, out=w)
-                np.multiply(w, w, out=w)
-                np.subtract(ln_s, w, out=w)
-                np.exp(w, out=w)
-            np.multiply(w, a_q[r0:r1], out=tmp)
-            nu += tmp
-            np.multiply(w, b_q[r0:r1], out=tmp)
-            de += tmp
+            if rng is not None:
+                np.subtract(z_q[b.r0:b.r1], b.zc, out=b.w)
+            b.weight(b.rows(ln_s))
+            b.add(a_q, b_q)
 
-    run_parallel(block, range(0, h, step), workers)
-    return num, den
+    return _blocks(run, shape, zc, rng, work, workers)
 
 
-def _accumulate_geometry(taps, zc, rng, shape, work, geo):
+def _accumulate_geometry(taps, zc, rng, shape, work, geo, workers=None):
     """:func:`_accumulate` with the geometry terms (kept apart so that the seed's blur runs unchanged)."""
     taps = list(taps)
-    h, w_ = shape
-    num = np.zeros(shape, dtype=work)
-    den = np.zeros(shape, dtype=work)
-    step = max(1, _BLOCK // w_)
     plane = rng is not None and geo.plane
     power = geo.power
 
     def zero(o):
         return np.ndim(o) == 0 and float(o) == 0.0
 
-    def block(r0):
-        r1 = min(r0 + step, h)
-        w = np.empty((r1 - r0, w_), dtype=work)
-        tmp = np.empty_like(w)
-        tmp2 = np.empty_like(w)
-        nu, de = num[r0:r1], den[r0:r1]
-        zcb = _rows(zc, r0, r1)
-        if rng is not None:
-            k = _rows(rng.k, r0, r1)
-            if rng.clip is not None:
-                lo, hi = _rows(rng.neg_clip, r0, r1), _rows(rng.clip, r0, r1)
+    def run(b):
+        w, (tmp, tmp2) = b.w, b.tmp
         if plane:
             coef = geo.h if geo.h is not None else geo.g
-            cx, cy = (_rows(c, r0, r1) for c in coef)
+            cx, cy = (b.rows(c) for c in coef)
         if power > 0:
-            ncx, ncy, ncz = (_rows(c, r0, r1) for c in geo.n)
+            ncx, ncy, ncz = (b.rows(c) for c in geo.n)
         for ln_s, a_q, b_q, z_q, (ox, oy), n_q in taps:
-            ln_s = _rows(ln_s, r0, r1)
-            zq = z_q[r0:r1]
-            if rng is None:
-                w[...] = np.exp(ln_s)
-            else:
-                np.subtract(zq, zcb, out=w)
+            ln_s = b.rows(ln_s)
+            zq = z_q[b.r0:b.r1]
+            if rng is not None:
+                np.subtract(zq, b.zc, out=w)
                 if plane and not (zero(ox) and zero(oy)):
                     # e = dz + z_q (hx ox + hy oy)  (perspective)  or  dz + gx ox + gy oy  (orthographic)
                     with np.errstate(over="ignore"):  # only reached by absurd depths; then clipped below
@@ -524,7 +539,7 @@ def _accumulate_geometry(taps, zc, rng, shape, work, geo):
                         for c, o in ((cx, ox), (cy, oy)):
                             if zero(o):
                                 continue
-                            o = _rows(o, r0, r1)
+                            o = b.rows(o)
                             if first:
                                 np.multiply(c, o, out=tmp)
                                 first = False
@@ -534,14 +549,9 @@ def _accumulate_geometry(taps, zc, rng, shape, work, geo):
                         if geo.h is not None:
                             tmp *= zq
                         w += tmp
-                if rng.clip is not None:
-                    np.clip(w, lo, hi, out=w)
-                np.multiply(w, k, out=w)
-                np.multiply(w, w, out=w)
-                np.subtract(ln_s, w, out=w)
-                np.exp(w, out=w)
+            b.weight(ln_s)
             if power > 0:
-                nqx, nqy, nqz = (c[r0:r1] for c in n_q)
+                nqx, nqy, nqz = (c[b.r0:b.r1] for c in n_q)
                 np.multiply(ncx, nqx, out=tmp)
                 np.multiply(ncy, nqy, out=tmp2)
                 tmp += tmp2
@@ -549,13 +559,9 @@ def _accumulate_geometry(taps, zc, rng, shape, work, geo):
                 tmp += tmp2
                 np.clip(tmp, 0, 1, out=tmp)
                 w *= _power(tmp, power, tmp2)
-            np.multiply(w, a_q[r0:r1], out=tmp)
-            nu += tmp
-            np.multiply(w, b_q[r0:r1], out=tmp)
-            de += tmp
+            b.add(a_q, b_q)
 
-    run_parallel(block, range(0, h, step), resolve_workers(None))
-    return num, den
+    return _blocks(run, shape, zc, rng, work, workers, spares=2)
 
 
 def _power(x, p, spare):
