@@ -42,32 +42,38 @@ CFLAGS32 = ["-O3", "-march=native"]
 FORMULATIONS = {"default": ({}, 0), "seed": ({"angle_bias_mode": "tangent", "tangent": "direction"}, 1)}
 
 
-def build(tmp: Path):
-    so = tmp / "hbao_c.so"
-    cmd = ["gcc", "-O3", "-shared", "-fPIC", "-o", str(so), str(ROOT / "bench" / "c_baseline" / "hbao_c.c"), "-lm"]
+#: The double loop's compiler flags (issue 7): -O3 only.
+CFLAGS = ["-O3"]
+
+
+def _build(tmp: Path, name: str, flags, argtypes: dict):
+    """Compile bench/c_baseline/<name>.c into ``tmp`` (gcc ``flags`` -shared -fPIC), load it and set the
+    ``argtypes`` of its functions: ``(lib, command, compiler version)``, the command as its first three
+    words and "..."."""
+    so = tmp / f"{name}.so"
+    cmd = ["gcc", *flags, "-shared", "-fPIC", "-o", str(so), str(ROOT / "bench" / "c_baseline" / f"{name}.c"), "-lm"]
     subprocess.run(cmd, check=True)
     lib = ctypes.CDLL(str(so))
-    lib.hbao_c.argtypes = [ctypes.c_int, ctypes.c_int, D, D, D, D] + [ctypes.c_double] * 5 + [ctypes.c_int] * 2 + [
-        ctypes.c_double, D]
-    lib.blur_c.argtypes = [ctypes.c_int, ctypes.c_int, D, D, ctypes.c_int, ctypes.c_double, D]
+    for fn, types in argtypes.items():
+        getattr(lib, fn).argtypes = types
     version = subprocess.run(["gcc", "--version"], capture_output=True, text=True).stdout.splitlines()[0]
     return lib, " ".join(cmd[:3]) + " ...", version
+
+
+def build(tmp: Path):
+    """Build bench/c_baseline/hbao_c.c (gcc -O3, double): ``(lib, command, compiler version)``."""
+    i, d = ctypes.c_int, ctypes.c_double
+    return _build(tmp, "hbao_c", CFLAGS, {"hbao_c": [i, i, D, D, D, D] + [d] * 5 + [i] * 2 + [d, D],
+                                          "blur_c": [i, i, D, D, i, d, D]})
 
 
 def build32(tmp: Path):
     """Build bench/c_baseline/hbao_c32.c (gcc -O3 -march=native): ``(lib, command, compiler version)``."""
-    so = tmp / "hbao_c32.so"
-    cmd = ["gcc", *CFLAGS32, "-shared", "-fPIC", "-o", str(so), str(ROOT / "bench" / "c_baseline" / "hbao_c32.c"),
-           "-lm"]
-    subprocess.run(cmd, check=True)
-    lib = ctypes.CDLL(str(so))
     i, f = ctypes.c_int, ctypes.c_float
-    lib.hbao_c32.argtypes = [i, i, F, F, F, F, F, F] + [f] * 5 + [i, i, f, i, F]
-    lib.blur_c32.argtypes = [i, i, F, F, i, f, F]
-    lib.downsample_c32.argtypes = [i, i, F, F, F, F]
-    lib.upsample_c32.argtypes = [i, i, F, F, F, i, f, F]
-    version = subprocess.run(["gcc", "--version"], capture_output=True, text=True).stdout.splitlines()[0]
-    return lib, " ".join(cmd[:3]) + " ...", version
+    return _build(tmp, "hbao_c32", CFLAGS32, {"hbao_c32": [i, i, F, F, F, F, F, F] + [f] * 5 + [i, i, f, i, F],
+                                              "blur_c32": [i, i, F, F, i, f, F],
+                                              "downsample_c32": [i, i, F, F, F, F],
+                                              "upsample_c32": [i, i, F, F, F, i, f, F]})
 
 
 def ptr(a):

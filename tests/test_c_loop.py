@@ -23,19 +23,20 @@ pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc t
 
 
 @pytest.fixture(scope="module")
-def c_lib(tmp_path_factory):
+def c_loops(tmp_path_factory):
+    """bench/c_baseline.py and its two loops, built once: ``(module, double lib, float32 lib)``."""
     sys.path.insert(0, str(ROOT / "bench"))
     try:
         import c_baseline
     finally:
         sys.path.remove(str(ROOT / "bench"))
-    lib, _, _ = c_baseline.build(tmp_path_factory.mktemp("c_loop"))
-    return c_baseline, lib
+    tmp = tmp_path_factory.mktemp("c_loop")
+    return c_baseline, c_baseline.build(tmp)[0], c_baseline.build32(tmp)[0]
 
 
 @pytest.mark.parametrize("bias", [0.0, 30.0])
-def test_c_loop_equals_hbao_ref(c_lib, bias):
-    cb, lib = c_lib
+def test_c_loop_equals_hbao_ref(c_loops, bias):
+    cb, lib, _ = c_loops
     d, cam, n = sphere_scene(128, 96, sky_fraction=0.3)
     p = HBAOParams(radius=0.5, angle_bias_deg=bias)
     blur = BlurParams()
@@ -49,17 +50,6 @@ def test_c_loop_equals_hbao_ref(c_lib, bias):
     np.testing.assert_allclose(out_c, render(d, cam, p, normals=n, blur=blur), rtol=0, atol=1e-12)
 
 
-@pytest.fixture(scope="module")
-def c32_lib(tmp_path_factory):
-    sys.path.insert(0, str(ROOT / "bench"))
-    try:
-        import c_baseline
-    finally:
-        sys.path.remove(str(ROOT / "bench"))
-    lib, _, _ = c_baseline.build32(tmp_path_factory.mktemp("c_loop32"))
-    return c_baseline, lib
-
-
 def _close32(c, ref, what):
     """Float32 tolerance: 2e-6 (about 30 ulps of 1; here the largest difference is 4e-7), except at
     most 0.1 % of pixels, where a texel may snap the other way after a cosine 1 ulp apart (another
@@ -71,9 +61,9 @@ def _close32(c, ref, what):
 
 @pytest.mark.parametrize("formulation", ["default", "seed"])
 @pytest.mark.parametrize("resolution", ["full", "half"])
-def test_float32_c_loop_equals_hbao_ref(c32_lib, formulation, resolution):
+def test_float32_c_loop_equals_hbao_ref(c_loops, formulation, resolution):
     """bench/c_baseline/hbao_c32.c (gcc -O3 -march=native, float) against hbao_ref's float32 pipeline."""
-    cb, lib = c32_lib
+    cb, _, lib = c_loops
     d, cam, n = sphere_scene(128, 96, sky_fraction=0.3)
     p = HBAOParams(radius=0.5).replace(**cb.FORMULATIONS[formulation][0])
     blur = BlurParams()
