@@ -321,6 +321,43 @@ def load1() -> float:
     return round(os.getloadavg()[0], 2)
 
 
+def _same(a, b) -> bool:
+    if isinstance(a, tuple):
+        return len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b))
+    return np.array_equal(a, b)
+
+
+def round_robin(groups, run, repeats, *, differ, on_first=None, after_repeat=None):
+    """Time ``run(g)`` for every group ``g``, ``repeats`` times, round-robin (repeat 1 of every group, then
+    repeat 2, ...), so that a burst of load from other processes spreads over many groups instead of
+    spoiling all runs of one.
+
+    Returns ``(times, first, loads)``, each a dict by group: the :class:`Stopwatch` of each run of ``g``;
+    what its first run returned (an array or a tuple of arrays; every later run must return the same, bit
+    for bit, else ``AssertionError(differ(g))``); the 1-minute load average before and after each run.
+    ``on_first(g, result)`` is called after a group's first run, ``after_repeat(k)`` after repeat ``k``
+    (from 0).
+    """
+    times = {g: [] for g in groups}
+    first, loads = {}, {g: [] for g in groups}
+    for k in range(repeats):
+        for g in groups:
+            loads[g].append(load1())
+            with Stopwatch() as s:
+                out = run(g)
+            loads[g].append(load1())
+            times[g].append(s)
+            if g not in first:
+                first[g] = out
+                if on_first is not None:
+                    on_first(g, out)
+            elif not _same(first[g], out):
+                raise AssertionError(differ(g))
+        if after_repeat is not None:
+            after_repeat(k)
+    return times, first, loads
+
+
 # ---------------------------------------------------------------------------
 # FLIP (NVIDIA's perceptual image difference, ``flip-evaluator``), LDR
 # ---------------------------------------------------------------------------

@@ -70,7 +70,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
-from common import RESULTS, ROOT, Stopwatch, error_metrics, load1  # noqa: E402
+from common import RESULTS, ROOT, Stopwatch, error_metrics  # noqa: E402
 
 IMPORTED_SOURCE = common.import_everything()  # the one version of the code this process runs
 
@@ -127,41 +127,46 @@ def pipeline(sc, p: HBAOParams, resolution: str, dtype):
     return np.asarray(off, dtype=dtype), np.asarray(on, dtype=dtype), t
 
 
-def measure_group(sc, resolution, dtype_name, configs, repeats):  # noqa: C901
+def measure_group(sc, resolution, dtype_name, configs, repeats):
     """Time every (directions, steps) of one scene, resolution and dtype; rows for blur off and on.
 
     The runs go round-robin (repeat 1 of every configuration, then repeat 2,
-    ...), so a burst of load from other processes spreads over many
-    configurations instead of spoiling all runs of one.
+    ...: ``common.round_robin``), so a burst of load from other processes
+    spreads over many configurations instead of spoiling all runs of one.
     """
     dtype = np.dtype(dtype_name).type
+    groups = [(D, S) for D, S in configs]
     st = {}
-    for D, S in configs:
+    for D, S in groups:
         st[D, S] = {"p": HBAOParams(radius=sc.radius, directions=D, steps=S, angle_bias_deg=CONV_REF["bias"]), "wall": {"off": [], "on": []},
-                    "cpu": {"off": [], "on": []}, "est_wall": [], "est_cpu": [], "load": [], "first": None}
-    for _ in range(repeats):
-        for D, S in configs:
-            c = st[D, S]
-            c["load"].append(load1())
-            off, on, t = pipeline(sc, c["p"], resolution, dtype)
-            c["load"].append(load1())
-            c["est_wall"].append(t["est"].wall)
-            c["est_cpu"].append(t["est"].cpu)
-            for b in ("off", "on"):
-                extra = t[b]
-                c["wall"][b].append(t["est"].wall + (extra.wall if extra else 0.0))
-                c["cpu"][b].append(t["est"].cpu + (extra.cpu if extra else 0.0))
-            if c["first"] is None:
-                c["first"] = (off, on)
-                if D * S <= CHECK_RENDER_MAX_WORK:
-                    for b, img, blur in (("off", off, None), ("on", on, BLUR)):
-                        ref = hbao_ref.render(sc.depth, sc.camera, c["p"], normals=sc.normals, blur=blur,
-                                              resolution=resolution, dtype=dtype)
-                        if not np.array_equal(ref, img):
-                            raise AssertionError(f"{sc.name} {D}x{S} {resolution} blur {b} {dtype_name}: "
-                                                 "stage-by-stage output differs from hbao_ref.render")
-            elif not (np.array_equal(c["first"][0], off) and np.array_equal(c["first"][1], on)):
-                raise AssertionError(f"{sc.name} {D}x{S} {resolution} {dtype_name}: repeated runs differ")
+                    "cpu": {"off": [], "on": []}, "est_wall": [], "est_cpu": []}
+
+    def run(g):
+        c = st[g]
+        off, on, t = pipeline(sc, c["p"], resolution, dtype)
+        c["est_wall"].append(t["est"].wall)
+        c["est_cpu"].append(t["est"].cpu)
+        for b in ("off", "on"):
+            extra = t[b]
+            c["wall"][b].append(t["est"].wall + (extra.wall if extra else 0.0))
+            c["cpu"][b].append(t["est"].cpu + (extra.cpu if extra else 0.0))
+        return off, on
+
+    def check_render(g, first):
+        D, S = g
+        if D * S <= CHECK_RENDER_MAX_WORK:
+            for b, img, blur in (("off", first[0], None), ("on", first[1], BLUR)):
+                ref = hbao_ref.render(sc.depth, sc.camera, st[g]["p"], normals=sc.normals, blur=blur,
+                                      resolution=resolution, dtype=dtype)
+                if not np.array_equal(ref, img):
+                    raise AssertionError(f"{sc.name} {D}x{S} {resolution} blur {b} {dtype_name}: "
+                                         "stage-by-stage output differs from hbao_ref.render")
+
+    _, first, loads = common.round_robin(
+        groups, run, repeats, on_first=check_render,
+        differ=lambda g: f"{sc.name} {g[0]}x{g[1]} {resolution} {dtype_name}: repeated runs differ")
+    for g in groups:
+        st[g].update(first=first[g], load=loads[g])
     rows = []
     for D, S in configs:
         c = st[D, S]
@@ -202,22 +207,16 @@ def measure_raytracer(sc, spp, repeats):
 
     P, N = sc.points(), sc.normals[sc.fg]
     t = _truth_settings(sc)
-    wall, cpu, loads = [], [], []
-    first = None
-    for _ in range(repeats):
-        loads.append(load1())
-        with Stopwatch() as s:
-            A_fg, _se = raytraced_ao(sc.triangles, P, N, radius=sc.radius, falloff=t["falloff"],
-                                     weighting=t["weighting"], samples=spp, replicas=RT_REPLICAS, seed=RT_SEED)
-        loads.append(load1())
-        wall.append(s.wall)
-        cpu.append(s.cpu)
-        if first is None:
-            first = A_fg
-        elif not np.array_equal(first, A_fg):
-            raise AssertionError(f"{sc.name}: ray tracer at {spp} spp is not deterministic")
+
+    def run(_):
+        return raytraced_ao(sc.triangles, P, N, radius=sc.radius, falloff=t["falloff"], weighting=t["weighting"],
+                            samples=spp, replicas=RT_REPLICAS, seed=RT_SEED).A
+
+    times, first, loads = common.round_robin(
+        [spp], run, repeats, differ=lambda _: f"{sc.name}: ray tracer at {spp} spp is not deterministic")
+    wall, cpu, loads = [s.wall for s in times[spp]], [s.cpu for s in times[spp]], loads[spp]
     img = np.ones(sc.depth.shape)
-    img[sc.fg] = first
+    img[sc.fg] = first[spp]
     row = {"scene": sc.name, "kind": "raytraced", "directions": None, "steps": None, "resolution": "full",
            "blur": False, "dtype": "float32 rays", "rt_spp": spp,
            "wall_ms": 1e3 * float(np.median(wall)), "cpu_ms": 1e3 * float(np.median(cpu)),

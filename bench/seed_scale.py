@@ -56,7 +56,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
-from common import RESULTS, ROOT, Stopwatch, error_metrics, load1  # noqa: E402
+from common import RESULTS, ROOT, Stopwatch, error_metrics  # noqa: E402
 
 IMPORTED_SOURCE = common.import_everything()
 
@@ -244,26 +244,17 @@ def check_render(sc, p, resolution, name, bp, img):
 def measure_scene(sc, ds_list, bl, repeats, seeds, log, out_rows, out_bv, save, *, flip_of_mean=False,  # noqa: C901
                   wait_s=0.0):
     R = sc["radius"]
-    # 1. timing: estimator per (D, S, res), round-robin; the seed-0 outputs are kept
-    est_t, raw0 = {}, {}
+    # 1. timing: estimator per (D, S, res), round-robin (common.round_robin); the seed-0 outputs are kept
     groups = [(D, S, res) for res in ("full", "half") for (D, S) in ds_list]
     for res in ("full", "half"):  # warm-up
         estimator(sc, HBAOParams(radius=R, directions=2, steps=2), res, sc["half"])
-    loads = []
-    for k in range(repeats):
-        for g in groups:
-            D, S, res = g
-            p = HBAOParams(radius=R, directions=D, steps=S)
-            loads.append(load1())
-            with Stopwatch() as s:
-                a = estimator(sc, p, res, sc["half"])
-            loads.append(load1())
-            est_t.setdefault(g, []).append((s.wall, s.cpu))
-            if g not in raw0:
-                raw0[g] = a
-            elif not np.array_equal(raw0[g], a):
-                raise AssertionError(f"{sc['name']} {g}: repeated estimator runs differ")
-        log(f"{sc['name']}: estimator repeat {k + 1}/{repeats} done")
+    ps = {g: HBAOParams(radius=R, directions=g[0], steps=g[1]) for g in groups}
+    times, raw0, by_group = common.round_robin(
+        groups, lambda g: estimator(sc, ps[g], g[2], sc["half"]), repeats,
+        differ=lambda g: f"{sc['name']} {g}: repeated estimator runs differ",
+        after_repeat=lambda k: log(f"{sc['name']}: estimator repeat {k + 1}/{repeats} done"))
+    est_t = {g: [(s.wall, s.cpu) for s in ts] for g, ts in times.items()}
+    loads = [x for g in groups for x in by_group[g]]
     # 2. timing: each blur at each resolution, round-robin, on the 6x6 (or first) output
     ref_ds = (6, 6) if (6, 6) in ds_list else ds_list[0]
     blur_t = {}

@@ -154,6 +154,39 @@ def test_pareto_front(common):
     assert common.pareto(pts) == [1, 0, 3]
 
 
+# ---------------------------------------------------------------- round-robin timing
+
+
+def test_round_robin_runs_repeat_by_repeat_and_keeps_the_first_outputs(common):
+    calls, firsts, repeats_done = [], [], []
+
+    def run(g):
+        calls.append(g)
+        return np.full(2, len(g)), np.arange(3) * len(g)  # the same every time
+
+    times, first, loads = common.round_robin(["a", "bb"], run, 3, differ=lambda g: f"{g} differs",
+                                             on_first=lambda g, out: firsts.append((g, out[0][0])),
+                                             after_repeat=repeats_done.append)
+    assert calls == ["a", "bb"] * 3  # repeat 1 of every group, then repeat 2, ...
+    assert firsts == [("a", 1), ("bb", 2)] and repeats_done == [0, 1, 2]
+    assert np.array_equal(first["bb"][1], [0, 2, 4])
+    for g in ("a", "bb"):
+        assert len(times[g]) == 3 and all(s.wall >= 0 and s.cpu >= 0 for s in times[g])
+        assert len(loads[g]) == 6 and all(x >= 0 for x in loads[g])  # before and after every run
+
+
+def test_round_robin_refuses_a_run_that_differs_from_the_first(common):
+    n = {"k": 0}
+
+    def run(g):
+        n["k"] += 1
+        return np.zeros(2), np.full(2, 0.0 if n["k"] < 4 else 1e-300)  # the 4th run: "b", repeat 2
+
+    with pytest.raises(AssertionError, match="^b differs$"):
+        common.round_robin(["a", "b"], run, 3, differ=lambda g: f"{g} differs")
+    assert n["k"] == 4
+
+
 # ---------------------------------------------------------------- the scripts on top
 
 
