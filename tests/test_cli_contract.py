@@ -204,3 +204,68 @@ def test_steps_beyond_the_radius_give_the_small_run_bit_for_bit(tmp_path, small_
         assert r.returncode == 0, r.stderr
         outs.append(o.read_bytes())
     assert outs[0] == outs[1]
+
+
+# Issue 19's sample placement and the "low_bias" preset on the command line (ao, demo and batch share them).
+PLACEMENT_BAD = [
+    (["--spacing-power", "5"], ["--spacing-power", "spacing_power"]),  # beyond [0.25, 4]
+    (["--spacing-power", "nan"], ["--spacing-power", "spacing_power"]),
+    (["--mip-footprint", "0"], ["--mip-footprint", "mip_footprint"]),  # (0, 4]
+    (["--depth-mip", "nearest", "--mip-footprint", "4.5"], ["--mip-footprint", "mip_footprint"]),
+    (["--jitter", "sobol"], ["--jitter"]),
+    (["--depth-mip", "max"], ["--depth-mip"]),
+    (["--spacing-power", "x"], ["--spacing-power"]),
+    (["--snapping", "step", "--spacing-power", "2"], ["--spacing-power", "snapping"]),  # needs snapping=sample
+    (["--preset", "dx11", "--jitter", "direction"], ["--jitter", "snapping"]),  # the SDK snaps the step
+    (["--preset", "low_bias", "--spacing-power", "0.1"], ["--spacing-power"]),
+    (["--preset", "low-bias"], ["--preset", "low_bias"]),  # the choices are listed
+]
+
+
+@pytest.mark.parametrize("args,names", PLACEMENT_BAD, ids=[" ".join(a) for a, _ in PLACEMENT_BAD])
+def test_placement_flags_exit_2_naming_the_flag(tmp_path, small_depth, capsys, args, names):
+    out = tmp_path / "o.exr"
+    rc = main(["ao", "--depth", str(small_depth), "--fovy", "50", "-o", str(out), "--quiet", *args])
+    err = capsys.readouterr().err
+    assert rc == 2, (rc, err)
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    for n in names:
+        assert n in err, (n, err)
+    assert not out.exists()
+
+
+def test_placement_flags_and_the_low_bias_preset_give_the_api_result(tmp_path, small_depth):
+    """Each flag reaches HBAOParams: the AO file equals ``render`` with those fields set (float32 as written),
+    and differs from the default's (so a flag that were dropped would fail)."""
+    from hbao_ref import Camera, HBAOParams, render
+    from hbao_ref.io import read_depth
+
+    cam = Camera.perspective(50.0, 64, 48)
+    depth = read_depth(str(small_depth), camera=cam, encoding="linear")
+
+    def cli_ao(*args):
+        out = tmp_path / "o.exr"
+        assert main(["ao", "--depth", str(small_depth), "--fovy", "50", "-o", str(out), "--quiet", "--no-blur",
+                     "--radius", "2", *args]) == 0
+        with OpenEXR.File(str(out), separate_channels=True) as f:
+            ao = np.asarray(f.parts[0].channels["Y"].pixels)
+        out.unlink()
+        return ao
+
+    default = cli_ao()
+    assert np.array_equal(default, render(depth, cam, HBAOParams(radius=2.0), blur=None).astype(np.float32))
+    cases = [
+        (["--spacing-power", "1.75"], HBAOParams(radius=2.0, spacing_power=1.75)),
+        (["--jitter", "step"], HBAOParams(radius=2.0, jitter="step")),
+        (["--depth-mip", "nearest", "--mip-footprint", "0.5"],
+         HBAOParams(radius=2.0, depth_mip="nearest", mip_footprint=0.5)),
+        (["--preset", "low_bias"], HBAOParams.preset("low_bias", radius=2.0)),
+        (["--preset", "low_bias", "--spacing-power", "2", "--jitter", "direction"],
+         HBAOParams.preset("low_bias", radius=2.0, spacing_power=2.0, jitter="direction")),
+    ]
+    for args, p in cases:
+        ao = cli_ao(*args)
+        assert np.array_equal(ao, render(depth, cam, p, blur=None).astype(np.float32)), args
+        assert not np.array_equal(ao, default), args
+    # --mip-footprint alone changes nothing (it scales --depth-mip's footprint only)
+    assert np.array_equal(cli_ao("--mip-footprint", "0.5"), default)

@@ -23,6 +23,7 @@ import argparse
 import json
 import math
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -87,15 +88,27 @@ _integer_arg.__name__ = "integer"
 
 # ----------------------------------------------------------------------------- arguments
 
+#: The estimator's options: HBAOParams field -> its flag (a bad value's one line names both).
+_ESTIMATOR_FLAGS = {
+    "radius": "--radius", "directions": "--directions", "steps": "--steps", "angle_bias_deg": "--bias",
+    "falloff": "--falloff", "max_radius_px": "--max-radius-px", "offscreen": "--offscreen", "noise": "--noise",
+    "noise_size": "--noise-size", "seed": "--seed", "background_depth": "--background-depth",
+    "angle_bias_mode": "--angle-bias-mode", "tangent": "--tangent", "snapping": "--snapping",
+    "step_count": "--step-count", "sky_depth": "--sky-depth", "contrast": "--contrast",
+    "spacing_power": "--spacing-power", "jitter": "--jitter", "depth_mip": "--depth-mip",
+    "mip_footprint": "--mip-footprint",
+}
+
+
 def _add_estimator_args(p: argparse.ArgumentParser):
-    from .params import ANGLE_BIAS_MODES, PRESETS, SNAPPINGS, STEP_COUNTS, TANGENTS
+    from .params import ANGLE_BIAS_MODES, DEPTH_MIPS, JITTERS, PRESETS, SNAPPINGS, STEP_COUNTS, TANGENTS
 
     d = HBAOParams()
     g = p.add_argument_group("estimator (HBAOParams; docs/algorithm.md)")
     g.add_argument("--params", metavar="JSON", help="HBAOParams JSON file; the options below override its fields")
     g.add_argument("--preset", choices=tuple(PRESETS),
-                   help="a port's settings (docs/porting.md, 'Presets'); the options below override them "
-                        "(not with --params)")
+                   help="named settings: a port's (docs/porting.md, 'Presets'), or low_bias, issue 19's sample "
+                        "placement; the options below override them (not with --params)")
     g.add_argument("--radius", type=float, help=f"eye-space AO radius R, depth units (default {d.radius})")
     g.add_argument("--directions", type=_integer_arg, help=f"directions per pixel (default {d.directions})")
     g.add_argument("--steps", type=_integer_arg, help=f"samples per direction (default {d.steps})")
@@ -124,6 +137,18 @@ def _add_estimator_args(p: argparse.ArgumentParser):
     g.add_argument("--seed", type=_integer_arg, help=f"noise seed (default {d.seed})")
     g.add_argument("--background-depth", type=float,
                    help="depth at or beyond which a pixel is background (default inf)")
+    # issue 19's sample placement (docs/algorithm.md, "Sample placement"); all need --snapping sample
+    g.add_argument("--spacing-power", type=float, metavar="P",
+                   help="sample j of n at (n + 1) step ((j + 1 + s) / (n + 1))^P, XeGTAO's power-law spacing, "
+                        f"P in [0.25, 4] (default {d.spacing_power:g}: the seed's uniform spacing)")
+    g.add_argument("--jitter", choices=JITTERS,
+                   help=f"the pixel's jitter for every sample, or varied per direction or per step "
+                        f"(default {d.jitter})")
+    g.add_argument("--depth-mip", choices=DEPTH_MIPS,
+                   help=f"nearest: each sample reads the nearest depth over the footprint it stands for "
+                        f"(default {d.depth_mip})")
+    g.add_argument("--mip-footprint", type=float, metavar="F",
+                   help=f"scale of --depth-mip's footprint, (0, 4] (default {d.mip_footprint:g})")
 
 
 def _add_blur_args(p: argparse.ArgumentParser):
@@ -245,16 +270,15 @@ def _params_from_args(args) -> HBAOParams:
         p = HBAOParams.from_dict(base) if base is not None else HBAOParams()
     except ValueError as e:
         raise CLIError(f"--params {args.params}: {e}") from None
-    over = {k: getattr(args, k) for k in ("radius", "directions", "steps", "angle_bias_deg", "falloff",
-                                           "max_radius_px", "offscreen", "noise", "noise_size", "seed",
-                                           "background_depth", "angle_bias_mode", "tangent", "snapping",
-                                           "step_count", "sky_depth", "contrast") if getattr(args, k, None) is not None}
+    over = {k: getattr(args, k) for k in _ESTIMATOR_FLAGS if getattr(args, k, None) is not None}
     try:
         if preset:
             return HBAOParams.preset(preset, **over)
         return p.replace(**over)
     except ValueError as e:
-        raise CLIError(f"estimator parameter: {e}") from None
+        # HBAOParams' messages start with the field's name (hbao_ref._validate)
+        flag = next((f for k, f in _ESTIMATOR_FLAGS.items() if k in over and re.match(rf"{k}\b", str(e))), None)
+        raise CLIError(f"estimator parameter{' ' + flag if flag else ''}: {e}") from None
 
 
 def _blur_from_args(args) -> BlurParams | None:
