@@ -179,8 +179,9 @@ def cases():
         out.append(_case(name, f"L8 row {i}: {proj}, falloff {fall}, bias {bias:g} deg, offscreen {off}, "
                          f"{res} resolution, blur {'on' if blur else 'off'}, {nrm} normals",
                          proj, params, blur=BLUR if blur else None, resolution=res, normals=nrm))
-    out.append(_case("09_defaults", "HBAOParams() and BlurParams() as they are (6 directions, 6 steps, bias 30, "
-                     "15x15 blur), perspective, given normals", "perspective", HBAOParams(), blur=SEED_BLUR))
+    out.append(_case("09_defaults", "HBAOParams() (6 directions, 6 steps, bias 30) and the seed's 15x15 blur "
+                     "(BlurParams(radius_px=7), BlurParams() until issue 15 made it 5x5), perspective, given "
+                     "normals", "perspective", HBAOParams(), blur=SEED_BLUR))
     out.append(_case("10_nonoise_maxradius_dir8", "noise 'none', max_radius_px 4 (clamps), 8 directions x 5 steps, "
                      "exact 2-D blur with absolute range sigma and border 'skip', reconstructed normals",
                      "perspective", HBAOParams(radius=1.5, directions=8, steps=5, noise="none", max_radius_px=4.0),
@@ -211,7 +212,7 @@ def cases():
                      HBAOParams.preset("dx11", radius=r_o, max_radius_px=4.0, sky_depth=6.5), blur=None,
                      normals="reconstructed"))
     out.append(_case("16_preset_low_bias", "HBAOParams.preset('low_bias'): issue 19's sample placement (power-law "
-                     "spacing, spacing_power 1.75), given normals, no blur", "perspective",
+                     "spacing, spacing_power 1.75, 6 directions x 7 steps), given normals, no blur", "perspective",
                      HBAOParams.preset("low_bias", radius=r_p), blur=None))
     return out
 

@@ -296,8 +296,9 @@ class HBAOParams(_JSONMixin):
         ``"sdk_normal"``: the DX10 SDK sample's normal mode; ``"sdk_quality"``:
         its quality mode (the tangent recomputed at each snapped sample);
         ``"dx11"``: the DX11 HBAO sample; ``"low_bias"`` (not a port): the
-        sample placement of issue 19 with the least bias against converged HBAO
-        at about the seed's cost. Which switch each sets, and why:
+        sample placement of issue 19 (power-law spacing, 6 directions x 7 steps),
+        which cuts the bias of the seed's 6x6 against converged HBAO by 31-45 %
+        at 1.09-1.12x its time. Which switch each sets, and why:
         docs/porting.md. Unknown names raise ``ValueError`` listing the known ones.
 
         >>> HBAOParams.preset("dx11").angle_bias_mode
@@ -333,8 +334,9 @@ PRESETS = {
     },
     "low_bias": {
         "source": "issue 19 (docs/benchmarks.md, 'issue 19'; not a port): XeGTAO's power-law sample spacing "
-                  "(XeGTAO.hlsli, s = pow(s, SampleDistributionPower); its default 2 measured within noise of 1.75)",
-        "params": dict(spacing_power=1.75),
+                  "(XeGTAO.hlsli, s = pow(s, SampleDistributionPower); its default 2 measured within noise of 1.75) "
+                  "and a 7th step, 1.09-1.12x the time of the seed's 6x6 (measured at 1600x1200)",
+        "params": dict(spacing_power=1.75, steps=7),
     },
 }
 
