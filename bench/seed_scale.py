@@ -109,6 +109,20 @@ def blurs(quick=False) -> dict:
     return out
 
 
+def sigma_sweep() -> dict:
+    """``--sigma-sweep``: the depth-only 5x5 (``BlurParams()``) against its range and spatial sigmas, with
+    no blur and the seed's 15x15 for reference (issue 15: "take the kernel radius and sigmas into the grid")."""
+    base = blurs(quick=True)
+    seed = base["depth 15x15 (seed)"]
+    out = {"off": None, "depth 15x15 (seed)": seed, "depth 5x5": seed.replace(radius_px=2)}
+    for sr in (0.02, 0.1, 0.2):
+        out[f"depth 5x5, sigma_r {sr:g}"] = seed.replace(radius_px=2, sigma_range=sr)
+    for ss in (1.0, 3.0):
+        out[f"depth 5x5, sigma_s {ss:g}"] = seed.replace(radius_px=2, sigma_spatial=ss)
+    out["depth 3x3"] = seed.replace(radius_px=1)
+    return out
+
+
 #: the suffix of the blurs that upsample by NVIDIA's nearest-depth rule (``BlurParams.upsample``): they differ
 #: from the others only at half resolution, so they are measured there only
 ND = ", nearest-depth up"
@@ -570,6 +584,8 @@ def main(argv=None) -> int:
                     help="add the scenes of earlier runs (their bench.json; same grid) to the tables")
     ap.add_argument("--flip-of-mean", action="store_true",
                     help="FLIP of the K-seed mean images of every blur, not only of 'off' (costly)")
+    ap.add_argument("--sigma-sweep", action="store_true",
+                    help="only the depth-only 5x5 against its range and spatial sigmas (and 3x3), at 6x6")
     ap.add_argument("--no-plots", action="store_true")
     ap.add_argument("--update-docs", action="store_true")
     args = ap.parse_args(argv)
@@ -582,7 +598,7 @@ def main(argv=None) -> int:
         ap.error(f"no seed-scale scene with truths in {args.data}: run scripts/make_truth.py first")
     if args.quick:
         args.seeds = min(args.seeds, 2)
-    ds_list = DS_QUICK if args.quick else DS_FULL
+    ds_list = DS_QUICK if (args.quick or args.sigma_sweep) else DS_FULL
     if args.ds:
         try:
             ds_list = [tuple(int(x) for x in v.lower().split("x")) for v in args.ds]
@@ -590,8 +606,11 @@ def main(argv=None) -> int:
             ap.error(f"--ds takes DxS values like 6x6, got {' '.join(args.ds)}")
         if FOCUS_DS not in ds_list:
             ap.error("--ds must include 6x6 (the seed's, with every blur)")
-    bl = blurs(args.quick)
-    out = args.out or (RESULTS / ("seed_scale_quick" if args.quick else "seed_scale"))
+    bl = sigma_sweep() if args.sigma_sweep else blurs(args.quick)
+    if args.sigma_sweep and args.update_docs:
+        ap.error("--sigma-sweep writes its own tables only (bench/results/seed_scale_sigma), not the docs' block")
+    out = args.out or (RESULTS / ("seed_scale_sigma" if args.sigma_sweep else
+                                  "seed_scale_quick" if args.quick else "seed_scale"))
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
 
