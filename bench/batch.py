@@ -50,7 +50,7 @@ SEQ = common.DATA / "blender_seq"
 DEPTH, CAMERA = str(SEQ / "render.####.exr"), str(SEQ / "camera.####.json")
 FRAMES = list(range(1, 9))
 PARAMS = HBAOParams(radius=0.5)
-BLUR = BlurParams()
+BLUR = BlurParams(radius_px=7)  # the seed's 15x15, as measured in docs/batch.md (BlurParams() is 5x5 since issue 15)
 WORKERS = (1, 2, 4)
 
 

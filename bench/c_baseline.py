@@ -184,7 +184,7 @@ def main(argv=None):
     W, H = (int(v) for v in args.size.split("x"))
     d, cam, n = sphere_scene(W, H)
     p = HBAOParams(radius=RADIUS)
-    blur = BlurParams()
+    blur = BlurParams(radius_px=7)  # the seed's 15x15 (BlurParams() is 5x5 since issue 15)
     with tempfile.TemporaryDirectory() as tmp:
         lib, cmd, cc = build(Path(tmp))
         c_ao, c_blur, ao_c, out_c = c_pipeline(lib, d, cam, n, p, blur)

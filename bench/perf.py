@@ -465,7 +465,7 @@ def main(argv=None):
     runs = 3 if args.quick else 5
     rows = []
     p = HBAOParams(radius=RADIUS)
-    blur = BlurParams()
+    blur = BlurParams(radius_px=7)  # the seed's 15x15, issue 18's targets (BlurParams() is 5x5 since issue 15)
     info = machine()
     print(json.dumps(info))
 
