@@ -134,9 +134,10 @@ def test_render_bad_input():
 
 def test_blur_params_json_round_trip_and_defaults():
     b = BlurParams()
-    # 5x5 (docs/benchmarks.md, "The defaults"; issue 15), every other field the seed's blur
+    # 3x3 (docs/benchmarks.md, "The defaults"; issue 15), every other field the seed's blur
     assert (b.radius_px, b.sigma_spatial, b.sigma_range, b.range_mode, b.separable, b.border) == \
-        (2, None, 0.05, "relative", True, "nearest")
+        (1, None, 0.05, "relative", True, "nearest")
+    assert b.effective_sigma_spatial == 1.0
     assert not b.uses_normals and b.upsample == "joint"
     assert BlurParams.from_json(b.to_json()) == b
     b2 = BlurParams(radius_px=3, sigma_spatial=1.5, sigma_range=0.2, range_mode="absolute", separable=False,

@@ -772,7 +772,7 @@ def _finish(num, den, valid, work):
 @own_errstate
 def cross_bilateral_blur(ao, depth, params: BlurParams | None = None, *, normals=None, camera=None,
                          background_depth=math.inf, dtype=None, **deprecated):
-    """Cross bilateral blur of an AO image guided by linear eye depth (the seed's blur; default 5x5).
+    """Cross bilateral blur of an AO image guided by linear eye depth (the seed's blur; default 3x3).
 
     Seed, "Filtering and resolution": a cross bilateral filter [Petschnigg et al. 04, Eisemann &
     Durand 04] blurs AO with a depth-dependent Gaussian so that edges do not blur; "strictly it is
@@ -800,7 +800,7 @@ def cross_bilateral_blur(ao, depth, params: BlurParams | None = None, *, normals
         ``<= 0`` or ``>= background_depth``) neither give nor receive: their output is exactly 1 and
         they have zero weight as taps.
     params : BlurParams or None, optional
-        The blur's settings (default ``BlurParams()``: 5x5; the seed's 15x15 is ``radius_px=7``): ``radius_px`` (kernel
+        The blur's settings (default ``BlurParams()``: 3x3; the seed's 15x15 is ``radius_px=7``): ``radius_px`` (kernel
         radius ``r >= 0``, ``2 r + 1`` taps per axis), ``sigma_spatial`` (pixels; ``None`` means
         ``(radius_px + 1) / 2``), ``sigma_range`` (> 0, ``inf`` allowed) read per ``range_mode``
         (``"relative"``: ``sigma_r = sigma_range * depth[centre]``; ``"absolute"``: depth units),

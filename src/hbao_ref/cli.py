@@ -50,12 +50,6 @@ SEED_SCALE_RADIUS = 0.1
 #: blur covers 1 % of the width as in the seed, not 5 % as at 320 x 240.
 DEMO_SCENE = "bunny_1600"
 
-#: The resolution of ``hbao-ref demo`` unless given: the seed's pipeline, AO at half resolution and the
-#: (default, 5x5) blur, which the seed-scale benchmark puts on its time-FLIP Pareto front and closer to
-#: converged HBAO than the same samples without the blur (docs/benchmarks.md, "The defaults").
-#: ``hbao-ref ao`` and ``batch`` keep full resolution, as ``render()`` does.
-DEMO_RESOLUTION = "half"
-
 #: The DX10 SDK's host contrast (``m_Contrast = 1.4`` in HorizonBasedAOEngine.cpp), which its
 #: ``UpdateContrast`` uploads as ``m_Contrast / (1 - sin(m_AngleBias))``: how the SDK displays AO.
 SDK_HOST_CONTRAST = 1.4
@@ -232,8 +226,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--dump-stages", metavar="DIR", help="write every intermediate stage (docs/stages.md) into DIR")
 
     demo = sub.add_parser("demo", help="run the whole pipeline on a bundled scene", description=(
-        "Run estimator + blur on a bundled scene (data/), by default the seed's pipeline (AO at half resolution, "
-        "then the bilateral upsampling blur), and write OUTDIR/<scene>_ao.exr (the accessibility) "
+        "Run estimator + blur on a bundled scene (data/) and write OUTDIR/<scene>_ao.exr (the accessibility) "
         "and .png (shown with the SDK's display contrast, docs/io.md). 'synthetic' is generated and needs no "
         "files. The radius defaults to the one of the scene's committed truths (bunny_1600: 0.1, a projected "
         f"radius of 43-95 px), {DEMO_RADIUS} for synthetic."))
@@ -247,10 +240,6 @@ def build_parser() -> argparse.ArgumentParser:
     _add_estimator_args(demo)
     _add_blur_args(demo)
     _add_run_args(demo)
-    demo.set_defaults(resolution=DEMO_RESOLUTION)
-    for a in demo._actions:  # its --help states the demo's own default
-        if a.dest == "resolution":
-            a.help = f"AO resolution (default {DEMO_RESOLUTION}: the seed's pipeline, docs/benchmarks.md)"
 
     cmp_ = sub.add_parser("compare", help="compare a port's AO with the reference", description=(
         "Compare a candidate AO EXR with a reference EXR (or with the reference recomputed from inputs). "

@@ -345,11 +345,11 @@ PRESETS = {
 class BlurParams(_JSONMixin):
     """Parameters of the cross bilateral blur (:func:`hbao_ref.cross_bilateral_blur`).
 
-    The default kernel is 5x5 (``radius_px = 2``), just wider than the 4x4 noise
-    tile: chosen from the seed-scale benchmark (issue 15; docs/benchmarks.md,
-    "The defaults"), where at 1600x1200 it brings 6x6 AO closer to converged
-    HBAO than no blur in RMSE at both resolutions and in FLIP at half
-    resolution, while the seed's example, a 15x15 kernel (``BlurParams(radius_px=7)``,
+    The default kernel is 3x3 (``radius_px = 1``, spatial sigma 1 pixel): chosen
+    from the seed-scale benchmark (issue 15; docs/benchmarks.md, "The defaults"),
+    where at 1600x1200 it brings 6x6 AO closer to converged HBAO than no blur in
+    both RMSE and FLIP, at full and at half resolution, on both seed-scale
+    scenes, while the seed's example, a 15x15 kernel (``BlurParams(radius_px=7)``,
     every other field at its default), moves it further away in both. The
     other defaults are the seed's.
 
@@ -402,7 +402,7 @@ class BlurParams(_JSONMixin):
     ValueError: radius_px must be an integer in [0, 65536], got -1
     """
 
-    radius_px: int = 2
+    radius_px: int = 1
     sigma_spatial: float | None = None
     sigma_range: float = 0.05
     range_mode: str = "relative"

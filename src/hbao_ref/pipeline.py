@@ -82,7 +82,7 @@ def render(depth, camera: Camera, params: HBAOParams | None = None, *, normals=N
     normals : (H, W, 3) array_like, optional
         Unit eye-space normals; default: reconstructed from depth.
     blur : BlurParams or None
-        The cross bilateral blur (default ``BlurParams()``, 5x5; the seed's 15x15 is
+        The cross bilateral blur (default ``BlurParams()``, 3x3; the seed's 15x15 is
         ``BlurParams(radius_px=7)``); ``None``: no blur
         (at half resolution the AO is then upsampled nearest-neighbour, the
         ``radius_px = 0`` case of :func:`bilateral_upsample_blur`). Its geometry
