@@ -304,16 +304,24 @@ def error_metrics(a, truth, regions, *, prefix, truth_se=None) -> dict:
 # ---------------------------------------------------------------------------
 
 
+def cpu_seconds() -> float:
+    """CPU seconds of this process (all threads) and of its children that have ended: hbao_ref's forked
+    worker processes (``hbao_ref.parallel``), reaped when a call's pool closes. ``time.process_time``
+    alone misses the workers."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
 class Stopwatch:
-    """Wall (perf_counter) and process CPU (process_time, all threads) seconds of a block."""
+    """Wall (perf_counter) and CPU (:func:`cpu_seconds`: all threads, and the worker processes) seconds of a block."""
 
     def __enter__(self):
-        self.w0, self.c0 = time.perf_counter(), time.process_time()
+        self.w0, self.c0 = time.perf_counter(), cpu_seconds()
         return self
 
     def __exit__(self, *exc):
         self.wall = time.perf_counter() - self.w0
-        self.cpu = time.process_time() - self.c0
+        self.cpu = cpu_seconds() - self.c0
         return False
 
 

@@ -182,12 +182,6 @@ def _crop(depth, cam, normals, size):
     return np.ascontiguousarray(depth[sl]), ccam, np.ascontiguousarray(normals[sl])
 
 
-def _cpu_now() -> float:
-    """CPU seconds of this process and of its reaped children (``hbao``'s forked worker processes)."""
-    t = os.times()
-    return t.user + t.system + t.children_user + t.children_system
-
-
 def time_configs(rows, names, depth, cam, normals, base, crop, repeats, workers, loads, label):
     """Time one ``hbao`` call per configuration on the centre crop, interleaved, ``repeats`` rounds; the
     medians and their ratios to uniform 6x6 go into ``rows``. CPU time counts the worker processes too."""
@@ -201,10 +195,10 @@ def time_configs(rows, names, depth, cam, normals, base, crop, repeats, workers,
         for n in names:
             N, S, kw = CONFIGS[n]
             p = base.replace(directions=N, steps=S, **kw)
-            t0, c0 = time.perf_counter(), _cpu_now()
-            hbao(cd, ccam, p, normals=cn, workers=workers)
-            wall[n].append(time.perf_counter() - t0)
-            cpu[n].append(_cpu_now() - c0)
+            with common.Stopwatch() as s:
+                hbao(cd, ccam, p, normals=cn, workers=workers)
+            wall[n].append(s.wall)
+            cpu[n].append(s.cpu)
             loads.append(os.getloadavg()[0])
         print(f"{label} timing repeat: uniform {cpu['uniform'][-1]:.2f} s CPU, {wall['uniform'][-1]:.2f} s wall "
               f"(load {loads[-1]:.1f})", flush=True)

@@ -28,6 +28,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "src"))
 
 import hbao_ref  # noqa: E402
+from common import cpu_seconds  # noqa: E402  (bench/common.py: CPU of this process and its worker processes)
 from hbao_ref import BlurParams, HBAOParams, render  # noqa: E402
 from hbao_ref.estimator import prepare  # noqa: E402
 from hbao_ref.synthetic import sphere_scene  # noqa: E402
@@ -62,10 +63,10 @@ def timed(fn, runs):
     wall, cpu = [], []
     load0 = os.getloadavg()[0]
     for _ in range(runs):
-        t, c = time.perf_counter(), time.process_time()
+        t, c = time.perf_counter(), cpu_seconds()
         fn()
         wall.append(time.perf_counter() - t)
-        cpu.append(time.process_time() - c)
+        cpu.append(cpu_seconds() - c)
     return {"wall_s": float(np.median(wall)), "cpu_s": float(np.median(cpu)), "wall_all": wall,
             "load_before": load0, "load_after": os.getloadavg()[0]}
 
@@ -94,12 +95,12 @@ def scaling_sweep(sizes, rounds, p, blur, target_px=4e6):
     cpu = {s: [] for s in sizes}
     for r in range(rounds + 1):
         for s in (sizes if r % 2 == 0 else sizes[::-1]):
-            t, c = time.perf_counter(), time.process_time()
+            t, c = time.perf_counter(), cpu_seconds()
             for _ in range(reps[s]):
                 run(s)
             if r:  # round 0 is the warm-up
                 wall[s].append((time.perf_counter() - t) / reps[s])
-                cpu[s].append((time.process_time() - c) / reps[s])
+                cpu[s].append((cpu_seconds() - c) / reps[s])
     out = []
     for s in sizes:
         d, c, _ = scenes[s]
@@ -145,12 +146,9 @@ def paired_c(name, rounds, c_fn, np_fn, **info):
     for _ in range(rounds):
         t = {}
         for f in (c_fn, np_fn):
-            t0, p0, ch0 = time.perf_counter(), time.process_time(), os.times()
+            t0, c0 = time.perf_counter(), cpu_seconds()
             f()
-            ch1 = os.times()
-            t[f] = (time.perf_counter() - t0,  # CPU: this process and its forked workers
-                    time.process_time() - p0 + (ch1.children_user - ch0.children_user)
-                    + (ch1.children_system - ch0.children_system))
+            t[f] = (time.perf_counter() - t0, cpu_seconds() - c0)  # CPU: this process and its forked workers
         tc.append(t[c_fn][0]), tn.append(t[np_fn][0]), cc.append(t[c_fn][1]), cn.append(t[np_fn][1])
         rw.append(tn[-1] / tc[-1])
     out = {"name": name, "stage": "c32", "ratios": rw, "median": float(np.median(rw)), "c_wall": tc,

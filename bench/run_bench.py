@@ -14,7 +14,8 @@ quadratic falloff, clamp, 4x4 noise texture) it measures
 * run time: median over ``--repeats`` runs (default 5) after a warm-up run of
   the same scene, resolution and dtype, the runs going round-robin over the
   configurations (so a burst of load spreads over many of them); wall
-  (``perf_counter``) and process CPU (``process_time``, all threads) seconds;
+  (``perf_counter``) and CPU seconds (``common.cpu_seconds``: all threads and
+  hbao_ref's worker processes);
   the 1-minute load average around every run (its range per row);
 * error against both truths of ``data/<scene>/`` (``scripts/make_truth.py``):
   converged HBAO at the same bias and falloff (``converged_b30``: the sampling
