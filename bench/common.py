@@ -304,6 +304,17 @@ def error_metrics(a, truth, regions, *, prefix, truth_se=None) -> dict:
 # ---------------------------------------------------------------------------
 
 
+def replace_generated(doc: Path, begin: str, end: str, md: str) -> None:
+    """Replace the text between the markers ``begin`` and ``end`` of ``doc`` by ``md`` (the ``--update-docs``
+    of run_bench.py and seed_scale.py)."""
+    text = doc.read_text(encoding="utf-8")
+    if begin not in text or end not in text:
+        raise SystemExit(f"{doc.relative_to(ROOT)} has no {begin} ... {end} block")
+    a, rest = text.split(begin, 1)
+    _, b = rest.split(end, 1)
+    doc.write_text(a + begin + "\n\n" + md + "\n" + end + b, encoding="utf-8")
+
+
 def cpu_seconds() -> float:
     """CPU seconds of this process (all threads) and of its children that have ended: hbao_ref's forked
     worker processes (``hbao_ref.parallel``), reaped when a call's pool closes. ``time.process_time``

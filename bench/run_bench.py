@@ -643,13 +643,7 @@ def summary_markdown(res) -> str:
 
 def update_docs(md: str, tag: str = ""):
     """Replace the block between the GENERATED markers (``tag`` e.g. " --bias 0") of docs/benchmarks.md."""
-    begin, end = BEGIN.format(tag), END.format(tag)
-    text = DOC.read_text(encoding="utf-8")
-    if begin not in text or end not in text:
-        raise SystemExit(f"{DOC.relative_to(ROOT)} has no {begin} ... {end} block")
-    a, rest = text.split(begin, 1)
-    _, b = rest.split(end, 1)
-    DOC.write_text(a + begin + "\n\n" + md + "\n" + end + b, encoding="utf-8")
+    common.replace_generated(DOC, BEGIN.format(tag), END.format(tag), md)
 
 
 # ---------------------------------------------------------------------------

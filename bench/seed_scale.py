@@ -551,12 +551,7 @@ def summary(res) -> str:  # noqa: C901
 
 
 def update_docs(md):
-    text = DOC.read_text(encoding="utf-8")
-    if BEGIN not in text or END not in text:
-        raise SystemExit(f"{DOC.relative_to(ROOT)} has no {BEGIN} ... {END} block")
-    a, rest = text.split(BEGIN, 1)
-    _, b = rest.split(END, 1)
-    DOC.write_text(a + BEGIN + "\n\n" + md + "\n" + END + b, encoding="utf-8")
+    common.replace_generated(DOC, BEGIN, END, md)
 
 
 def default_scenes(root: Path) -> list[str]:
