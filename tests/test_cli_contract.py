@@ -219,6 +219,11 @@ PLACEMENT_BAD = [
     (["--preset", "dx11", "--jitter", "direction"], ["--jitter", "snapping"]),  # the SDK snaps the step
     (["--preset", "low_bias", "--spacing-power", "0.1"], ["--spacing-power"]),
     (["--preset", "low-bias"], ["--preset", "low_bias"]),  # the choices are listed
+    # the blur's options name their flag the same way (cli._flag_error)
+    (["--blur-radius", "-1"], ["--blur-radius", "radius_px"]),
+    (["--sigma-range", "0"], ["--sigma-range", "sigma_range"]),
+    (["--sigma-spatial", "0.01"], ["--sigma-spatial", "sigma_spatial"]),
+    (["--normal-power", "-1"], ["--normal-power", "normal_power"]),
 ]
 
 

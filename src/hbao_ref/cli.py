@@ -99,6 +99,20 @@ _ESTIMATOR_FLAGS = {
     "mip_footprint": "--mip-footprint",
 }
 
+#: The blur's options: BlurParams field -> its flag.
+_BLUR_FLAGS = {
+    "radius_px": "--blur-radius", "sigma_spatial": "--sigma-spatial", "sigma_range": "--sigma-range",
+    "range_mode": "--range-mode", "border": "--border", "normal_power": "--normal-power",
+    "range_reference": "--range-reference", "upsample": "--upsample",
+}
+
+
+def _flag_error(what, e, over, flags) -> "CLIError":
+    """The one line of a bad estimator or blur option: the flag of the field the message names (the
+    params' messages start with the field's name, hbao_ref._validate), when that field was given."""
+    flag = next((f for k, f in flags.items() if k in over and re.match(rf"{k}\b", str(e))), None)
+    return CLIError(f"{what} parameter{' ' + flag if flag else ''}: {e}")
+
 
 def _add_estimator_args(p: argparse.ArgumentParser):
     from .params import ANGLE_BIAS_MODES, DEPTH_MIPS, JITTERS, PRESETS, SNAPPINGS, STEP_COUNTS, TANGENTS
@@ -276,9 +290,7 @@ def _params_from_args(args) -> HBAOParams:
             return HBAOParams.preset(preset, **over)
         return p.replace(**over)
     except ValueError as e:
-        # HBAOParams' messages start with the field's name (hbao_ref._validate)
-        flag = next((f for k, f in _ESTIMATOR_FLAGS.items() if k in over and re.match(rf"{k}\b", str(e))), None)
-        raise CLIError(f"estimator parameter{' ' + flag if flag else ''}: {e}") from None
+        raise _flag_error("estimator", e, over, _ESTIMATOR_FLAGS) from None
 
 
 def _blur_from_args(args) -> BlurParams | None:
@@ -293,17 +305,13 @@ def _blur_from_args(args) -> BlurParams | None:
         b = BlurParams.from_dict(base) if base is not None else BlurParams()
     except ValueError as e:
         raise CLIError(f"--blur-params {args.blur_params}: {e}") from None
-    over = {k: getattr(args, k) for k in ("radius_px", "sigma_spatial", "sigma_range", "range_mode", "border",
-                                          "normal_power", "range_reference", "upsample")
-            if getattr(args, k, None) is not None}
+    over = {k: getattr(args, k) for k in _BLUR_FLAGS if getattr(args, k, None) is not None}
     if args.exact_blur:
         over["separable"] = False
-    flags = {"normal_power": "--normal-power", "range_reference": "--range-reference"}
     try:
         return b.replace(**over)
     except ValueError as e:
-        flag = next((f for k, f in flags.items() if k in over and str(e).startswith(k)), None)
-        raise CLIError(f"blur parameter{' ' + flag if flag else ''}: {e}") from None
+        raise _flag_error("blur", e, over, _BLUR_FLAGS) from None
 
 
 def _read_json(path, what):
