@@ -78,12 +78,15 @@ END = "<!-- END GENERATED seed_scale -->"
 BLUR_FIELDS = {f.name for f in dataclasses.fields(BlurParams)}
 
 
+def seed_blur() -> BlurParams:
+    """The seed's 15x15 depth-only blur, every field named (BlurParams' defaults changed in issue 15)."""
+    return BlurParams(radius_px=7, **{k: v for k, v in SEED_FIELDS.items() if k in BLUR_FIELDS})
+
+
 def blurs(quick=False) -> dict:
     """name -> BlurParams or None (off).  Geometry-aware terms (``GEO``) only where ``BlurParams`` has them."""
-    # the seed's blur, every field named (BlurParams' defaults may change: issue 15)
-    out = {"off": None, "depth 15x15 (seed)": BlurParams(radius_px=7, **{k: v for k, v in SEED_FIELDS.items()
-                                                                        if k in BLUR_FIELDS})}
-    seed = out["depth 15x15 (seed)"]
+    seed = seed_blur()
+    out = {"off": None, "depth 15x15 (seed)": seed}
     for r in ((2,) if quick else (2, 4)):
         out[f"depth {2 * r + 1}x{2 * r + 1}"] = seed.replace(radius_px=r)
     # (the seed's 15x15 stays first of the depth-only blurs in the dict, the smaller ones follow)
@@ -112,8 +115,7 @@ def blurs(quick=False) -> dict:
 def sigma_sweep() -> dict:
     """``--sigma-sweep``: the depth-only 5x5 (``BlurParams()``) against its range and spatial sigmas, with
     no blur and the seed's 15x15 for reference (issue 15: "take the kernel radius and sigmas into the grid")."""
-    base = blurs(quick=True)
-    seed = base["depth 15x15 (seed)"]
+    seed = seed_blur()
     out = {"off": None, "depth 15x15 (seed)": seed, "depth 5x5": seed.replace(radius_px=2)}
     for sr in (0.02, 0.1, 0.2):
         out[f"depth 5x5, sigma_r {sr:g}"] = seed.replace(radius_px=2, sigma_range=sr)
