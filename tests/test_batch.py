@@ -448,3 +448,240 @@ def test_local_cluster_workers_start_without_malloc_trim(monkeypatch):
                  scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})  # a free port: 8787 may be taken
     with distributed.LocalCluster(**plain) as cl, distributed.Client(cl) as c:
         assert list(c.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_")).values()) == ["65536"]
+
+
+# ----------------------------------------------------------------------------- every field: batch == ao
+
+#: Frames of the field tests: two frames of data/blender_seq (Blender multilayer EXRs, world-space normals
+#: found in the file, 11 % sky) taken at every 5th pixel, 48x64, so that sky_depth and background_depth act.
+FIELD_FRAMES = [1, 2]
+DATA = Path(__file__).resolve().parent.parent / "data"
+
+#: Non-default values that need choosing (the default is None or inf; any other field's value is derived
+#: from its type or its choices below). A field of HBAOParams or BlurParams without a value fails.
+CHOSEN = {"max_radius_px": 4.0, "sky_depth": 1.5, "background_depth": 1.6, "sigma_spatial": 0.7}
+#: Options a field only acts beside: its run and the run it must differ from both get them.
+CONTEXT = {"mip_footprint": ["--depth-mip", "nearest"], "upsample": ["--resolution", "half"],
+           "step_count": ["--max-radius-px", "4.5"]}
+
+
+@pytest.fixture(scope="module")
+def blender_frames(tmp_path_factory):
+    """``render.####.exr`` (multilayer: ViewLayer.Depth.Z, ViewLayer.Normal.XYZ) and ``camera.####.json``."""
+    from hbao_ref.io import load_camera, read_exr
+
+    d = tmp_path_factory.mktemp("blender_frames")
+    for f in FIELD_FRAMES:
+        ch = read_exr(DATA / "blender_seq" / f"render.{f:04d}.exr")
+        write_exr(d / f"render.{f:04d}.exr", {k: ch[k][2::5, 2::5] for k in ch if ".Depth." in k or ".Normal." in k})
+        cf = load_camera(DATA / "blender_seq" / f"camera.{f:04d}.json")
+        H, W = (n // 5 for n in cf.camera.shape)
+        # pixel k of the strided image is centred on 5 (k + 1/2) of the original: the same field of view
+        save_camera(d / f"camera.{f:04d}.json", Camera.perspective(55.0, W, H), camera_to_world=cf.camera_to_world)
+    return d
+
+
+def _actions(command):
+    """dest -> argparse action of ``hbao-ref COMMAND``."""
+    import argparse
+
+    from hbao_ref.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    return {a.dest: a for a in sub.choices[command]._actions}
+
+
+def _field_argv(cls_name, name):
+    """The options that set field ``name`` of ``cls_name`` to a non-default value in ``ao`` and ``batch``.
+
+    The flag is the option whose destination is the field's name; the value comes from ``CHOSEN``, else
+    from the field's type: the first other choice, the other boolean, default + 1, default x 1.5."""
+    import dataclasses
+    import math
+
+    from hbao_ref import BlurParams
+
+    cls = {"HBAOParams": HBAOParams, "BlurParams": BlurParams}[cls_name]
+    field = next(f for f in dataclasses.fields(cls) if f.name == name)
+    argv = None
+    for command in ("ao", "batch"):
+        a = _actions(command).get(name)
+        assert a is not None and a.option_strings, f"{cls_name}.{name}: hbao-ref {command} has no option for it"
+        d = field.default
+        if name in CHOSEN:
+            v = CHOSEN[name]
+        elif a.choices:
+            v = next(c for c in a.choices if c != d)
+        elif isinstance(d, bool):
+            v = not d
+        elif isinstance(d, int):
+            v = d + 1
+        elif isinstance(d, float) and math.isfinite(d):
+            v = d * 1.5 if d else 1.0
+        else:
+            pytest.fail(f"{cls_name}.{name}: no non-default value; add one to CHOSEN")
+        if a.nargs == 0:  # a flag without a value (store_const)
+            assert a.const == v, f"{cls_name}.{name}: {a.option_strings[0]} sets {a.const!r}, not {v!r}"
+            mine = [a.option_strings[0]]
+        else:
+            mine = [a.option_strings[0], f"{v:g}" if isinstance(v, float) else str(v)]
+        assert argv in (None, mine), f"{cls_name}.{name}: ao and batch spell it differently: {argv} {mine}"
+        argv = mine
+    cls(**{name: v})  # a value the class accepts on its own
+    return argv
+
+
+def _field_cases():
+    import dataclasses
+
+    from hbao_ref import BlurParams
+    from hbao_ref.params import PRESETS
+
+    return ([("HBAOParams", f.name) for f in dataclasses.fields(HBAOParams)]
+            + [("BlurParams", f.name) for f in dataclasses.fields(BlurParams)]
+            + [("preset", name) for name in PRESETS])
+
+
+FIELD_CASES = _field_cases()
+
+
+def _case_argv(kind, name):
+    """``(options of the case, options of the run it must differ from)``."""
+    if kind == "preset":
+        return ["--preset", name], []
+    ctx = CONTEXT.get(name, [])
+    return [*ctx, *_field_argv(kind, name)], ctx
+
+
+def _frame_inputs(src, f):
+    return ["--depth", str(src / f"render.{f:04d}.exr"), "--camera", str(src / f"camera.{f:04d}.json")]
+
+
+def _seq_inputs(src):
+    return ["--depth", str(src / "render.####.exr"), "--camera", str(src / "camera.####.json"),
+            "--frames", f"{FIELD_FRAMES[0]}-{FIELD_FRAMES[-1]}"]
+
+
+@pytest.fixture(scope="module")
+def ao_bytes(blender_frames, tmp_path_factory):
+    """options -> [(exr bytes, png bytes) per frame] of ``hbao-ref ao`` (the CLI's main, in this process)."""
+    from hbao_ref.cli import main
+
+    d = tmp_path_factory.mktemp("ao_bytes")
+    cache = {}
+
+    def get(argv):
+        k = tuple(argv)
+        if k not in cache:
+            got = []
+            for f in FIELD_FRAMES:
+                exr, png = d / f"{len(cache)}_{f}.exr", d / f"{len(cache)}_{f}.png"
+                rc = main(["ao", *_frame_inputs(blender_frames, f), *argv, "-o", str(exr), "--png", str(png),
+                           "--quiet"])
+                assert rc == 0, (argv, f)
+                got.append((exr.read_bytes(), png.read_bytes()))
+            cache[k] = got
+        return cache[k]
+
+    return get
+
+
+@pytest.fixture(scope="module")
+def default_batch(blender_frames, cluster, tmp_path_factory):
+    """A batch output directory (frames and manifest) of the defaults, to resume from."""
+    from hbao_ref.cli import main
+
+    out = tmp_path_factory.mktemp("default_batch")
+    rc = main(["batch", *_seq_inputs(blender_frames), "-o", str(out / "ao.####.exr"), "--png",
+               str(out / "ao.####.png"), "--scheduler", cluster, "--quiet"])
+    assert rc == 0
+    return out
+
+
+def _batch(capsys, src, argv, out, *cluster_args):
+    from hbao_ref.cli import main
+
+    capsys.readouterr()
+    rc = main(["batch", *_seq_inputs(src), *argv, "-o", str(out / "ao.####.exr"), "--png", str(out / "ao.####.png"),
+               *cluster_args])
+    o = capsys.readouterr()
+    assert rc == 0, o.err
+    return o.out
+
+
+def _assert_batch_is_ao(out, want, what):
+    for f, (exr, png) in zip(FIELD_FRAMES, want):
+        assert (out / f"ao.{f:04d}.exr").read_bytes() == exr, f"{what}: frame {f}: EXR differs from hbao-ref ao"
+        assert (out / f"ao.{f:04d}.png").read_bytes() == png, f"{what}: frame {f}: PNG differs from hbao-ref ao"
+
+
+@pytest.mark.parametrize("kind,name", FIELD_CASES, ids=[f"{k}.{n}" for k, n in FIELD_CASES])
+def test_every_field_batch_equals_ao_and_a_change_recomputes(kind, name, blender_frames, ao_bytes, default_batch,
+                                                            cluster, tmp_path, capsys):
+    """For one field (or preset) at a non-default value: a batch on the real cluster, resumed from a batch of
+    the defaults, recomputes every frame and writes the bytes of ``hbao-ref ao`` with the same options."""
+    import shutil
+
+    argv, base = _case_argv(kind, name)
+    want = ao_bytes(argv)
+    # the value acts: `ao` with it differs from `ao` without it (else this case could not fail)
+    assert want != ao_bytes(base), f"{kind}.{name}: {argv} gives the same AO as {base} on these frames"
+    out = tmp_path / "out"
+    shutil.copytree(default_batch, out)
+    text = _batch(capsys, blender_frames, argv, out, "--scheduler", cluster)
+    n = len(FIELD_FRAMES)
+    assert f"{n} frames: {n} written, 0 skipped" in text, f"{kind}.{name}: a changed field must recompute: {text}"
+    _assert_batch_is_ao(out, want, f"{kind}.{name} {argv}")
+
+
+def _options(argv):
+    """flag -> value (None for a flag without one) of an option list; None when a flag has two values."""
+    out, i = {}, 0
+    while i < len(argv):
+        has_value = i + 1 < len(argv) and not argv[i + 1].startswith("--")
+        k, v = argv[i], argv[i + 1] if has_value else None
+        if out.get(k, v) != v:
+            return None
+        out[k] = v
+        i += 2 if has_value else 1
+    return out
+
+
+def _grouped_cases():
+    """Every field case packed into as few option sets as the parameters accept together."""
+    from hbao_ref.cli import _blur_from_args, _params_from_args, build_parser
+
+    groups = []
+    for kind, name in FIELD_CASES:
+        if kind == "preset":
+            continue
+        argv, _ = _case_argv(kind, name)
+        for g in groups:
+            trial = _options([*g, *argv])
+            if trial is None:
+                continue
+            flat = [x for k, v in trial.items() for x in ((k,) if v is None else (k, v))]
+            try:
+                ns = build_parser().parse_args(["ao", "--depth", "x", "--fovy", "40", "-o", "y", *flat])
+                _params_from_args(ns), _blur_from_args(ns)
+            except (SystemExit, ValueError):
+                continue
+            g[:] = flat
+            break
+        else:
+            groups.append(list(argv))
+    return groups
+
+
+def test_every_field_batch_equals_ao_on_the_default_local_cluster(blender_frames, ao_bytes, tmp_path, capsys):
+    """The default engine (no --scheduler: a LocalCluster of worker processes), every field at a non-default
+    value in a few grouped runs, and every preset apart from them in one more run each would cost a cluster
+    start each: the presets run on the real cluster above; here two of them."""
+    groups = _grouped_cases()
+    assert 1 <= len(groups) <= 4, groups
+    for i, argv in enumerate(groups + [["--preset", "dx11"], ["--preset", "low_bias"]]):
+        out = tmp_path / f"g{i}"
+        out.mkdir()
+        text = _batch(capsys, blender_frames, argv, out, "--workers", "1")
+        assert "written" in text
+        _assert_batch_is_ao(out, ao_bytes(argv), f"group {argv}")
