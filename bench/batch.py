@@ -43,7 +43,9 @@ import common  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hbao_ref import BlurParams, HBAOParams  # noqa: E402
-from hbao_ref.batch import _ao_fields, _frame_task, client_for, frame_path, run_batch  # noqa: E402
+from hbao_ref._batch_frames import frame_task  # noqa: E402
+from hbao_ref.batch import client_for, frame_path, run_batch  # noqa: E402
+from hbao_ref.jobs import AOJob  # noqa: E402
 from hbao_ref.io import write_exr  # noqa: E402
 
 SEQ = common.DATA / "blender_seq"
@@ -54,21 +56,18 @@ BLUR = BlurParams(radius_px=7)  # the seed's 15x15, as measured in docs/batch.md
 WORKERS = (1, 2, 4)
 
 
-def options(threads):
-    return {"depth_encoding": "linear", "near": None, "far": None, "normal_encoding": None, "no_normals": False,
-            "fovy": None, "ortho_height": None, "resolution": "full", "float32": False, "workers": threads}
+def frame_job(f, depth, camera, out: Path, fovy=None) -> AOJob:
+    """The job of frame ``f``, as batch sends it to a worker."""
+    return AOJob(depth=frame_path(depth, f), camera=None if camera is None else frame_path(camera, f), fovy=fovy,
+                 params=PARAMS, blur=BLUR, output=str(out / f"ao.{f:04d}.exr"), png=str(out / f"ao.{f:04d}.png"))
 
 
 def yardstick(out: Path, frames, depth, camera, fovy=None) -> float:
     """The frames one after another in this process, each with os.cpu_count() threads. Returns seconds."""
-    fields = _ao_fields(PARAMS, BLUR, options(os.cpu_count() or 1))
-    if fovy is not None:
-        fields["fovy"] = fovy
+    threads = os.cpu_count() or 1
     t0 = time.perf_counter()
     for f in frames:
-        fl = dict(fields, depth=frame_path(depth, f), normals=None,
-                  camera=None if camera is None else frame_path(camera, f))
-        r = _frame_task(f, fl, str(out / f"ao.{f:04d}.exr"), str(out / f"ao.{f:04d}.png"))
+        r = frame_task(f, frame_job(f, depth, camera, out, fovy).to_json(), threads)
         assert r["error"] is None, r["error"]
     return time.perf_counter() - t0
 
@@ -156,12 +155,10 @@ def main(argv=None):
                                                                                    for o in over)}
 
     # data per frame: what goes through the scheduler (pickled task and result) and the file system
-    fields = dict(_ao_fields(PARAMS, BLUR, options(1)), depth=frame_path(DEPTH, 1), normals=None,
-                  camera=frame_path(CAMERA, 1))
     out = fresh()
-    exr, png = str(out / "ao.0001.exr"), str(out / "ao.0001.png")
-    task = pickle.dumps((_frame_task, 1, fields, exr, png), protocol=pickle.HIGHEST_PROTOCOL)
-    result = pickle.dumps(_frame_task(1, fields, exr, png), protocol=pickle.HIGHEST_PROTOCOL)
+    job = frame_job(1, DEPTH, CAMERA, out).to_json()
+    task = pickle.dumps((frame_task, 1, job, 1), protocol=pickle.HIGHEST_PROTOCOL)
+    result = pickle.dumps(frame_task(1, job, 1), protocol=pickle.HIGHEST_PROTOCOL)
     ins = [os.path.getsize(frame_path(p, f)) for f in FRAMES for p in (DEPTH, CAMERA)]
     t0 = time.perf_counter()
     nbytes = 0

@@ -271,6 +271,30 @@ def test_default_local_cluster(seq, tmp_path, reference):
     assert not (out / "ao.0001.exr").exists()
 
 
+def test_output_directories_are_made(seq, tmp_path, cluster, reference, capsys):
+    """`-o new/dir/ao.####.exr` without a mkdir: batch makes the directories of its output patterns (a
+    frame token in a directory too) and of its manifest, as a renderer's output node does."""
+    from hbao_ref.cli import main
+
+    def run(*args):
+        capsys.readouterr()
+        rc = main(["batch", *inputs(seq), *OPTS, *map(str, args), "--scheduler", cluster])
+        o = capsys.readouterr()
+        assert rc == 0, o.err
+        return o.out
+
+    exr, png = tmp_path / "new" / "dir" / "ao.####.exr", tmp_path / "previews" / "%04d" / "ao.png"
+    args = ["-o", exr, "--png", png, "--manifest", tmp_path / "m" / "manifest.jsonl"]
+    assert "4 frames: 4 written" in run(*args)
+    for f in FRAMES:
+        assert (Path(frame_path(str(exr), f)).read_bytes(), Path(frame_path(str(png), f)).read_bytes()) == reference(f)
+    assert (tmp_path / "m" / "manifest.jsonl").is_file()
+    assert "0 written, 4 skipped" in run(*args)
+    # the default manifest goes into the EXR pattern's directory, made if missing
+    run("-o", tmp_path / "other" / "ao.####.exr", "--frames", "1")
+    assert sorted(p.name for p in (tmp_path / "other").iterdir()) == ["ao.0001.exr", MANIFEST_NAME]
+
+
 def test_python_api_with_and_without_client(seq, tmp_path, cluster, reference):
     kw = dict(normals=str(seq / "normals.%04d.exr"), camera=str(seq / "camera.####.json"),
               params=HBAOParams(radius=0.4, directions=5, steps=4, angle_bias_deg=10),
@@ -302,12 +326,14 @@ def test_bad_batch_input_exits_2_with_one_line(seq, tmp_path, capsys):
 
     out = tmp_path / "out"
     out.mkdir()
+    (tmp_path / "afile").write_bytes(b"x")
     nowhere = f"tcp://127.0.0.1:{free_port()}"
     cases = [
         (["-o", out / "ao.exr"], "--output"),  # four frames, one name
         (["-o", seq / "depth.####.exr"], "inputs"),  # would overwrite the inputs
         (["-o", out / "ao.####.exr", "--png", out / "ao.####.exr"], "written twice"),
-        (["-o", tmp_path / "nodir" / "ao.####.exr"], "does not exist"),
+        (["-o", tmp_path / "afile" / "d" / "ao.####.exr"], "not a directory"),  # cannot be made
+        (["-o", out / "ao.####.exr", "--manifest", tmp_path / "afile" / "m.jsonl"], "not a directory"),
         (["-o", out / "ao.####.exr", "--frames", "4-2"], "--frames"),
         (["-o", out / "ao.####.exr", "--radius", "-1"], "radius"),
         (["-o", out / "ao.####.exr", "--workers", "2"], "--workers"),
@@ -318,7 +344,7 @@ def test_bad_batch_input_exits_2_with_one_line(seq, tmp_path, capsys):
         assert rc == 2, (extra, err)
         lines = err.strip().splitlines()
         assert len(lines) == 1 and what in lines[0], (extra, err)
-    assert list(out.iterdir()) == []
+    assert list(out.iterdir()) == [] and sorted(p.name for p in tmp_path.iterdir()) == ["afile", "out"]
     rc = main(["batch", "--depth", str(tmp_path / "none.####.exr"), "--fovy", "40", "-o", str(out / "ao.####.exr")])
     assert rc == 2 and "no files match" in capsys.readouterr().err
     # a scheduler that is not there: one line naming it, nothing written
@@ -685,3 +711,34 @@ def test_every_field_batch_equals_ao_on_the_default_local_cluster(blender_frames
         text = _batch(capsys, blender_frames, argv, out, "--workers", "1")
         assert "written" in text
         _assert_batch_is_ao(out, ao_bytes(argv), f"group {argv}")
+
+
+# ----------------------------------------------------------------------------- a manifest of the old key
+
+def test_a_manifest_whose_key_left_fields_out_does_not_skip_its_frames(tmp_path, cluster, monkeypatch, capsys):
+    """tests/data/batch_22ac552: two 32x24 frames run as `batch --depth depth.####.exr --fovy 55 --contrast 2
+    -o out/ao.####.exr --png out/ao.####.png` by hbao-ref at commit 22ac552, whose frames and manifest key
+    left contrast out (run there again, it skipped both frames). The same command resumed by this code
+    recomputes both frames, which then equal `hbao-ref ao --contrast 2`."""
+    import shutil
+
+    from hbao_ref.cli import main
+
+    shutil.copytree(Path(__file__).resolve().parent / "data" / "batch_22ac552", tmp_path / "b")
+    monkeypatch.chdir(tmp_path / "b")
+    old = {f: (Path(f"out/ao.{f:04d}.exr").read_bytes(), Path(f"out/ao.{f:04d}.png").read_bytes()) for f in (1, 2)}
+
+    def ao(f, *opts):
+        assert main(["ao", "--depth", f"depth.{f:04d}.exr", "--fovy", "55", *opts, "-o", "a.exr", "--png", "a.png",
+                     "--quiet"]) == 0
+        return Path("a.exr").read_bytes(), Path("a.png").read_bytes()
+
+    # what the old code recorded as contrast 2 is the AO of contrast 1
+    assert all(old[f] == ao(f) != ao(f, "--contrast", "2") for f in (1, 2))
+    capsys.readouterr()
+    assert main(["batch", "--depth", "depth.####.exr", "--fovy", "55", "--contrast", "2", "-o", "out/ao.####.exr",
+                 "--png", "out/ao.####.png", "--scheduler", cluster]) == 0
+    assert "2 frames: 2 written, 0 skipped" in capsys.readouterr().out
+    for f in (1, 2):
+        assert (Path(f"out/ao.{f:04d}.exr").read_bytes(), Path(f"out/ao.{f:04d}.png").read_bytes()) == \
+            ao(f, "--contrast", "2")

@@ -206,3 +206,70 @@ def test_world_space_normals_give_the_same_ao_as_eye_space(tmp_path):
     # and treating the world-space normals as eye-space ones is visibly wrong
     assert main(["ao", *common, "--normals", str(tmp_path / "nw.exr"), "-o", str(tmp_path / "wrong.exr")]) == 0
     assert np.max(np.abs(read_y(tmp_path / "wrong.exr") - a)) > 0.05
+
+
+def test_summary_mean_is_over_the_foreground_of_background_depth(tmp_path, capsys):
+    """The printed mean accessibility is over the pixels in front of --background-depth (the params'
+    foreground rule), computed here from the depth file and the written EXR."""
+    from hbao_ref.io import read_depth, load_camera
+
+    d = DATA / "bunny"
+    cam = load_camera(d / "camera.json").camera
+    depth = read_depth(d / "depth.exr", camera=cam)
+    bd = float(np.median(depth[np.isfinite(depth)]))
+    out = tmp_path / "ao.exr"
+    assert main(["ao", "--depth", str(d / "depth.exr"), "--camera", str(d / "camera.json"), "--radius", "0.25",
+                 "--background-depth", str(bd), "-o", str(out)]) == 0
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    ao = read_y(out).astype(np.float64)
+    fg = np.isfinite(depth) & (depth > 0) & (depth < bd)
+    assert 0 < fg.sum() < np.isfinite(depth).sum()  # the threshold cuts real pixels
+    assert f"mean accessibility {ao[fg].mean():.4f} over {int(fg.sum())} foreground px" in line, line
+
+
+def test_cli_functions_moved_out_of_the_library_warn_where_they_went():
+    import warnings
+
+    import hbao_ref.batch
+    import hbao_ref.cli
+    import hbao_ref.comparison
+
+    for mod, name in [(hbao_ref.comparison, "add_compare_arguments"), (hbao_ref.comparison, "run_compare"),
+                      (hbao_ref.batch, "add_batch_arguments"), (hbao_ref.batch, "cmd_batch")]:
+        with pytest.warns(DeprecationWarning, match=f"hbao_ref.cli.{name}"):
+            fn = getattr(mod, name)
+        assert fn is getattr(hbao_ref.cli, name)
+        assert name not in mod.__all__
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(AttributeError):
+            hbao_ref.batch.no_such_name  # noqa: B018
+
+
+def test_no_library_module_imports_the_cli():
+    """The command line is the top layer: no module of the library imports it, in any form (a
+    function's own imports included), except the deprecation shims (hbao_ref._compat) and
+    ``python -m hbao_ref`` (__main__)."""
+    import ast
+
+    src = Path(__file__).resolve().parent.parent / "src" / "hbao_ref"
+    bad = []
+    for f in sorted(src.rglob("*.py")):
+        rel = f.relative_to(src).as_posix()
+        if rel.startswith("cli/") or rel in ("_compat.py", "__main__.py"):
+            continue
+        pkg = ["hbao_ref", *rel[:-3].split("/")[:-1]]
+        for node in ast.walk(ast.parse(f.read_text(encoding="utf-8"))):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = pkg[: len(pkg) - node.level + 1] if node.level else []
+                mod = ".".join(base + ([node.module] if node.module else []))
+                names = [mod] + [f"{mod}.{a.name}" for a in node.names]
+            bad += [f"{rel}:{node.lineno} {n}" for n in names if n == "hbao_ref.cli" or n.startswith("hbao_ref.cli.")]
+    assert not bad, bad
+    # the check can fail: the old layout's import is seen
+    tree = ast.parse("from .cli import cmd_ao\n")
+    node = tree.body[0]
+    assert ".".join(["hbao_ref"] + [node.module]) == "hbao_ref.cli"

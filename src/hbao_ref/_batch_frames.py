@@ -1,8 +1,9 @@
-"""Frame patterns, per-frame reports and the frame task of ``hbao-ref batch`` (issue 16; docs/batch.md).
+"""Frame patterns, per-frame reports and the frame task of ``hbao-ref batch`` (docs/batch.md).
 
 Part of :mod:`hbao_ref.batch`, which re-exports the public names (import them from there). The frame
-task runs :func:`hbao_ref.cli.cmd_ao` itself, so a frame is bit for bit what ``hbao-ref ao`` writes.
-Conventions: docs/conventions.md.
+task runs a frame's :class:`hbao_ref.jobs.AOJob` with :func:`hbao_ref.jobs.run_ao_job`, the function
+``hbao-ref ao`` calls, so a frame is bit for bit what ``hbao-ref ao`` writes. Conventions:
+docs/conventions.md.
 """
 
 from __future__ import annotations
@@ -13,7 +14,6 @@ import re
 import time
 from dataclasses import KW_ONLY, dataclass
 
-from .params import BlurParams, HBAOParams
 
 # ----------------------------------------------------------------------------- frame patterns
 
@@ -179,35 +179,8 @@ class BatchReport:
 
 # ----------------------------------------------------------------------------- the frame task
 
-def _ao_fields(params: HBAOParams, blur: BlurParams | None, options: dict) -> dict:
-    """The fields of an ``hbao-ref ao`` namespace that give ``params``, ``blur`` and ``options``.
-
-    Every estimator and blur field is set explicitly (no ``--params`` file), so
-    :func:`hbao_ref.cli._params_from_args` on the worker rebuilds exactly
-    ``params`` and ``blur``.
-    """
-    f = {k: getattr(params, k) for k in ("radius", "directions", "steps", "angle_bias_deg", "falloff",
-                                          "max_radius_px", "offscreen", "noise", "noise_size", "seed",
-                                          "background_depth")}
-    f.update(params=None, blur_params=None, no_blur=blur is None, exact_blur=False)
-    if blur is not None:
-        f.update(radius_px=blur.radius_px, sigma_spatial=blur.sigma_spatial, sigma_range=blur.sigma_range,
-                 range_mode=blur.range_mode, border=blur.border, exact_blur=not blur.separable)
-    f.update(options)
-    return f
-
-
-def _ao_namespace(fields: dict):
-    """An ``ao`` namespace: the ``ao`` parser's defaults, then ``fields``."""
-    from .cli import build_parser
-
-    ns = build_parser().parse_args(["ao", "--depth", "-", "--fovy", "1", "-o", "-"])
-    for k, v in fields.items():
-        setattr(ns, k, v)
-    return ns
-
-
-def _sha256(path) -> str:
+def sha256_file(path) -> str:
+    """SHA-256 of a file's bytes, hex."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for chunk in iter(lambda: f.read(1 << 20), b""):
@@ -215,24 +188,26 @@ def _sha256(path) -> str:
     return h.hexdigest()
 
 
-def _frame_task(frame: int, fields: dict, exr: str, png: str | None) -> dict:
-    """Compute one frame on a worker: ``hbao-ref ao`` (:func:`hbao_ref.cli.cmd_ao`) with ``fields``."""
-    from .cli import cmd_ao
+def frame_task(frame: int, job_json: str, threads: int) -> dict:
+    """Compute one frame on a worker: the job of ``job_json`` (:meth:`hbao_ref.jobs.AOJob.to_json`) by
+    :func:`hbao_ref.jobs.run_ao_job`, the function ``hbao-ref ao`` calls.
+
+    The EXR and the PNG are written in one output transaction: both go to temporaries and are renamed
+    into place only when both are complete; a failure leaves the old outputs (docs/stability.md, "The
+    file contract"). Returns ``{"frame", "error", "seconds"}`` and, without an error, ``"outputs"``: the
+    SHA-256 of each file written.
+    """
+    from .jobs import AOJob, run_ao_job
 
     t0 = time.perf_counter()
-    ns = _ao_namespace(fields)
-    ns.quiet, ns.dump_stages = True, None
-    # cmd_ao writes the EXR and the PNG in one output transaction (hbao_ref.io.output_transaction): both
-    # go to temporaries and are renamed into place only when both are complete; a failure leaves the old
-    # outputs (docs/stability.md, "The file contract").
-    ns.output, ns.png = exr, png
     try:
-        cmd_ao(ns)
-    except (ValueError, OSError) as e:  # CLIError and io.InputError are ValueErrors
+        job = AOJob.from_json(job_json)
+        run_ao_job(job, workers=threads)
+    except (ValueError, OSError) as e:  # io.InputError is a ValueError
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
         return {"frame": frame, "error": msg, "seconds": time.perf_counter() - t0}
     except MemoryError:
         return {"frame": frame, "error": "not enough memory for this image (try --resolution half or --float32)",
                 "seconds": time.perf_counter() - t0}
-    outputs = {p: _sha256(p) for p in (exr, png) if p}
+    outputs = {p: sha256_file(p) for _, p in job.outputs}
     return {"frame": frame, "error": None, "outputs": outputs, "seconds": time.perf_counter() - t0}

@@ -1,4 +1,4 @@
-"""The manifest of ``hbao-ref batch`` (issue 16; docs/batch.md, "Outputs, manifest, resume").
+"""The manifest of ``hbao-ref batch`` (docs/batch.md, "Outputs, manifest, resume").
 
 Part of :mod:`hbao_ref.batch`. One JSON line per finished frame, appended and fsync-ed as soon as the
 frame is written; a torn last line is ignored. Conventions: docs/conventions.md.
@@ -10,11 +10,11 @@ import json
 import os
 from pathlib import Path
 
-from ._batch_frames import _sha256
+from ._batch_frames import sha256_file
 
 # ----------------------------------------------------------------------------- manifest
 
-def _read_manifest(path: Path) -> dict:
+def read_manifest(path: Path) -> dict:
     """Entries by output EXR (relative to the manifest's directory); later lines win, torn lines are ignored."""
     entries = {}
     try:
@@ -32,7 +32,7 @@ def _read_manifest(path: Path) -> dict:
     return entries
 
 
-def _rewrite_manifest(path: Path, entries: dict) -> None:
+def rewrite_manifest(path: Path, entries: dict) -> None:
     from .io import _atomic_write
 
     text = "".join(json.dumps(e, sort_keys=True) + "\n" for e in entries.values())
@@ -48,7 +48,7 @@ def _rewrite_manifest(path: Path, entries: dict) -> None:
     _atomic_write(path, write, "manifest")
 
 
-def _append_manifest(path: Path, entry: dict) -> None:
+def append_manifest(path: Path, entry: dict) -> None:
     line = (json.dumps(entry, sort_keys=True) + "\n").encode()
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o666)
     try:
@@ -58,15 +58,15 @@ def _append_manifest(path: Path, entry: dict) -> None:
         os.close(fd)
 
 
-def _rel(path, base: Path) -> str:
+def rel(path, base: Path) -> str:
     return os.path.relpath(os.path.abspath(path), os.path.abspath(base))
 
 
-def _outputs_unchanged(entry: dict, base: Path) -> bool:
+def outputs_unchanged(entry: dict, base: Path) -> bool:
     for rel, digest in entry["outputs"].items():
         p = base / rel
         try:
-            if not p.is_file() or _sha256(p) != digest:
+            if not p.is_file() or sha256_file(p) != digest:
                 return False
         except OSError:
             return False

@@ -6,10 +6,28 @@ Each shim says what replaces it. Remove this module, and every use of it, in 0.3
 from __future__ import annotations
 
 import functools
+import importlib
 import inspect
 import warnings
 
-__all__ = ["keyword_only_options"]
+__all__ = ["keyword_only_options", "moved_to_cli", "MOVED_TO_CLI"]
+
+#: Functions of the command line that lived in library modules in 0.1: module -> names, now in
+#: ``hbao_ref.cli`` (the top layer, which no library module imports).
+MOVED_TO_CLI = {
+    "hbao_ref.comparison": ("add_compare_arguments", "run_compare"),
+    "hbao_ref.batch": ("add_batch_arguments", "cmd_batch"),
+}
+
+
+def moved_to_cli(module: str, name: str):
+    """A module ``__getattr__``'s answer for ``name``: the function of :data:`MOVED_TO_CLI` from
+    ``hbao_ref.cli``, with a ``DeprecationWarning`` naming its new home; else ``AttributeError``."""
+    if name not in MOVED_TO_CLI.get(module, ()):
+        raise AttributeError(f"module {module!r} has no attribute {name!r}")
+    warnings.warn(f"{module}.{name} is deprecated; use hbao_ref.cli.{name} (the command line)",
+                  DeprecationWarning, stacklevel=3)
+    return getattr(importlib.import_module("hbao_ref.cli"), name)
 
 
 def keyword_only_options(fn):

@@ -1,4 +1,4 @@
-"""``hbao-ref batch``: AO of frame sequences on Dask's ``distributed``, resumable (issue 16; docs/batch.md).
+"""``hbao-ref batch``: AO of frame sequences on Dask's ``distributed``, resumable (docs/batch.md).
 
 The engine is Dask's `distributed <https://distributed.dask.org>`_ scheduler,
 an optional dependency (``pip install 'hbao-ref[distributed]'``). Without a
@@ -7,22 +7,27 @@ client this module starts a :class:`distributed.LocalCluster` of worker
 scale poorly: docs/performance.md) and shuts it down at the end; with one, it
 uses the caller's cluster (``dask scheduler`` / ``dask worker``).
 
-* **One frame = one ``hbao-ref ao``.** Each task runs :func:`hbao_ref.cli.cmd_ao`
-  itself, on an ``ao`` namespace whose fields are set from the batch's
-  :class:`~hbao_ref.params.HBAOParams`, :class:`~hbao_ref.params.BlurParams`
-  and input options, so a frame is bit for bit what ``hbao-ref ao`` writes for
-  it with the same options (tests/test_batch.py runs the real CLI to check).
+* **One frame = one ``hbao-ref ao``.** The batch is one :class:`hbao_ref.jobs.AOJob`
+  whose file names are frame patterns; each frame's job (the patterns with the
+  frame number put in) goes to a worker as its JSON, with every field of its
+  :class:`~hbao_ref.params.HBAOParams` and :class:`~hbao_ref.params.BlurParams`,
+  and is run there by :func:`hbao_ref.jobs.run_ao_job`, the function
+  ``hbao-ref ao`` calls; so a frame is bit for bit what ``hbao-ref ao`` writes
+  for it with the same options (tests/test_batch.py runs the CLI for every
+  field of both classes and every preset to check).
 * **Frame patterns.** ``####`` (one ``#`` per digit, as Nuke, Houdini and
   Blender write them) and printf ``%04d`` / ``%d``; every token in a pattern
   is replaced by the frame number. ``%%`` is a literal ``%``.
-* **Outputs.** A frame's EXR and PNG are written by ``hbao-ref ao`` in one output
-  transaction (:func:`hbao_ref.io.output_transaction`): both go to temporaries and
-  are renamed into place only once both are complete, so a failed frame leaves
-  the old outputs (``docs/stability.md``, "The file contract").
+* **Outputs.** A frame's EXR and PNG are written in one output transaction
+  (:func:`hbao_ref.io.output_transaction`): both go to temporaries and are
+  renamed into place only once both are complete, so a failed frame leaves the
+  old outputs (``docs/stability.md``, "The file contract"). The directories of
+  the output patterns and of the manifest are made if missing.
 * **Manifest.** ``hbao-ref-batch.jsonl`` in the output directory: one JSON line
   per finished frame, appended (and fsync-ed) as soon as the frame is written,
-  holding the SHA-256 of its parameters, options and input file contents (the
-  frame's *key*) and the SHA-256 of each output file. A re-run skips a frame
+  holding the frame's *key* (:func:`frame_key`: the SHA-256 of the frame's job
+  serialised with every field, of :data:`MANIFEST_KEY_SCHEMA` and of the input
+  files' contents) and the SHA-256 of each output file. A re-run skips a frame
   whose key is unchanged and whose outputs still hash to what the manifest
   recorded, without opening them for writing; anything else is recomputed. A
   torn last line (a run killed mid-append) is ignored, so killing a run loses
@@ -37,9 +42,9 @@ Big single images: :func:`converged_bands` splits a converged truth
 is scattered once to every worker (``broadcast=True``), each band computes
 only its own rows, and the result equals the single-process call bit for bit.
 
-The module is split for size (issue 17): frame patterns, reports and the frame task live in
-``hbao_ref._batch_frames``, the manifest in ``hbao_ref._batch_manifest``; the public names are
-imported from here as before.
+Frame patterns, reports and the frame task live in ``hbao_ref._batch_frames``, the manifest in
+``hbao_ref._batch_manifest``; the public names are imported from here. The ``hbao-ref batch``
+command itself (argv -> job -> :func:`run_job_batch`) is in the ``cli`` package, the top layer.
 
 Conventions: docs/conventions.md; file formats: docs/io.md.
 """
@@ -56,20 +61,24 @@ from pathlib import Path
 
 import numpy as np
 
-from ._batch_frames import (BatchReport, FrameReport, _ao_fields, _ao_namespace, _frame_task,  # noqa: F401
-                            _sha256, discover_frames, frame_path, has_frame_token,
-                            parse_frames)
-from ._batch_manifest import _append_manifest, _outputs_unchanged, _read_manifest, _rel, _rewrite_manifest
+from ._batch_frames import (BatchReport, FrameReport, discover_frames, frame_path, frame_task, has_frame_token,
+                            parse_frames, sha256_file)
+from ._batch_manifest import append_manifest, outputs_unchanged, read_manifest, rel, rewrite_manifest
+from ._compat import moved_to_cli
+from .jobs import AOJob
 from .params import BlurParams, HBAOParams
 
-__all__ = ["FrameReport", "BatchReport", "run_batch", "converged_bands", "frame_path", "parse_frames",
-           "has_frame_token", "discover_frames", "client_for", "add_batch_arguments", "cmd_batch",
-           "MANIFEST_NAME", "INSTALL_HINT"]
+__all__ = ["FrameReport", "BatchReport", "run_batch", "run_job_batch", "frame_key", "converged_bands", "frame_path",
+           "parse_frames", "has_frame_token", "discover_frames", "client_for", "MANIFEST_NAME", "MANIFEST_KEY_SCHEMA",
+           "INSTALL_HINT"]
 
 #: File name of the manifest in the output directory.
 MANIFEST_NAME = "hbao-ref-batch.jsonl"
 #: What to run when ``distributed`` is missing.
 INSTALL_HINT = "pip install 'hbao-ref[distributed]'"
+#: Version of the manifest key's layout (:func:`frame_key`). Keys of another layout never match, so a
+#: manifest written before the key held every field of the job makes every frame recompute once.
+MANIFEST_KEY_SCHEMA = 2
 
 # ----------------------------------------------------------------------------- clients
 
@@ -150,9 +159,10 @@ def _no_malloc_trim():
 
 def _check_output_target(path: str, what: str, inputs: set) -> None:
     p = Path(path)
-    parent = p.resolve().parent
-    if not parent.is_dir():
-        raise ValueError(f"{what} {path}: output directory does not exist: {parent}")
+    parent = p.absolute().parent
+    existing = next(a for a in (parent, *parent.parents) if os.path.lexists(a))
+    if not existing.is_dir():  # a missing directory is made; one that cannot be is refused now
+        raise ValueError(f"{what} {path}: cannot make its directory: {existing} is not a directory")
     if os.path.lexists(p):
         if p.is_symlink():
             raise ValueError(f"{what} {path}: is a symbolic link; batch writes only regular files")
@@ -162,15 +172,23 @@ def _check_output_target(path: str, what: str, inputs: set) -> None:
         raise ValueError(f"{what} {path}: is one of the inputs; refusing to overwrite it")
 
 
-def _input_path(spec: str | None) -> str | None:
-    if spec is None:
-        return None
-    from .io import parse_spec
-
+def _input_files(job: AOJob) -> list[str]:
+    """The files ``job`` reads (a spec that cannot be parsed yet is taken whole: the frame reports it)."""
     try:
-        return str(parse_spec(spec)[0])
+        return [p for _, p in job.inputs]
     except ValueError:
-        return spec
+        return [os.fspath(v) for v in (job.depth, job.normals, job.camera) if v is not None]
+
+
+def frame_key(job: AOJob, base, digests: dict) -> str:
+    """The manifest key of a frame: SHA-256 of :data:`MANIFEST_KEY_SCHEMA`, the version, the frame's job
+    (:meth:`~hbao_ref.jobs.AOJob.to_dict`: every field; its outputs relative to ``base``, the manifest's
+    directory, so that a moved output tree still resumes) and the SHA-256 of each input file."""
+    from . import __version__
+
+    rel_job = job.map_paths(lambda p: rel(p, base), role="output")
+    src = {"key_schema": MANIFEST_KEY_SCHEMA, "hbao_ref": __version__, "job": rel_job.to_dict(), "inputs": digests}
+    return hashlib.sha256(json.dumps(src, sort_keys=True).encode()).hexdigest()
 
 
 def run_batch(depth: str, output: str, *, frames=None, png: str | None = None, normals: str | None = None,
@@ -183,6 +201,9 @@ def run_batch(depth: str, output: str, *, frames=None, png: str | None = None, n
               on_failure=None) -> BatchReport:
     """AO of a frame sequence, one ``hbao-ref ao`` per frame, on a Dask cluster; resumable.
 
+    The arguments make one :class:`~hbao_ref.jobs.AOJob` of frame patterns, run by
+    :func:`run_job_batch`.
+
     Parameters
     ----------
     depth, normals, camera : str
@@ -192,9 +213,10 @@ def run_batch(depth: str, output: str, *, frames=None, png: str | None = None, n
         camera for every frame. Exactly one of ``camera``, ``fovy``,
         ``ortho_height``.
     output, png : str
-        Patterns of the AO EXR and PNG preview of each frame. The manifest
-        goes in ``output``'s directory (which must exist and must not depend
-        on the frame) unless ``manifest`` names another file.
+        Patterns of the AO EXR and PNG preview of each frame; their
+        directories are made if missing. The manifest goes in ``output``'s
+        directory (which must not depend on the frame) unless ``manifest``
+        names another file.
     frames : iterable of int or str, optional
         Frame numbers, or ``"FIRST-LAST"``; default: the frames whose depth
         files exist.
@@ -204,17 +226,8 @@ def run_batch(depth: str, output: str, *, frames=None, png: str | None = None, n
         :func:`hbao_ref.render`.
     depth_encoding, near, far, normal_encoding, no_normals, resolution, float32
         As ``hbao-ref ao``'s options of the same names (docs/io.md).
-    threads : int
-        Threads per frame (``ao --workers``); the result does not depend on it.
-    client : distributed.Client, optional
-        The cluster to use (left open). Default: connect to ``scheduler``
-        (``tcp://host:port``, the CLI's ``--scheduler``) if given, else start
-        a ``LocalCluster`` of ``workers`` worker processes; either is only
-        done when some frame needs computing, and closed at the end.
-    progress : bool
-        A progress bar (frames done, rate, ETA) on standard error.
-    on_failure : callable, optional
-        Called with each failed :class:`FrameReport` as it fails.
+    threads, client, scheduler, workers, manifest, progress, on_failure
+        As for :func:`run_job_batch`.
 
     Returns
     -------
@@ -229,103 +242,133 @@ def run_batch(depth: str, output: str, *, frames=None, png: str | None = None, n
     ImportError
         ``distributed`` is not installed (:data:`INSTALL_HINT`).
     """
-    from . import __version__
+    job = AOJob(depth=depth, output=output, png=png, normals=normals, camera=camera, fovy=fovy,
+                ortho_height=ortho_height, params=HBAOParams() if params is None else params, blur=blur,
+                depth_encoding=depth_encoding, near=near, far=far, normal_encoding=normal_encoding,
+                no_normals=no_normals, resolution=resolution, dtype="float32" if float32 else "float64")
+    return run_job_batch(job, frames=frames, threads=threads, client=client, scheduler=scheduler, workers=workers,
+                         manifest=manifest, progress=progress, on_failure=on_failure)
 
-    t_start = time.perf_counter()
-    params = HBAOParams() if params is None else params
-    if not isinstance(params, HBAOParams):
-        raise ValueError(f"params must be an HBAOParams, got {type(params).__name__}")
-    if blur is not None and not isinstance(blur, BlurParams):
-        raise ValueError(f"blur must be a BlurParams or None, got {type(blur).__name__}")
-    if sum(x is not None for x in (camera, fovy, ortho_height)) != 1:
-        raise ValueError("give exactly one of camera, fovy, ortho_height")
+
+def _frame_list(job: AOJob, frames) -> list[int]:
     if frames is None:
-        frame_list = discover_frames(depth)
+        frame_list = discover_frames(job.depth)
         if not frame_list:
-            raise ValueError(f"--depth {depth}: no files match this frame pattern" if has_frame_token(depth)
-                             else f"--depth {depth}: not a frame pattern (#### or %04d); give --frames")
-    elif isinstance(frames, str):
-        frame_list = parse_frames(frames)
-    else:
-        frame_list = sorted({int(f) for f in frames})
-        if not frame_list or frame_list[0] < 0:
-            raise ValueError("frames must be non-negative frame numbers (at least one)")
+            raise ValueError(f"--depth {job.depth}: no files match this frame pattern" if has_frame_token(job.depth)
+                             else f"--depth {job.depth}: not a frame pattern (#### or %04d); give --frames")
+        return frame_list
+    if isinstance(frames, str):
+        return parse_frames(frames)
+    frame_list = sorted({int(f) for f in frames})
+    if not frame_list or frame_list[0] < 0:
+        raise ValueError("frames must be non-negative frame numbers (at least one)")
+    return frame_list
+
+
+def run_job_batch(job: AOJob, *, frames=None, threads: int = 1, client=None, scheduler: str | None = None,
+                  workers: int | None = None, manifest: str | None = None, progress: bool = False,
+                  on_failure=None) -> BatchReport:
+    """Run ``job`` once per frame on a Dask cluster, each frame's job its file patterns with the frame
+    number put in (:func:`frame_path`); resumable.
+
+    Each frame's job goes to a worker as its JSON (:meth:`~hbao_ref.jobs.AOJob.to_json`, every field)
+    and is run there by :func:`hbao_ref.jobs.run_ao_job`, so a frame is bit for bit what ``hbao-ref ao``
+    writes for it with the same options. The directories of the outputs and of the manifest are made
+    when a frame is computed (as Blender's, Houdini's and Nuke's renders do); a directory that cannot
+    be made (a file in its place) is refused before anything is computed.
+
+    Parameters
+    ----------
+    job : AOJob
+        The inputs and outputs as frame patterns (``####``, ``%04d``; a path without a token is the same
+        file for every frame, e.g. one camera), the parameters, the resolution and the precision.
+    frames : iterable of int or str, optional
+        Frame numbers, or ``"FIRST-LAST"``; default: the frames whose depth files exist.
+    threads : int
+        Threads per frame (``ao --workers``); the result does not depend on it.
+    client : distributed.Client, optional
+        The cluster to use (left open). Default: connect to ``scheduler``
+        (``tcp://host:port``, the CLI's ``--scheduler``) if given, else start
+        a ``LocalCluster`` of ``workers`` worker processes; either is only
+        done when some frame needs computing, and closed at the end.
+    manifest : str, optional
+        The manifest file (default: :data:`MANIFEST_NAME` in the output's directory).
+    progress : bool
+        A progress bar (frames done, rate, ETA) on standard error.
+    on_failure : callable, optional
+        Called with each failed :class:`FrameReport` as it fails.
+
+    Returns
+    -------
+    BatchReport
+        One :class:`FrameReport` per frame, in frame order.
+
+    Raises
+    ------
+    ValueError
+        Bad patterns, frames or output targets (before anything is computed); per-frame failures are
+        reported, not raised.
+    ImportError
+        ``distributed`` is not installed (:data:`INSTALL_HINT`).
+    """
+    t_start = time.perf_counter()
+    if not isinstance(job, AOJob):
+        raise ValueError(f"job must be an AOJob, got {type(job).__name__}")
+    if job.dump_stages is not None:
+        raise ValueError("a batch writes no stage dumps (dump_stages must be None)")
+    frame_list = _frame_list(job, frames)
     if len(frame_list) > 1:
-        for what, pat in (("--output", output), ("--png", png)):
-            if pat is not None and not has_frame_token(pat):
+        for what, pat in job.outputs:
+            if not has_frame_token(pat):
                 raise ValueError(f"{what} {pat}: has no frame token (#### or %04d) but there are "
                                  f"{len(frame_list)} frames")
     if manifest is None:
-        out_dir = os.path.dirname(output) or "."
+        out_dir = os.path.dirname(job.output) or "."
         if has_frame_token(out_dir):
-            raise ValueError(f"--output {output}: the directory depends on the frame; give --manifest")
+            raise ValueError(f"--output {job.output}: the directory depends on the frame; give --manifest")
         manifest_path = Path(out_dir) / MANIFEST_NAME
     else:
         manifest_path = Path(manifest)
-    if not manifest_path.parent.is_dir():
-        raise ValueError(f"--manifest {manifest_path}: directory does not exist")
     base = manifest_path.parent
     threads = int(threads)
     if threads < 1:
         raise ValueError(f"threads must be >= 1, got {threads}")
 
-    options = {"depth_encoding": depth_encoding, "near": near, "far": far, "normal_encoding": normal_encoding,
-               "no_normals": bool(no_normals), "fovy": fovy, "ortho_height": ortho_height,
-               "resolution": resolution, "float32": bool(float32)}
-    common = _ao_fields(params, blur, options)
-    _ao_namespace(common)  # fields the ao parser does not know would fail here, not on a worker
-
-    # Per frame: its inputs, outputs, fields and key.
-    jobs = []
-    all_inputs = set()
-    for f in frame_list:
-        spec = {"depth": frame_path(depth, f), "normals": None if normals is None else frame_path(normals, f),
-                "camera": None if camera is None else frame_path(camera, f)}
-        paths = {k: _input_path(v) for k, v in spec.items()}
-        for p in paths.values():
-            if p is not None and os.path.exists(p):
-                all_inputs.add(os.path.realpath(p))
-        exr = frame_path(output, f)
-        pngf = None if png is None else frame_path(png, f)
-        jobs.append((f, spec, paths, exr, pngf))
+    # Per frame: its job, its input files and its outputs.
+    frame_jobs = {f: job.map_paths(lambda p, f=f: frame_path(p, f)) for f in frame_list}
+    all_inputs = {os.path.realpath(p) for j in frame_jobs.values() for p in _input_files(j) if os.path.exists(p)}
     seen = set()
-    for f, spec, paths, exr, pngf in jobs:
-        for what, p in (("--output", exr), ("--png", pngf)):
-            if p is None:
-                continue
+    for j in frame_jobs.values():
+        for what, p in j.outputs:
             _check_output_target(p, what, all_inputs)
             rp = os.path.realpath(p)
             if rp in seen:
                 raise ValueError(f"{what} {p}: written twice (by two frames, or as both EXR and PNG)")
             seen.add(rp)
+    _check_output_target(str(manifest_path), "--manifest", set())
     if os.path.realpath(manifest_path) in seen | all_inputs:
         raise ValueError(f"--manifest {manifest_path}: is an input or an output")
 
-    entries = _read_manifest(manifest_path)
-    _rewrite_manifest(manifest_path, entries)  # drops a torn last line and superseded entries
+    entries = read_manifest(manifest_path)
+    rewrite_manifest(manifest_path, entries)  # drops a torn last line and superseded entries
 
     reports = {}
     todo = []
-    for f, spec, paths, exr, pngf in jobs:
+    for f, j in frame_jobs.items():
         digests = {}
-        for role, p in paths.items():
-            if p is None:
-                continue
+        for p in _input_files(j):
             try:
-                digests[role] = _sha256(p)
+                digests[p] = sha256_file(p)
             except OSError:
-                digests[role] = None  # the frame will report it (hbao-ref ao's message)
-        fields = dict(common, depth=spec["depth"], normals=spec["normals"], camera=spec["camera"], workers=threads)
-        key_src = {"hbao_ref": __version__, "ao": {k: v for k, v in fields.items() if k != "workers"},
-                   "inputs": digests, "outputs": [_rel(exr, base)] + ([_rel(pngf, base)] if pngf else [])}
-        key = hashlib.sha256(json.dumps(key_src, sort_keys=True, default=str).encode()).hexdigest()
-        outs = (exr,) + ((pngf,) if pngf else ())
-        e = entries.get(_rel(exr, base))
+                digests[p] = None  # the frame will report it (hbao-ref ao's message)
+        key = frame_key(j, base, digests)
+        outs = tuple(p for _, p in j.outputs)
+        e = entries.get(rel(j.output, base))
         if (e is not None and e.get("key") == key and None not in digests.values()
-                and sorted(e["outputs"]) == sorted(_rel(p, base) for p in outs) and _outputs_unchanged(e, base)):
+                and sorted(e["outputs"]) == sorted(rel(p, base) for p in outs) and outputs_unchanged(e, base)):
             reports[f] = FrameReport(f, "skipped", outs)
             continue
-        todo.append((f, fields, exr, pngf, key, outs))
+        todo.append((f, j, key, outs))
 
     if todo:
         with contextlib.ExitStack() as stack:
@@ -336,12 +379,14 @@ def run_batch(depth: str, output: str, *, frames=None, png: str | None = None, n
                     raise ValueError(f"--scheduler {scheduler}: cannot connect: {str(e).splitlines()[0]}") from None
             elif client is None:
                 client = stack.enter_context(client_for(workers=workers))
-            _run_frames(client, todo, base, manifest_path, reports, progress, on_failure)
-    report = BatchReport(tuple(reports[f] for f in frame_list), time.perf_counter() - t_start, str(manifest_path))
-    return report
+            # the directories of the outputs and the manifest, made now that the frames will be written
+            for d in {manifest_path.parent, *(Path(p).parent for _, _, _, outs in todo for p in outs)}:
+                d.mkdir(parents=True, exist_ok=True)
+            _run_frames(client, todo, threads, base, manifest_path, reports, progress, on_failure)
+    return BatchReport(tuple(reports[f] for f in frame_list), time.perf_counter() - t_start, str(manifest_path))
 
 
-def _run_frames(client, todo, base, manifest_path, reports, progress, on_failure):
+def _run_frames(client, todo, threads, base, manifest_path, reports, progress, on_failure):
     distributed = _import_distributed()
     bar = None
     if progress:
@@ -351,8 +396,10 @@ def _run_frames(client, todo, base, manifest_path, reports, progress, on_failure
     info = {}
     futures = []
     try:
-        for f, fields, exr, pngf, key, outs in todo:
-            fut = client.submit(_frame_task, f, fields, exr, pngf, key=f"hbao-frame-{f}-{key[:16]}", pure=False)
+        for f, j, key, outs in todo:
+            # absolute paths: a worker of a running cluster has its own working directory
+            fut = client.submit(frame_task, f, j.map_paths(os.path.abspath).to_json(), threads,
+                                key=f"hbao-frame-{f}-{key[:16]}", pure=False)
             info[fut.key] = (f, key, outs)
             futures.append(fut)
         for fut in distributed.as_completed(futures):
@@ -366,11 +413,11 @@ def _run_frames(client, todo, base, manifest_path, reports, progress, on_failure
             with contextlib.suppress(Exception):
                 worker = next(iter(client.who_has(fut).get(fut.key, ())), None)
             if res["error"] is None:
-                entry = {"frame": f, "exr": _rel(outs[0], base), "key": key,
-                         "outputs": {_rel(p, base): h for p, h in res["outputs"].items()},
+                entry = {"frame": f, "exr": rel(outs[0], base), "key": key,
+                         "outputs": {rel(p, base): h for p, h in res["outputs"].items()},
                          "seconds": round(res["seconds"], 4), "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ",
                                                                                         time.gmtime())}
-                _append_manifest(manifest_path, entry)
+                append_manifest(manifest_path, entry)
                 reports[f] = FrameReport(f, "written", outs, seconds=res["seconds"], worker=worker)
             else:
                 reports[f] = FrameReport(f, "failed", outs, error=res["error"], seconds=res["seconds"],
@@ -466,64 +513,6 @@ def converged_bands(depth, camera, params: HBAOParams | None = None, *, directio
     return out
 
 
-# ----------------------------------------------------------------------------- the CLI
-
-def add_batch_arguments(p) -> None:
-    """The ``hbao-ref batch`` options: ``ao``'s input, estimator and blur options, then the batch's own."""
-    from .cli import _add_blur_args, _add_estimator_args, _add_input_args
-
-    _add_input_args(p)
-    _add_estimator_args(p)
-    _add_blur_args(p)
-    g = p.add_argument_group("run")
-    g.add_argument("--resolution", choices=("full", "half"), default="full", help="AO resolution (default full)")
-    g.add_argument("--float32", action="store_true", help="work in float32 (as GPU ports do) instead of float64")
-    g.add_argument("--frames", metavar="FIRST-LAST",
-                   help="frames to compute (default: every frame whose depth file exists)")
-    g.add_argument("--scheduler", metavar="ADDRESS",
-                   help="a running Dask scheduler, e.g. tcp://host:8786 (default: start a local cluster)")
-    g.add_argument("--workers", type=int, help="worker processes of the local cluster (default: number of CPUs)")
-    g.add_argument("--threads", type=int, default=1, help="threads per frame (ao --workers; default 1)")
-    g.add_argument("--manifest", metavar="FILE", help=f"manifest file (default OUTPUT_DIR/{MANIFEST_NAME})")
-    g.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
-    g = p.add_argument_group("output")
-    g.add_argument("-o", "--output", required=True, metavar="PATTERN", help="AO EXR per frame, e.g. ao.####.exr")
-    g.add_argument("--png", metavar="PATTERN", help="8-bit PNG preview per frame")
-
-
-def cmd_batch(args) -> int:
-    """``hbao-ref batch``: exit 0 when every frame was written (or unchanged), 2 when any failed."""
-    from .cli import CLIError, EXIT_BAD_INPUT, EXIT_OK, _blur_from_args, _params_from_args
-
-    try:
-        _import_distributed()
-    except ImportError as e:
-        raise CLIError(str(e)) from None
-    params = _params_from_args(args)
-    blur = _blur_from_args(args)
-    if args.scheduler is not None and args.workers is not None:
-        raise CLIError("--workers starts a local cluster; with --scheduler the cluster's workers are used")
-    if args.workers is not None and args.workers < 1:
-        raise CLIError(f"--workers must be >= 1, got {args.workers}")
-
-    def failed(r):
-        print(f"hbao-ref batch: frame {r.frame}: {r.error}", file=sys.stderr)
-
-    kw = dict(frames=args.frames, png=args.png, normals=args.normals, camera=args.camera, fovy=args.fovy,
-              ortho_height=args.ortho_height, params=params, blur=blur, depth_encoding=args.depth_encoding,
-              near=args.near, far=args.far, normal_encoding=args.normal_encoding, no_normals=args.no_normals,
-              resolution=args.resolution, float32=args.float32, threads=args.threads, manifest=args.manifest,
-              progress=not args.quiet, on_failure=failed)
-    report = run_batch(args.depth, args.output, scheduler=args.scheduler, workers=args.workers, **kw)
-    if not args.quiet:  # the per-frame report
-        for r in report.frames:
-            where = f" on {r.worker}" if r.worker else ""
-            detail = f"  {r.seconds:.2f} s{where}" if r.status == "written" else ""
-            print(f"  frame {r.frame:>6}  {r.status:<8} {r.outputs[0]}{detail}"
-                  + (f"  ({r.error})" if r.error else ""))
-    if report.failed:
-        print(f"hbao-ref batch: {report.summary()}", file=sys.stderr)
-    elif not args.quiet:
-        print(f"hbao-ref batch: {report.summary()}")
-    return EXIT_OK if report.ok else EXIT_BAD_INPUT
-
+def __getattr__(name):
+    # the command line's own functions moved to the cli package (_compat.MOVED_TO_CLI), with a DeprecationWarning
+    return moved_to_cli(__name__, name)

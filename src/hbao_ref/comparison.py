@@ -8,11 +8,10 @@
   heat-map PNG with a legend (blue: port darker, red: port brighter).
 * :func:`compare_files`, :class:`Recompute` (against a reference recomputed
   from inputs), :func:`compare_stages` and :data:`STAGE_RULES` (stage dumps)
-  live in :mod:`hbao_ref.comparison_stages`; :func:`add_compare_arguments` /
-  :func:`run_compare`, the ``hbao-ref compare`` sub-command (exit status 0
-  within tolerance, 1 beyond, 2 on bad input), in :mod:`hbao_ref.cli`. All
-  are re-exported here, so ``from hbao_ref.comparison import compare_files``
-  keeps working.
+  live in :mod:`hbao_ref.comparison_stages` and are re-exported here, so
+  ``from hbao_ref.comparison import compare_files`` works. The ``hbao-ref
+  compare`` sub-command (exit status 0 within tolerance, 1 beyond, 2 on bad
+  input) is in the ``cli`` package, the top layer.
 
 Pass rule: a comparison passes when the fraction of judged pixels whose
 error exceeds ``tolerance`` is at most ``max_fraction`` (default 0: every
@@ -35,7 +34,7 @@ from dataclasses import KW_ONLY, dataclass, field
 import numpy as np
 
 from . import _validate
-from ._compat import keyword_only_options
+from ._compat import keyword_only_options, moved_to_cli
 from .io import InputError, write_png
 from .io._files import _input_error
 from .io.images import _as_float_array, load_image  # load_image lives in hbao_ref.io (issue 17); re-exported here
@@ -57,8 +56,6 @@ __all__ = [
     "compare_stages",
     "heatmap_image",
     "heatmap_with_legend",
-    "add_compare_arguments",
-    "run_compare",
 ]
 
 EXIT_PASS, EXIT_FAIL, EXIT_BAD_INPUT = 0, 1, 2
@@ -521,9 +518,5 @@ from .comparison_stages import (  # noqa: E402
 
 
 def __getattr__(name):
-    # The command line lives in hbao_ref.cli (issue 17), which imports this module: re-exported lazily.
-    if name in ("add_compare_arguments", "run_compare"):
-        from . import cli
-
-        return getattr(cli, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    # the command line's own functions moved to the cli package (_compat.MOVED_TO_CLI), with a DeprecationWarning
+    return moved_to_cli(__name__, name)

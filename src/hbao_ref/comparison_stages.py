@@ -27,6 +27,7 @@ import numpy as np
 
 from ._compat import keyword_only_options
 from .comparison import EXIT_FAIL, EXIT_PASS, CompareReport, _check_tolerance, _errors, compare
+from .geometry import background_mask
 from .io import InputError, load_image, parse_spec, read_exr, read_json
 from .stages_io import INDEX_NAME, read_stages
 
@@ -136,23 +137,23 @@ class Recompute:
 
         With ``with_foreground``: ``(stages, foreground)``, the full-resolution foreground (depth finite,
         ``> 0`` and ``< background_depth``: docs/conventions.md)."""
-        from .io import load_camera, read_depth, read_normals
+        from .jobs import AOJob, read_job_inputs
         from .noise import noise_texture
         from .params import BlurParams, HBAOParams
         from .pipeline import RESOLUTIONS, render
 
         if self.resolution not in RESOLUTIONS:
             raise InputError(f"resolution must be one of {', '.join(RESOLUTIONS)}, got {self.resolution!r}")
-        cf = load_camera(self.camera)
-        cam = cf.camera
         params = _load_params(self.params, HBAOParams, "params") or HBAOParams()
         blur = _load_params(self.blur, BlurParams, "blur")
-        depth = read_depth(self.depth, camera=cam, encoding=self.depth_encoding, **(
-            cf.depth_kwargs() if self.depth_encoding not in ("linear", "ray") else {}))
-        normals = None
-        if self.normals is not None:
-            normals = read_normals(self.normals, depth=depth, camera=cam, encoding=self.normal_encoding,
-                                   camera_to_world=cf.camera_to_world)
+        # the inputs are read as hbao-ref ao reads them (hbao_ref.jobs); no normals given: reconstructed
+        try:
+            job = AOJob(depth=self.depth, camera=self.camera, normals=self.normals, no_normals=self.normals is None,
+                        depth_encoding=self.depth_encoding, normal_encoding=self.normal_encoding, params=params,
+                        blur=blur, resolution=self.resolution)
+        except ValueError as e:
+            raise InputError(f"recompute: {e}") from None
+        depth, cam, normals, _ = read_job_inputs(job)
         if self.noise is not None:
             chans = read_exr(self.noise)
             if "R" not in chans or "G" not in chans:
@@ -170,10 +171,7 @@ class Recompute:
         except ValueError as e:
             raise InputError(f"cannot recompute the reference: {e}") from None
         if with_foreground:
-            d = np.asarray(depth, np.float64)
-            with np.errstate(invalid="ignore"):
-                fg_full = np.isfinite(d) & (d > 0) & (d < params.background_depth)
-            return st, fg_full
+            return st, ~background_mask(depth, background_depth=params.background_depth)
         return st
 
 
