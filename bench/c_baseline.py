@@ -29,7 +29,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 import hbao_ref  # noqa: E402
 from hbao_ref import BlurParams, HBAOParams, render  # noqa: E402
-from hbao_ref.estimator import _resolve_noise  # noqa: E402
+from hbao_ref.noise import resolve_noise  # noqa: E402
 from hbao_ref.noise import tile_noise  # noqa: E402
 from hbao_ref.synthetic import sphere_scene  # noqa: E402
 from perf import RADIUS, machine  # noqa: E402
@@ -90,14 +90,14 @@ def _f32(a):
 
 def _noise32(p: HBAOParams, H, W):
     rows, cols = np.divmod(np.arange(H * W), W)
-    return tuple(_f32(a) for a in tile_noise(_resolve_noise(p, None), rows, cols))
+    return tuple(_f32(a) for a in tile_noise(resolve_noise(p, None), rows, cols))
 
 
 def _tangents32(depth, camera, normals, p: HBAOParams):
     """The per-pixel dPdu, dPdv of ``tangent="direction"`` from hbao_ref (inputs of the seed formulation)."""
-    from hbao_ref.estimator import _prepare
+    from hbao_ref.prepare import prepare_params
 
-    prep = _prepare(depth, camera, p, normals, np.float32)
+    prep = prepare_params(depth, camera, p, normals, np.float32)
     H, W = camera.shape
     tu, tv = np.zeros((H * W, 3), np.float32), np.zeros((H * W, 3), np.float32)
     idx = np.flatnonzero(~prep.background)
@@ -160,7 +160,7 @@ def c_pipeline(lib, depth, camera, normals, p: HBAOParams, blur: BlurParams):
     """
     H, W = depth.shape
     rows, cols = np.divmod(np.arange(H * W), W)
-    rot, jit = (np.ascontiguousarray(a, dtype=np.float64) for a in tile_noise(_resolve_noise(p, None), rows, cols))
+    rot, jit = (np.ascontiguousarray(a, dtype=np.float64) for a in tile_noise(resolve_noise(p, None), rows, cols))
     dd = np.ascontiguousarray(depth, dtype=np.float64)
     nrm = np.ascontiguousarray(np.nan_to_num(normals), dtype=np.float64)
     ao, blurred = np.empty((H, W)), np.empty((H, W))

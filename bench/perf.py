@@ -288,7 +288,7 @@ class _Counted(np.ndarray):
 
 
 def _calls_per_sample(p):
-    """NumPy calls (ufuncs, take, copyto, clip: each one pass over the tile) per call of ``_TileConstants.sample``.
+    """NumPy calls (ufuncs, take, copyto, clip: each one pass over the tile) per call of ``TileConstants.sample``.
 
     Counted by running the march of a small scene with every array the sample reads or writes seen
     through :class:`_Counted`.
@@ -297,7 +297,7 @@ def _calls_per_sample(p):
 
     d, cam, n = sphere_scene(64, 48)
     counts = []
-    real = march._TileConstants.sample
+    real = march.TileConstants.sample
 
     def wrap(x):
         if isinstance(x, np.ndarray) and x.dtype != object:
@@ -318,11 +318,11 @@ def _calls_per_sample(p):
             counts.append(_Counted.calls)
             self.__dict__.update(saved)
 
-    march._TileConstants.sample = counting
+    march.TileConstants.sample = counting
     try:
         hbao_ref.hbao(d, cam, p, normals=n, dtype=np.float32, workers=1)
     finally:
-        march._TileConstants.sample = real
+        march.TileConstants.sample = real
     return int(np.median(counts))
 
 

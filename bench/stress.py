@@ -307,21 +307,21 @@ def radius_near_dbl_max_violations():
 
 def converged_beyond_image_samples():
     """Samples per direction converged_hbao takes on a 4x4 image with R_px ~ 2000 (W + H + 2 = 10 suffice)."""
-    import hbao_ref.estimator as est
+    from hbao_ref.march import TileConstants
 
     calls = [0]
-    orig = est._TileConstants.sample
+    orig = TileConstants.sample
 
     def counting(self, *a, **k):
         calls[0] += 1
         return orig(self, *a, **k)
 
-    est._TileConstants.sample = counting
+    TileConstants.sample = counting
     try:
         cam = Camera.perspective(60, 4, 4)
         converged_hbao(1 + 0.1 * np.random.default_rng(0).random((4, 4)), cam, HBAOParams(radius=2000.0 / cam.fy, angle_bias_deg=0.0), directions=4)
     finally:
-        est._TileConstants.sample = orig
+        TileConstants.sample = orig
     return calls[0] / 4
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "src"))
 import numpy as np, time, hbao_ref as H, os
-from hbao_ref import estimator as E
+from hbao_ref import tiles as E
 from hbao_ref.synthetic import sphere_scene
 d, cam, n = sphere_scene(1600, 1200)
 p = H.HBAOParams(radius=0.5)

@@ -366,13 +366,13 @@ def _stats(a32, a64, fg):
 def _snapped_texels(depth, cam, params, normals, dtype):
     """Every sample's snapped texel (flat index), keyed by (first pixel of tile, call), for one dtype.
 
-    Wraps ``estimator._TileConstants.sample`` (which receives the continuous sample position ``(x, y)``
+    Wraps ``march.TileConstants.sample`` (which receives the continuous sample position ``(x, y)``
     and snaps it to ``floor`` of the position clamped to the image).
     """
-    from hbao_ref import estimator
+    from hbao_ref import march, tiles
 
     got = {}
-    orig = estimator._TileConstants.sample
+    orig = march.TileConstants.sample
     calls = {}
 
     def update(self, n, ox, oy, *args, **kwargs):
@@ -386,14 +386,14 @@ def _snapped_texels(depth, cam, params, normals, dtype):
         got[(key, c)] = (self.idx[:n].copy(), row * W + col)
         return orig(self, n, ox, oy, *args, **kwargs)
 
-    estimator._TileConstants.sample = update
-    tile = estimator.TILE
-    estimator.TILE = 16384  # the same tiles in both precisions, so calls pair up
+    march.TileConstants.sample = update
+    tile = tiles.TILE
+    tiles.TILE = 16384  # the same tiles in both precisions, so calls pair up
     try:
         hbao_ref.hbao(depth, cam, params, normals=normals, dtype=dtype, workers=1)
     finally:
-        estimator._TileConstants.sample = orig
-        estimator.TILE = tile
+        march.TileConstants.sample = orig
+        tiles.TILE = tile
     return got
 
 

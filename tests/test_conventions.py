@@ -82,9 +82,9 @@ def test_fast_equals_slow_loop(name, given, ortho):
 @pytest.mark.parametrize("name", ["direction_step", "edge_depth", "sdk_counts_cut", "all_sdk"] + list(PRESETS))
 def test_fast_equals_slow_loop_noise_none_and_one_tile_per_pixel(name, monkeypatch):
     """No noise (rotation 0: axis-aligned steps, exact .5 ties of round) and tiny tiles (tile edges everywhere)."""
-    import hbao_ref.estimator as est
+    import hbao_ref.tiles as tiles
 
-    monkeypatch.setattr(est, "TILE", 7)
+    monkeypatch.setattr(tiles, "TILE", 7)
     d, cam = _scene(False)
     p = _params(name, False).replace(noise="none")
     fast = hbao(d, cam, p)

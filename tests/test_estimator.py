@@ -349,7 +349,7 @@ def test_result_independent_of_workers_and_tiles(monkeypatch):
     depth, cam = random_scene(rng, H=40, W=50)
     p = HBAOParams(radius=1.5)
     ref = hbao(depth, cam, p, workers=1)
-    monkeypatch.setattr(hbao_ref.estimator, "TILE", 97)
+    monkeypatch.setattr(hbao_ref.tiles, "TILE", 97)
     for w in (1, 2, 3):
         assert hbao(depth, cam, p, workers=w).tobytes() == ref.tobytes()
     with pytest.raises(ValueError, match="workers"):

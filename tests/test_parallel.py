@@ -33,7 +33,7 @@ def counted(monkeypatch):
         calls.append(len(list(items)))
         return real(fn, items, workers, **kw)
 
-    monkeypatch.setattr(hbao_ref.estimator, "run_processes", run)
+    monkeypatch.setattr(hbao_ref.tiles, "run_processes", run)
     return calls
 
 
@@ -49,7 +49,7 @@ def test_processes_threads_and_workers_give_the_same_bits(monkeypatch, counted, 
     monkeypatch.setattr(parallel, "PROCESSES", "threads")
     ref = hbao(depth, cam, params, dtype=dtype, workers=1)
     assert np.mean(ref < 0.99) > 0.2  # occluded: a tile left at 1 would show
-    monkeypatch.setattr(hbao_ref.estimator, "TILE", 97)
+    monkeypatch.setattr(hbao_ref.tiles, "TILE", 97)
     for mode in ("threads", "processes"):
         monkeypatch.setattr(parallel, "PROCESSES", mode)
         for w in (1, 2, 3):
@@ -60,7 +60,7 @@ def test_processes_threads_and_workers_give_the_same_bits(monkeypatch, counted, 
 def test_pipeline_in_processes_equals_threads(monkeypatch, counted):
     d, cam, n = sphere_scene(96, 64, sky_fraction=0.3)
     p = HBAOParams(radius=0.5)
-    monkeypatch.setattr(hbao_ref.estimator, "TILE", 500)
+    monkeypatch.setattr(hbao_ref.tiles, "TILE", 500)
     out = {}
     for mode in ("threads", "processes"):
         monkeypatch.setattr(parallel, "PROCESSES", mode)

@@ -302,7 +302,7 @@ def test_estimator_step_loop_stops_at_the_tiles_largest_step_count(small, monkey
 
     monkeypatch.setattr(est, "np", CountingNumpy())
     big = hbao_ref.hbao(d, cam, HBAOParams(radius=2.0, max_radius_px=6, steps=MAX_COUNT), workers=1)
-    tiles = len(est._tile_plan(d.shape, None, est._tile_pixels(np.float64), 1))
+    tiles = len(hbao_ref.tiles.tile_plan(d.shape, None, hbao_ref.tiles.tile_pixels(np.float64), workers=1))
     assert 0 < len(calls) <= 6 * tiles
     monkeypatch.undo()
     np.testing.assert_array_equal(big, small_run)

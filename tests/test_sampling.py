@@ -64,11 +64,12 @@ def test_fast_equals_slow_loop(name, given, ortho):
 @pytest.mark.parametrize("name", ["mip_power_step", "mip_sdk_direction"])
 def test_fast_equals_slow_loop_tiny_tiles_and_uncompacted(name, monkeypatch):
     import hbao_ref.estimator as est
+    import hbao_ref.tiles as tiles
 
     d, cam = _scene(False)
     p = _p(name, False)
     a = hbao(d, cam, p)
-    monkeypatch.setattr(est, "TILE", 7)
+    monkeypatch.setattr(tiles, "TILE", 7)
     assert np.max(np.abs(hbao(d, cam, p) - hbao_loop(d, cam, p, noise=NOISE))) < 1e-10
     monkeypatch.setattr(est, "COMPACT", False)
     assert np.array_equal(hbao(d, cam, p), a)

@@ -156,11 +156,11 @@ def test_radius_near_dbl_max(dtype):
 
 
 def test_converged_radius_beyond_image_is_cheap(monkeypatch):
-    import hbao_ref.estimator as est
+    from hbao_ref.march import TileConstants
 
     calls = []
-    orig = est._TileConstants.sample
-    monkeypatch.setattr(est._TileConstants, "sample", lambda self, *a, **k: (calls.append(1), orig(self, *a, **k))[1])
+    orig = TileConstants.sample
+    monkeypatch.setattr(TileConstants, "sample", lambda self, *a, **k: (calls.append(1), orig(self, *a, **k))[1])
     cam = Camera.perspective(60, 4, 4)
     d = 1 + 0.1 * np.random.default_rng(0).random((4, 4))
     a = converged_hbao(d, cam, HBAOParams(radius=2000.0 / cam.fy, angle_bias_deg=0.0), directions=4)  # R_px ~ 2000 at depth 1

@@ -24,7 +24,7 @@ import math
 import numpy as np
 
 from .depth_mip import MAX_LEVEL, nearest_texels
-from .march import _sample_counts
+from .prepare import sample_counts
 
 __all__: list[str] = []
 
@@ -51,7 +51,7 @@ def mip_levels(prep, params):
     spacing = 0.0
     if rpx.size:
         if params.step_count == "floor":
-            ns, step = _sample_counts(rpx, None, params)
+            ns, step = sample_counts(rpx, None, params)
             n1, p = ns + 1.0, params.spacing_power
             # The largest spacing of two samples of a pixel: the last (p >= 1) or the first (p < 1) of them.
             widest = 1 - (ns / n1) ** p if p >= 1 else (1 / n1) ** p
@@ -137,7 +137,7 @@ class Placement:
     def _nearest(self, k, j, n, s, ox, oy):
         tc = self.tc
         W, H = tc.width, tc.height
-        # The sample's texel, as _TileConstants.sample snaps it: (col + c, row + r).
+        # The sample's texel, as TileConstants.sample snaps it: (col + c, row + r).
         c = np.floor(ox + 0.5)
         r = np.floor(oy + 0.5)
         col = c + tc.col[:n]

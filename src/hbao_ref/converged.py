@@ -20,12 +20,13 @@ import math
 import numpy as np
 
 from ._errstate import own_errstate
+from ._validate import float_dtype
 from .camera import Camera
-from .estimator import (_check_dtype, _check_pixels, _descending, _prepare, _progress_bar, _run_tiles,
-                        _tile_pixels, _tile_plan, _tile_positions)
-from .march import _TileConstants
+from .march import TileConstants, accessibility
 from .parallel import resolve_workers
 from .params import HBAOParams
+from .prepare import prepare_params
+from .tiles import check_pixels, descending, progress_bar, run_tiles, tile_pixels, tile_plan, tile_positions
 
 __all__ = ["converged_hbao", "CONVERGED_IGNORES", "CONVERGED_EDGE_LIMIT_PX"]
 
@@ -135,35 +136,36 @@ def converged_hbao(depth, camera: Camera, params: HBAOParams | None = None, *, d
     base = _converged_params(params, old)
     p = base.replace(directions=directions, steps=1, noise="none", snapping="sample", step_count="floor",
                      spacing_power=1.0, jitter="pixel", depth_mip="none", mip_footprint=1.0)
-    dt = _check_dtype(dtype)
-    prep = _prepare(depth, camera, p, normals, dt)
+    dt = float_dtype(dtype).type
+    # Steps 1-3 (seed appendix "eye-space position"; "Normals"; "AO radius R ... projected"), as hbao's.
+    prep = prepare_params(depth, camera, p, normals, dt)
     H, W = camera.shape
     rpx = prep.radius_px.reshape(-1)
-    sel = None if pixels is None else _check_pixels(pixels, camera.shape)
+    sel = None if pixels is None else check_pixels(pixels, camera.shape)
     out = np.ones(H * W if sel is None else sel.size, dtype=dt)
     N = p.directions
     if p.offscreen == "edge_depth" and rpx.size and rpx.max() > CONVERGED_EDGE_LIMIT_PX:
         raise ValueError(f"converged_hbao with offscreen='edge_depth' marches every texel out to R_px, here up to "
                          f"{rpx.max():.3g} px; set max_radius_px <= {CONVERGED_EDGE_LIMIT_PX:g}")
-    contrast = None if p.contrast == 1.0 else dt(p.contrast)
     workers = resolve_workers(workers)
-    plan = _tile_plan((H, W), sel, _tile_pixels(dt), workers)
-    bar = _progress_bar(progress, N * len(plan), "converged_hbao", unit="dir")
+    plan = tile_plan((H, W), sel, tile_pixels(dt), workers=workers)
+    bar = progress_bar(progress, N * len(plan), "converged_hbao", unit="dir")
 
     def tile(item):
-        pos, idx = _tile_positions(item, W, sel)
+        pos, idx = tile_positions(item, W, sel)
         # Sort by radius (descending): along any direction, the pixels still marching are a prefix.
         r = rpx[idx]
         keep = np.flatnonzero(r >= 1)
-        keep = keep[_descending(r[keep], math.inf)]
+        keep = keep[descending(r[keep], math.inf)]
         if keep.size == 0:
             if bar is not None:
                 bar.update(N)
             return
         pos, idx, r = pos[keep], idx[keep], r[keep]
-        tc = _TileConstants(prep, idx, dt, p)
+        tc = TileConstants(prep, idx, dt, p)  # steps 1, 2 and 5's per-pixel terms, as hbao's
         total = np.zeros(idx.size, dt)
         for k in range(N):
+            # Step 4, converged: direction k at 2 pi k / N, no rotation; one sample per texel of the major axis.
             theta = 2 * math.pi * k / N
             c, s = math.cos(theta), -math.sin(theta)
             unit = 1.0 / max(abs(c), abs(s))  # pixels per step: one texel along the major axis
@@ -182,8 +184,9 @@ def converged_hbao(depth, camera: Camera, params: HBAOParams | None = None, *, d
                 m_max = min(m_max, int(math.floor(reach / unit)) + 1)
             counts = np.searchsorted(-r, -(np.arange(1, m_max + 1) * unit), side="right")
             horizon = None
-            if tc.direction:
+            if tc.direction:  # step 5″ (tangent="direction"): one tangent per direction
                 horizon = tc.horizon(np.full(idx.size, dt(c), dtype=dt), np.full(idx.size, dt(s), dtype=dt))
+            # Step 6 (seed "Per-sample attenuation"), with steps 5 and 7 in TileConstants.sample, as hbao's.
             a_max = np.zeros(idx.size, dt)
             wao = np.zeros(idx.size, dt)
             for m in range(1, m_max + 1):
@@ -196,13 +199,11 @@ def converged_hbao(depth, camera: Camera, params: HBAOParams | None = None, *, d
             total += wao
             if bar is not None:
                 bar.update(1)
-        if contrast is None:
-            out[pos] = np.clip(1 - total / dt(N), 0, 1)
-        else:
-            out[pos] = np.clip(1 - contrast * (total / dt(N)), 0, 1)
+        # Step 8, as hbao's: A = clip(1 - mean_k WAO_k, 0, 1).
+        out[pos] = accessibility(total, N, p.contrast, dt)
 
     try:
-        _run_tiles(tile, plan, workers)
+        run_tiles(tile, plan, workers)
     finally:
         if bar is not None:
             bar.close()

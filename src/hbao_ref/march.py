@@ -1,18 +1,19 @@
-"""The per-sample march of the horizon-based estimator (steps 3-7 of docs/algorithm.md): a tile's constants.
+"""The per-sample march of the horizon-based estimator (steps 5-8 of docs/algorithm.md): a tile's constants.
 
-:class:`_TileConstants` holds one tile's per-pixel constants (position, normal,
-tangent terms, radius) and its :meth:`~_TileConstants.sample` is the seed's
+:class:`TileConstants` holds one tile's per-pixel constants (position, normal,
+tangent terms, radius) and its :meth:`~TileConstants.sample` is the seed's
 per-sample update: snap the sample to its texel, unproject it with that
 texel's depth, and integrate the rise of the horizon::
 
     a(S)  = sin(phi(S)) - sin(t(S) + bias)          # the seed's AO(S)
     if a(S) > a_max:  WAO += W(r) * (a(S) - a_max);  a_max = a(S)
 
-:func:`_sample_counts` is step 3's number of samples per direction and step
-length (``step_count="floor"`` or the SDK's ``ComputeSteps``). The tile loop
-that calls these (directions, jitter, steps) is :mod:`hbao_ref.estimator`;
-the derivation and the source of each step are in docs/algorithm.md,
-conventions in docs/conventions.md, the slow twin is tests/reference/estimator.py.
+:func:`accessibility` is step 8, the result of the directions' sums, for
+both estimators. Step 3's step counts are :func:`hbao_ref.prepare.sample_counts`;
+the tile loop that calls these (directions, jitter, steps) is
+:mod:`hbao_ref.estimator` and :mod:`hbao_ref.converged`; the derivation and
+the source of each step are in docs/algorithm.md, conventions in
+docs/conventions.md, the slow twin is tests/reference/estimator.py.
 
 References
 ----------
@@ -33,47 +34,34 @@ import numpy as np
 from .params import HBAOParams
 
 if TYPE_CHECKING:
-    from .estimator import Prepared
+    from .prepare import Prepared
 
-#: Nothing here is public: hbao and converged_hbao call it (the names are those of docs/algorithm.md).
-__all__: list[str] = []
+#: What hbao and converged_hbao call (the names are those of docs/algorithm.md); not in hbao_ref's namespace.
+__all__ = ["TileConstants", "accessibility", "round_half_away"]
 
 
-def _round(x):
+def round_half_away(x):
     """Round half away from zero (the shaders' ``round`` in the SDK's snap_uv_offset), elementwise."""
     return np.copysign(np.floor(np.abs(x) + 0.5), x)
 
 
-def _sample_counts(radius_px, jitter, params: HBAOParams):
-    """Step 3's samples per direction (int64) and step length in pixels (float64), by ``params.step_count``.
+def accessibility(total, directions: int, contrast: float, dt):
+    """Step 8 (SDK ``return 1.0 - ao / g_NumDir * g_Contrast``): ``A = clip(1 - (1/N) sum_k WAO_k, 0, 1)``.
 
-    ``"floor"``: ``n = min(steps, floor(R_px))``, ``step = R_px / (n + 1)``, 0 samples when ``R_px < 1``.
-    ``"sdk"`` (the SDK's ``ComputeSteps``): ``n = min(steps, R_px)``, ``step = R_px / (n + 1)``; with
-    ``M = max_radius_px``, where ``M / step < n``: ``n = max(floor(M / step + jitter), 1)``,
-    ``step = M / n``; ``floor(n)`` samples, none where ``R_px <= 1``.
+    ``total`` is the sum of the directions' WAO, summed in direction order ``k = 0, 1, ...``, in the
+    working dtype ``dt``; with ``contrast = c`` other than 1, ``clip(1 - c (1/N) sum_k WAO_k, 0, 1)``,
+    the SDK's ``1 - contrast (1 - A)`` (docs/algorithm.md, step 8).
     """
-    r = np.asarray(radius_px, dtype=np.float64)
-    if params.step_count == "floor":
-        ns = np.minimum(params.steps, np.floor(r)).astype(np.int64)
-        return ns, r / (ns + 1)
-    n = np.minimum(float(params.steps), r)
-    step = r / (n + 1)
-    M = params.max_radius_px
-    if M is not None:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            q = M / step
-            cut = q < n
-            n = np.where(cut, np.maximum(np.floor(q + jitter), 1.0), n)
-            step = np.where(cut, M / n, step)
-    ns = np.where(r > 1, np.floor(n), 0).astype(np.int64)
-    return ns, step
+    if contrast == 1.0:
+        return np.clip(1 - total / dt(directions), 0, 1)
+    return np.clip(1 - dt(contrast) * (total / dt(directions)), 0, 1)
 
 
-#: Float and bool work rows of :meth:`_TileConstants.scratch` (the slice tangent's path uses them all).
+#: Float and bool work rows of :meth:`TileConstants.scratch` (the slice tangent's path uses them all).
 _NF, _NB = 20, 2
 
 
-class _TileConstants:
+class TileConstants:
     """Per-pixel constants of one tile for the sample update (prefix-sliceable): the march's state-free part."""
 
     def __init__(self, prep: Prepared, idx: np.ndarray, dtype, params: HBAOParams):
@@ -176,7 +164,7 @@ class _TileConstants:
         f, b, s = self._scratch
         return f[:, :n], b[:, :n], s[:n]
 
-    def sample(self, n: int, ox: np.ndarray, oy: np.ndarray, a_max: np.ndarray, wao: np.ndarray, record=None,
+    def sample(self, n: int, ox: np.ndarray, oy: np.ndarray, a_max: np.ndarray, wao: np.ndarray, *, record=None,
                active=None, horizon=None):
         """Evaluate one sample for the first ``n`` pixels at offset ``(ox, oy)`` pixels from their centres.
 

@@ -26,7 +26,7 @@ import numpy as np
 from ._compat import keyword_only_options
 from ._errstate import own_errstate
 
-__all__ = ["noise_texture", "tile_noise", "noise_from_cos_sin", "check_noise"]
+__all__ = ["noise_texture", "tile_noise", "noise_from_cos_sin", "check_noise", "resolve_noise"]
 
 _QUANT = 2.0**16
 
@@ -124,9 +124,9 @@ def noise_from_cos_sin(baked, directions: int, *, quantize: bool = False) -> np.
         the whole circle (``a = 2 pi rand``), ``u`` still gives the same set of directions; only the
         direction index ``k`` of the per-direction stages is shifted by ``floor(N a / 2 pi)``.
     """
-    from .params import _integer
+    from ._validate import integer
 
-    n = _integer("directions", directions)
+    n = integer("directions", directions)
     b = np.asarray(baked, dtype=np.float64)
     if b.ndim != 3 or b.shape[2] not in (3, 4) or 0 in b.shape:
         raise ValueError(f"baked must have shape (h, w, 3) or (h, w, 4), got {b.shape}")
@@ -139,3 +139,13 @@ def noise_from_cos_sin(baked, directions: int, *, quantize: bool = False) -> np.
         s = np.rint(s * _QUANT) / _QUANT
     u = np.where(u >= 1.0, 0.0, u)  # -0 rounding below a whole turn is the same direction set
     return check_noise(np.stack([u, s], axis=-1), name="recovered noise")
+
+
+def resolve_noise(params, noise) -> np.ndarray | None:
+    """Step 4's noise tile for a call: the caller's ``noise`` (checked), else ``params``'s texture, or None
+    for ``params.noise == "none"`` (rotation and jitter 0)."""
+    if noise is not None:
+        return check_noise(noise)
+    if params.noise == "none":
+        return None
+    return noise_texture(size=params.noise_size, seed=params.seed)

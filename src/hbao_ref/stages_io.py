@@ -52,9 +52,9 @@ from pathlib import Path
 import numpy as np
 
 from ._compat import keyword_only_options
-from .estimator import STAGES
 from .io import InputError, _atomic_write, output_transaction, read_exr, read_json, write_exr
 from ._validate import is_real_dtype
+from .stages import STAGE_DOCS  # name -> (layout, meaning, algorithm step): the registry, docs/stages.md
 
 __all__ = [
     "STAGE_DOCS",
@@ -72,34 +72,6 @@ __all__ = [
 INDEX_NAME = "stages.json"
 FORMAT = "hbao-ref stage dump"
 VERSION = 1
-
-
-
-def _from_estimator() -> dict[str, tuple[str, str, str]]:
-    """``(layout, meaning, step)`` of the estimator's stages, read off :data:`hbao_ref.STAGES`."""
-    import re
-
-    out = {}
-    for name, (shape, meaning) in STAGES.items():
-        last = shape.replace(" ", "").rstrip(")").split(",")[-1]
-        layout = "per_direction" if last == "N" else ("vector" if last == "3" else "scalar")
-        m = re.search(r"\(step (\d+)\)", meaning)
-        out[name] = (layout, meaning, m.group(1) if m else "")
-    return out
-
-
-#: name -> (layout, meaning, algorithm step): the estimator's stages (from ``hbao_ref.STAGES``) and the
-#: pipeline's (``render(..., return_stages=True)``). See docs/stages.md.
-STAGE_DOCS: dict[str, tuple[str, str, str]] = {
-    **_from_estimator(),
-    "depth_half": ("scalar", "half-resolution linear depth the estimator ran on (render, resolution='half'); "
-                   "+inf at background", "pipeline: downsample_depth"),
-    "normals_half": ("vector", "half-resolution normals given to the estimator (render, resolution='half', "
-                     "given normals only)", "pipeline: downsample_depth"),
-    "raw_ao": ("scalar", "the estimator's accessibility at its own resolution (= ao)", "8"),
-    "blurred_ao": ("scalar", "final accessibility after the cross bilateral blur (or joint bilateral "
-                   "upsampling at half resolution); = raw_ao at full resolution without blur", "pipeline: blur"),
-}
 
 _VEC = ("X", "Y", "Z")
 _LO = ("lo1", "lo2")
