@@ -3,14 +3,14 @@
 The seed compares every sample with the tangent t(theta) of the *nominal* slice
 direction. A snapped sample (and, under perspective, any sample off the image
 centre) does not lie in that slice, so on a plane it can rise above t(theta).
-This script evaluates that variant with the slow loop of tests/ and prints the
+This script evaluates that variant with the slow loop (hbao_ref.reference) and prints the
 false occlusion it creates on tilted planes next to hbao-ref's per-sample
 tangent. Run: python bench/naive_slice_tangent.py
 """
 import math, sys, numpy as np
 import os
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), '..', 'tests'))
-from reference import estimator as rl
+from hbao_ref.reference import estimator as rl
 from scenes import plane_depth, tilted_normal
 from hbao_ref import Camera, HBAOParams, hbao
 cam = Camera.perspective(60.0, 64, 48)
@@ -30,8 +30,8 @@ def naive_factory():
     return term, state
 term, state = naive_factory()
 # patch: hbao_pixel computes dx,dy; wrap math.cos to capture? simpler: re-implement direction capture
-src = open(os.path.join(os.path.dirname(__file__), '..', 'tests', 'reference', 'estimator.py')).read().replace("dx, dy = math.cos(theta), -math.sin(theta)", "dx, dy = math.cos(theta), -math.sin(theta); STATE['dir'] = (dx, -dy)").replace("term = sample_term(", "term = NAIVE(")
-ns = {}; exec(compile(src, 'naive', 'exec'), ns); ns['STATE'] = state; ns['NAIVE'] = term
+src = open(rl.__file__).read().replace("dx, dy = math.cos(theta), -math.sin(theta)", "dx, dy = math.cos(theta), -math.sin(theta); STATE['dir'] = (dx, -dy)").replace("term = sample_term(", "term = NAIVE(")
+ns = {'__package__': 'hbao_ref.reference'}; exec(compile(src, 'naive', 'exec'), ns); ns['STATE'] = state; ns['NAIVE'] = term
 for tilt in [0, 30, 60, 80, 85]:
     n = tilted_normal(tilt, 37.0)
     d = plane_depth(cam, n, [0,0,-5.0]); d[~(d>0)] = np.inf

@@ -404,7 +404,7 @@ def test_float32_addresses_every_texel_of_a_large_image():
     cols = rng.integers(0, W, 40)
     pix = np.stack([rows, cols], axis=1)
     a32 = hbao(depth, cam, p, pixels=pix, dtype=np.float32).astype(np.float64)
-    truth = np.array([hbao_pixel(depth, cam, p, i, j, None, None) for i, j in pix])
+    truth = np.array([hbao_pixel(depth, cam, p, i, j, normals=None, noise=None) for i, j in pix])
     diff = np.abs(a32 - truth)
     assert np.mean(diff < 1e-4) > 0.9, diff
     assert np.max(diff) < 0.2

@@ -14,7 +14,7 @@ default path as it is and asks :class:`Placement` for the offsets only when
   to the nearest texel of its footprint (:func:`hbao_ref.depth_mip.nearest_texels`),
   returned as a whole-texel offset, which the sample's snapping keeps exactly.
 
-The slow twin is ``tests/reference/estimator.py``. Conventions: docs/conventions.md.
+The slow twin is :mod:`hbao_ref.reference.estimator`. Conventions: docs/conventions.md.
 """
 
 from __future__ import annotations

@@ -25,7 +25,7 @@ The port conventions of :class:`~hbao_ref.HBAOParams` (``angle_bias_mode``,
 above, bit for bit. See docs/algorithm.md for the derivation and the source of
 each step and switch; conventions (frames, pixel centres, noise layout) are in
 docs/conventions.md; the slow twin, one pixel at a time, is
-tests/reference/estimator.py.
+:mod:`hbao_ref.reference.estimator`.
 
 Layout (docs/architecture.md): steps 1-3 are :mod:`hbao_ref.prepare`
 (:func:`prepare`, :class:`Prepared`), the per-sample update of steps 5-7 and

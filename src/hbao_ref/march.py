@@ -13,7 +13,7 @@ both estimators. Step 3's step counts are :func:`hbao_ref.prepare.sample_counts`
 the tile loop that calls these (directions, jitter, steps) is
 :mod:`hbao_ref.estimator` and :mod:`hbao_ref.converged`; the derivation and
 the source of each step are in docs/algorithm.md, conventions in
-docs/conventions.md, the slow twin is tests/reference/estimator.py.
+docs/conventions.md, the slow twin is :mod:`hbao_ref.reference.estimator`.
 
 References
 ----------

@@ -6,7 +6,7 @@ needs the set-up of those pixels only, and no full-image ``(H, W, 3)`` array:
 that is what keeps the memory of a 4K image bounded. These functions compute
 the set-up at flat indices ``idx``; :func:`hbao_ref.reconstruct_normals` runs
 them over a whole image. ``tests/test_estimator.py`` holds them equal to the
-slow loop of ``tests/reference/estimator.py``.
+slow loop of :mod:`hbao_ref.reference.estimator`.
 
 Vectors are handled as three 1-D coordinate arrays (a "column" triple): on a
 ``(K, 3)`` array every reduction over the last axis of length 3 is several

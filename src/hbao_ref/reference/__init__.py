@@ -1,0 +1,9 @@
+"""The slow, obviously correct twins of the fast paths: the paper's estimator for one pixel in plain Python.
+
+:mod:`hbao_ref.reference.estimator` transcribes docs/algorithm.md, steps 1-8 and every switch of
+:class:`hbao_ref.HBAOParams`, one pixel, one direction, one sample at a time, from the text and not
+from the vectorised code; the tests hold :func:`hbao_ref.hbao` equal to it. It is the specification
+a port author can read. Conventions: docs/conventions.md.
+"""
+
+__all__: list[str] = []
