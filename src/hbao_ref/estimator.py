@@ -59,15 +59,17 @@ from ._placement import Placement, mip_levels
 from ._validate import float_dtype
 from .camera import Camera
 from .converged import CONVERGED_EDGE_LIMIT_PX, CONVERGED_IGNORES, converged_hbao
+from .geometry import check_depth
 from .march import TileConstants, accessibility, round_half_away
 from .noise import resolve_noise, tile_noise
 from .parallel import resolve_workers, shared_ones, use_processes
 from .params import HBAOParams
-from .prepare import COORD_BOUND, MAX_RADIUS_PX, Prepared, prepare, prepare_params, sample_counts
+from .prepare import (COORD_BOUND, MAX_RADIUS_PX, Prepared, check_camera, check_normals, prepare, prepare_options,
+                      prepare_unchecked, sample_counts)
 from .stages import STAGES
 from .tiles import check_pixels, descending, run_tiles, tile_pixels, tile_plan, tile_positions
 
-__all__ = ["hbao", "converged_hbao", "prepare", "Prepared"]
+__all__ = ["hbao", "hbao_unchecked", "converged_hbao", "prepare", "Prepared"]
 #: Also importable from here, as before the estimator was split into modules: the set-up's constants,
 #: the converged estimator's, and the stage table.
 REEXPORTED = (COORD_BOUND, MAX_RADIUS_PX, CONVERGED_EDGE_LIMIT_PX, CONVERGED_IGNORES, STAGES)
@@ -137,21 +139,42 @@ def hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=Non
     params = HBAOParams() if params is None else params
     if not isinstance(params, HBAOParams):
         raise ValueError(f"params must be an HBAOParams, got {type(params).__name__}")
+    # The checks, once, at the entry (the depth is copied here and only here); then the unchecked body.
     dt = float_dtype(dtype).type
     noise_tile = resolve_noise(params, noise)
-    prep = prepare_params(depth, camera, params, normals, dt)
+    check_camera(camera)
+    d = check_depth(depth, camera=camera)
+    given = check_normals(normals, d.shape)
     workers = resolve_workers(workers)
+    if return_stages and pixels is not None:
+        raise ValueError("return_stages needs the whole image: pass pixels=None")
+    sel = None if pixels is None else check_pixels(pixels, camera.shape)
+    return hbao_unchecked(d, camera, params, normals=given, noise=noise_tile, dtype=dt, pixels=sel, workers=workers,
+                          return_stages=return_stages, progress=progress)
+
+
+@own_errstate
+def hbao_unchecked(d: np.ndarray, camera: Camera, params: HBAOParams, *, normals, noise, dtype, pixels, workers: int,
+                   return_stages: bool, progress):
+    """:func:`hbao` without the checks: it trusts its input, as the entry that checked it (in the manner
+    of scikit-image's ``denoise_bilateral`` and ``_denoise_bilateral``).
+
+    ``d``: :func:`hbao_ref.geometry.check_depth`'s float64 ``(H, W)`` array (not copied again);
+    ``camera``: checked by :func:`hbao_ref.prepare.check_camera`; ``normals``:
+    :func:`hbao_ref.prepare.check_normals`' result or None; ``noise``: :func:`hbao_ref.noise.resolve_noise`'s
+    tile or None; ``dtype``: ``np.float32`` or ``np.float64``; ``pixels``: flat pixel indices
+    (:func:`hbao_ref.tiles.check_pixels`) or None; ``workers``: :func:`hbao_ref.parallel.resolve_workers`'
+    count. Returns what :func:`hbao` returns. Conventions: docs/conventions.md.
+    """
+    prep = prepare_unchecked(d, camera, normals, dtype=dtype, **prepare_options(params))
     if return_stages:
-        if pixels is not None:
-            raise ValueError("return_stages needs the whole image: pass pixels=None")
-        stages = _new_stages(prep, params, noise_tile, dt)
-        ao = _hbao_prepared(prep, params, noise_tile, dt, stages=stages, workers=workers,
+        stages = _new_stages(prep, params, noise, dtype)
+        ao = _hbao_prepared(prep, params, noise, dtype, stages=stages, workers=workers,
                             progress=progress).reshape(camera.shape)
         return ao, _finish_stages(stages, ao, camera.shape, params.directions)
     if pixels is None:
-        return _hbao_prepared(prep, params, noise_tile, dt, workers=workers, progress=progress).reshape(camera.shape)
-    return _hbao_prepared(prep, params, noise_tile, dt, check_pixels(pixels, camera.shape), workers=workers,
-                          progress=progress)
+        return _hbao_prepared(prep, params, noise, dtype, workers=workers, progress=progress).reshape(camera.shape)
+    return _hbao_prepared(prep, params, noise, dtype, pixels, workers=workers, progress=progress)
 
 
 def _new_stages(prep: Prepared, params: HBAOParams, noise_tile, dt):

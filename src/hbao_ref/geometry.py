@@ -27,7 +27,7 @@ from .camera import Camera
 from ._validate import is_real_dtype
 from .pixels import normals_at, view_at
 
-__all__ = ["background_mask", "view_vectors", "reconstruct_normals", "check_depth"]
+__all__ = ["background_mask", "view_vectors", "reconstruct_normals", "reconstruct_normals_unchecked", "check_depth"]
 
 @keyword_only_options
 @own_errstate
@@ -105,6 +105,16 @@ def reconstruct_normals(depth, camera: Camera, *, background_depth: float = np.i
         given = np.asarray(normals)
         if given.shape != d.shape + (3,):
             raise ValueError(f"normals must have shape {d.shape + (3,)} (H, W, 3) to match depth, got {given.shape}")
+    return reconstruct_normals_unchecked(d, camera, background_depth=background_depth, normals=given)
+
+
+@own_errstate
+def reconstruct_normals_unchecked(d: np.ndarray, camera: Camera, *, background_depth: float, normals) -> np.ndarray:
+    """:func:`reconstruct_normals` without the checks: it trusts its input, as the entry that checked it.
+
+    ``d`` is :func:`check_depth`'s float64 ``(H, W)`` array (not copied again), ``normals`` None or an
+    ``(H, W, 3)`` array. Conventions: ``docs/conventions.md``.
+    """
     bg = background_mask(d, background_depth=background_depth)
-    n = normals_at(d.reshape(-1), bg.reshape(-1), camera, np.arange(d.size), normals=given)
+    n = normals_at(d.reshape(-1), bg.reshape(-1), camera, np.arange(d.size), normals=normals)
     return np.stack(n, axis=-1).reshape(d.shape + (3,))

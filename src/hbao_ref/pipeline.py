@@ -17,11 +17,14 @@ import numpy as np
 from ._errstate import own_errstate
 from .blur import bilateral_upsample_blur, cross_bilateral_blur
 from .camera import Camera
-from .estimator import hbao
-from .geometry import check_depth, reconstruct_normals
-from ._validate import is_real_dtype
+from ._validate import float_dtype, is_real_dtype
+from .estimator import hbao_unchecked
+from .geometry import check_depth, reconstruct_normals_unchecked
+from .noise import resolve_noise
+from .parallel import resolve_workers
 from .params import BlurParams, HBAOParams
-from .resolution import downsample_depth, half_camera
+from .prepare import check_camera, check_normals
+from .resolution import downsample_depth_unchecked, half_camera
 
 __all__ = ["render", "apply_ao", "RESOLUTIONS"]
 
@@ -90,13 +93,13 @@ def render(depth, camera: Camera, params: HBAOParams | None = None, *, normals=N
         estimator used (``normals`` cleaned, or reconstructed from depth; at half
         resolution also the half-resolution ones) and ``camera``.
     resolution : {"full", "half"}
-        ``"half"``: AO from the half-resolution depth (:func:`downsample_depth`,
+        ``"half"``: AO from the half-resolution depth (:func:`hbao_ref.downsample_depth`,
         :func:`half_camera`), blurred at full resolution with full-resolution
         depth (joint bilateral upsampling).
     dtype : float32 or float64
         Working and output dtype.
     workers : int, optional
-        Workers for the estimator, processes or threads (:func:`hbao`; the result does not depend on it).
+        Workers for the estimator, processes or threads (:func:`hbao_ref.hbao`; the result does not depend on it).
     progress : bool
         Progress bar for the estimator (terminal only).
     color : array_like, optional
@@ -139,13 +142,17 @@ def render(depth, camera: Camera, params: HBAOParams | None = None, *, normals=N
         raise ValueError(f"blur must be a BlurParams or None, got {type(blur).__name__}")
     if resolution not in RESOLUTIONS:
         raise ValueError(f"resolution must be one of {', '.join(map(repr, RESOLUTIONS))}, got {resolution!r}")
-    if not isinstance(camera, Camera):
-        raise ValueError(f"camera must be a hbao_ref.Camera, got {type(camera).__name__}")
+    # The checks, once, at the entry: the depth is copied here and only here, then trusted below.
+    check_camera(camera)
     d = check_depth(depth, camera=camera)
+    dt = float_dtype(dtype).type
+    noise_tile = resolve_noise(params, None)
+    given = check_normals(normals, d.shape)
+    workers = resolve_workers(workers)
     stages = {}
     if resolution == "full":
-        raw = hbao(d, camera, params, normals=normals, dtype=dtype, workers=workers, return_stages=return_stages,
-                   progress=progress)
+        raw = hbao_unchecked(d, camera, params, normals=given, noise=noise_tile, dtype=dt, pixels=None,
+                             workers=workers, return_stages=return_stages, progress=progress)
         if return_stages:
             raw, stages = raw
         if blur is None:
@@ -153,16 +160,16 @@ def render(depth, camera: Camera, params: HBAOParams | None = None, *, normals=N
         else:
             geo = {}
             if blur.uses_normals:  # the normals the estimator used (given and cleaned, or reconstructed)
-                geo = dict(normals=reconstruct_normals(d, camera, background_depth=params.background_depth,
-                                                       normals=normals), camera=camera)
+                geo = dict(normals=reconstruct_normals_unchecked(d, camera, background_depth=params.background_depth,
+                                                                 normals=given), camera=camera)
             ao = cross_bilateral_blur(raw, d, params=blur, background_depth=params.background_depth, dtype=dtype,
                                       **geo)
     else:
-        dh, nh = downsample_depth(d, normals=normals, background_depth=params.background_depth)
+        dh, nh = downsample_depth_unchecked(d, normals=given, background_depth=params.background_depth)
         cam_h = half_camera(camera)
         p_h = params if params.max_radius_px is None else params.replace(max_radius_px=max(1.0, params.max_radius_px / 2))
-        raw = hbao(dh, cam_h, p_h, normals=nh, dtype=dtype, workers=workers, return_stages=return_stages,
-                   progress=progress)
+        raw = hbao_unchecked(dh, cam_h, p_h, normals=check_normals(nh, dh.shape), noise=noise_tile, dtype=dt,
+                             pixels=None, workers=workers, return_stages=return_stages, progress=progress)
         if return_stages:
             raw, stages = raw
             stages["depth_half"] = dh
@@ -171,8 +178,9 @@ def render(depth, camera: Camera, params: HBAOParams | None = None, *, normals=N
         geo = {}
         if up.uses_normals:  # full-res normals, and the half-res normals the estimator used
             bd = params.background_depth
-            geo = dict(normals_full=reconstruct_normals(d, camera, background_depth=bd, normals=normals),
-                       normals_half=reconstruct_normals(dh, cam_h, background_depth=bd, normals=nh), camera=camera)
+            geo = dict(normals_full=reconstruct_normals_unchecked(d, camera, background_depth=bd, normals=given),
+                       normals_half=reconstruct_normals_unchecked(dh, cam_h, background_depth=bd, normals=nh),
+                       camera=camera)
         ao = bilateral_upsample_blur(raw, dh, d, params=up, background_depth=params.background_depth, dtype=dtype,
                                      **geo)
     ao = np.asarray(ao, dtype=dtype)

@@ -35,8 +35,8 @@ from .geometry import background_mask, check_depth
 from .params import HBAOParams
 from .pixels import direction_tangents_at, normals_at, positions_at, view_at
 
-__all__ = ["prepare", "prepare_params", "Prepared", "check_normals", "sample_counts", "MAX_RADIUS_PX",
-           "COORD_BOUND"]
+__all__ = ["prepare", "prepare_unchecked", "prepare_params", "prepare_options", "Prepared", "check_camera",
+           "check_normals", "sample_counts", "MAX_RADIUS_PX", "COORD_BOUND"]
 
 #: Projected radii are capped here (pixels) so that no coordinate overflows; no image is this large.
 MAX_RADIUS_PX = 1e15
@@ -95,6 +95,15 @@ class Prepared:
 COORD_BOUND = 1e18
 
 
+def check_camera(camera: Camera) -> Camera:
+    """The camera checked at the entry: a :class:`hbao_ref.Camera` of fewer than ``2**31`` pixels."""
+    if not isinstance(camera, Camera):
+        raise ValueError(f"camera must be a hbao_ref.Camera, got {type(camera).__name__}")
+    if camera.height * camera.width >= 2**31:
+        raise ValueError(f"depth has {camera.height * camera.width} pixels; at most 2**31 - 1 are supported")
+    return camera
+
+
 def check_normals(normals, shape):
     """Given normals checked against the depth's ``shape``: an ``(H, W, 3)`` real array, or None."""
     if normals is None:
@@ -113,13 +122,24 @@ def prepare(depth, camera: Camera, *, radius: float, normals=None, background_de
 
     ``max_radius_px`` clamps the radius (pass None for ``step_count="sdk"``, which
     cuts the step count instead); ``edge_depth``, ``sky_depth``: the fetch rules.
+    The checks (camera, depth, normals) are made here, once; the depth is copied
+    once (:func:`hbao_ref.geometry.check_depth`); then :func:`prepare_unchecked`.
     """
-    if not isinstance(camera, Camera):
-        raise ValueError(f"camera must be a hbao_ref.Camera, got {type(camera).__name__}")
-    if camera.height * camera.width >= 2**31:
-        raise ValueError(f"depth has {camera.height * camera.width} pixels; at most 2**31 - 1 are supported")
+    check_camera(camera)
     d = check_depth(depth, camera=camera)
     given = check_normals(normals, d.shape)
+    return prepare_unchecked(d, camera, given, radius=radius, background_depth=background_depth,
+                             max_radius_px=max_radius_px, dtype=dtype, edge_depth=edge_depth, sky_depth=sky_depth)
+
+
+@own_errstate
+def prepare_unchecked(d: np.ndarray, camera: Camera, given, *, radius: float, background_depth: float,
+                      max_radius_px: float | None, dtype, edge_depth: bool, sky_depth: float | None) -> Prepared:
+    """:func:`prepare` without the checks: it trusts its input, as the entry that checked it.
+
+    ``d`` is :func:`hbao_ref.geometry.check_depth`'s float64 ``(H, W)`` array (kept, not copied),
+    ``camera`` passed :func:`check_camera`, ``given`` is :func:`check_normals`' result (or None).
+    """
     bg = background_mask(d, background_depth=background_depth)
     # R_px = R * fy / d (perspective) or R * fy (orthographic), computed without overflow.
     if camera.ortho:
@@ -149,11 +169,16 @@ def prepare(depth, camera: Camera, *, radius: float, normals=None, background_de
                     far, edge_depth=bool(edge_depth), sky_depth=sky_depth)
 
 
+def prepare_options(params: HBAOParams) -> dict:
+    """The keywords of :func:`prepare` (and :func:`prepare_unchecked`) that ``params`` sets, all but ``dtype``."""
+    return dict(radius=params.radius, background_depth=params.background_depth,
+                max_radius_px=params.max_radius_px if params.step_count == "floor" else None,
+                edge_depth=params.offscreen == "edge_depth", sky_depth=params.sky_depth)
+
+
 def prepare_params(depth, camera, params: HBAOParams, normals, dt) -> Prepared:
     """:func:`prepare` with the settings of ``params``."""
-    return prepare(depth, camera, radius=params.radius, normals=normals, background_depth=params.background_depth,
-                   max_radius_px=params.max_radius_px if params.step_count == "floor" else None, dtype=dt,
-                   edge_depth=params.offscreen == "edge_depth", sky_depth=params.sky_depth)
+    return prepare(depth, camera, normals=normals, dtype=dt, **prepare_options(params))
 
 
 def sample_counts(radius_px, jitter, params: HBAOParams):

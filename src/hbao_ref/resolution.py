@@ -33,7 +33,7 @@ from ._errstate import own_errstate
 from .camera import Camera
 from .geometry import background_mask, check_depth
 
-__all__ = ["half_camera", "downsample_depth"]
+__all__ = ["half_camera", "downsample_depth", "downsample_depth_unchecked"]
 
 
 @own_errstate
@@ -83,7 +83,13 @@ def downsample_depth(depth, *, normals=None, background_depth: float = np.inf):
     >>> depth_half.tolist(), normals_half is None
     ([[1.0, 5.0]], True)
     """
-    d = check_depth(depth)
+    return downsample_depth_unchecked(check_depth(depth), normals=normals, background_depth=background_depth)
+
+
+@own_errstate
+def downsample_depth_unchecked(d: np.ndarray, *, normals, background_depth: float):
+    """:func:`downsample_depth` of :func:`hbao_ref.geometry.check_depth`'s float64 array ``d``, trusted
+    (not checked nor copied again); ``normals`` are checked here. Conventions: ``docs/conventions.md``."""
     H, W = d.shape
     h, w = (H + 1) // 2, (W + 1) // 2
     bg = background_mask(d, background_depth=background_depth)
