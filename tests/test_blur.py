@@ -700,20 +700,22 @@ def test_kernel_wider_than_the_image_matches_reference(separable, border, shape)
 def test_largest_radius_costs_no_more_taps_than_the_image(monkeypatch, separable, border):
     # radius_px = MAX_BLUR_RADIUS (65536) on a 6x8 image: every pass evaluates at most
     # 2 * (size - 1) + 1 offsets per axis (before: 131073 per axis, 1.7e10 for the exact filter).
-    import hbao_ref.blur as blur
+    import hbao_ref._blur_full as full
+    import hbao_ref._blur_kernel as kernel
     import hbao_ref.upsample as upsample
     from hbao_ref.params import MAX_BLUR_RADIUS
 
     seen = []
-    real = blur._accumulate
+    real = kernel.accumulate
 
     def counting(taps, *args):
         taps = list(taps)
         seen.append(len(taps))
         return real(taps, *args)
 
-    monkeypatch.setattr(blur, "_accumulate", counting)
-    monkeypatch.setattr(upsample, "_accumulate", counting)  # bilateral_upsample_blur's passes
+    monkeypatch.setattr(kernel, "accumulate", counting)  # pass_1d's and exact_2d's
+    monkeypatch.setattr(full, "accumulate", counting)  # the banded path's Y pass
+    monkeypatch.setattr(upsample, "accumulate", counting)  # bilateral_upsample_blur's passes
     ao, depth = _random_scene((6, 8), seed=5)
     out = cross_bilateral_blur(ao, depth,
                                params=BlurParams(radius_px=MAX_BLUR_RADIUS, separable=separable, border=border))

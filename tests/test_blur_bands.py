@@ -1,8 +1,8 @@
 """The banded separable blur (issue 18) gives the bits of the whole-image passes it replaced.
 
-``hbao_ref.blur._separable_bands`` runs X pass, normalisation, Y pass and finish band by band, each
+``hbao_ref._blur_full.separable_bands`` runs X pass, normalisation, Y pass and finish band by band, each
 band recomputing the X pass on its halo rows; the whole-image form is composed here from the
-same module's passes (``_pass_1d`` over the whole image, as the blur did before, and as its
+same module's passes (``pass_1d`` over the whole image, as the blur did before, and as its
 geometry-term path still does). Bands of a few rows, bands that do not divide the height, and
 the image's top and bottom edges (where the Y pass pads) must all give the same bits.
 """
@@ -15,21 +15,23 @@ import numpy as np
 import pytest
 
 from hbao_ref import BlurParams, cross_bilateral_blur
-from hbao_ref import blur as B
+from hbao_ref import _blur_full as F
+from hbao_ref import _blur_inputs as I
+from hbao_ref import _blur_kernel as K
 
 
 def _whole_image(ao, depth, p, work):
-    z, valid = B._depth_image("depth", depth, np.dtype(work), math.inf)
-    a = B._ao_image("ao", np.asarray(ao), valid, np.dtype(work))
+    z, valid = I.depth_image("depth", depth, np.dtype(work), math.inf)
+    a = I.ao_image("ao", np.asarray(ao), valid, np.dtype(work))
     b = valid.astype(work)
-    rng = None if math.isinf(p.sigma_range) else B._Range(z, valid, p.sigma_range, p.range_mode, np.dtype(work),
+    rng = None if math.isinf(p.sigma_range) else K.Range(z, valid, p.sigma_range, p.range_mode, np.dtype(work),
                                                           z.max())
     r, sigma = p.radius_px, p.effective_sigma_spatial
-    num, den = B._pass_1d(a, b, z, rng, r, sigma, p.border, 1, work)
+    num, den = K.pass_1d(a, b, z, rng, r, sigma, p.border, 1, work)
     t = np.zeros(z.shape, dtype=work)
     np.divide(num, den, out=t, where=valid)
-    num, den = B._pass_1d(t, b, z, rng, r, sigma, p.border, 0, work)
-    return B._finish(num, den, valid, work)
+    num, den = K.pass_1d(t, b, z, rng, r, sigma, p.border, 0, work)
+    return K.finish(num, den, valid, work)
 
 
 @pytest.mark.parametrize("params", [BlurParams(), BlurParams(radius_px=3, border="skip"),
@@ -45,6 +47,6 @@ def test_bands_equal_whole_image_passes(monkeypatch, params, dtype, band_rows):
     ao = rng.random((H, W))
     ref = _whole_image(ao, depth, params, dtype)
     assert np.mean(np.abs(ref - np.where(np.isfinite(depth), ao, 1))) > 0.05  # the blur changed something
-    monkeypatch.setattr(B, "_BAND", band_rows * W)
+    monkeypatch.setattr(F, "BAND", band_rows * W)
     got = cross_bilateral_blur(ao, depth, params, dtype=dtype)
     assert got.dtype == dtype and got.tobytes() == ref.tobytes()

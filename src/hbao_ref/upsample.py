@@ -27,11 +27,15 @@ import math
 import numpy as np
 
 from ._errstate import own_errstate
-from .blur import (_Range, _accumulate, _ao_image, _axis_taps, _depth_image, _finish, _geometry, _ln_spatial,
-                   _normals_image, _options, _pad, _pad_normals, _pass_1d, _working_dtype, half_resolution_shape)
+from ._blur_full import cross_bilateral
+from ._blur_geometry import Geometry, geometry
+from ._blur_inputs import ao_image, depth_image, normals_image, options, working_dtype
+from ._blur_kernel import Range, accumulate, axis_taps, finish, ln_spatial, pad_arrays, pad_normals, pass_1d
+from .blur_units import half_resolution_shape
 from .params import BlurParams
 
 __all__ = ["bilateral_upsample_blur"]
+
 
 def _half_centres(q, n_full):
     """Full-resolution coordinate of the centre of half-resolution index ``q`` (any integer).
@@ -59,7 +63,7 @@ def _fallback(ii, jj, z_full, zh, vh, ah, r, border, geo=None):
     """AO for valid full-res pixels ``(ii, jj)`` whose total weight is 0 (see bilateral_upsample_blur).
 
     With the plane term (``geo.plane``) the distance in depth is ``|e|``, the plane residual of
-    :class:`hbao_ref.blur._Geometry`, instead of ``|dz|``.
+    :class:`hbao_ref._blur_geometry.Geometry`, instead of ``|dz|``.
     """
     plane = geo is not None and geo.plane
     if plane:
@@ -224,18 +228,18 @@ def bilateral_upsample_blur(ao_half, depth_half, depth_full, params: BlurParams 
     ----------
     Seed digest, "Filtering and resolution" (docs/algorithm.md, "Blur"); Kopf et al. 2007.
     """
-    p, bd = _options(params, deprecated, background_depth)
+    p, bd = options(params, deprecated, background_depth)
     ao_arr = np.asarray(ao_half)
-    work = _working_dtype(ao_arr.dtype, dtype)
-    zf, vf = _depth_image("depth_full", depth_full, work, bd)
-    zh, vh = _depth_image("depth_half", depth_half, work, bd)
+    work = working_dtype(ao_arr.dtype, dtype)
+    zf, vf = depth_image("depth_full", depth_full, work, bd)
+    zh, vh = depth_image("depth_half", depth_half, work, bd)
     h, w = zf.shape
     hh, wh = half_resolution_shape(zf.shape)
     if zh.shape != (hh, wh):
         raise ValueError(
             f"depth_half has shape {zh.shape} but depth_full {zf.shape} needs (ceil(H/2), ceil(W/2)) = {(hh, wh)}"
         )
-    ah = _ao_image("ao_half", ao_arr, vh, work)
+    ah = ao_image("ao_half", ao_arr, vh, work)
     if not vf.any():
         return np.ones((h, w), dtype=work)
 
@@ -243,21 +247,23 @@ def bilateral_upsample_blur(ao_half, depth_half, depth_full, params: BlurParams 
     bh = vh.astype(work)
     zmax = max(float(zf.max()), float(zh.max()))
     # offsets to half-res samples are at most r + 1.5 px per axis
-    geo = _geometry(p, normals_full, camera, vf, work, name="normals_full", n_offset=2 * r + 4)
+    geo = geometry(p, normals_full, camera, vf, work, name="normals_full", n_offset=2 * r + 4)
     if p.upsample == "nearest_depth":  # upsample first, then the full-resolution blur
         up = _nearest_depth(ah, vh, zh, zf, vf, p, work)
         if r == 0:
             return up
-        from .blur import cross_bilateral_blur
-
-        return cross_bilateral_blur(up, np.where(vf, zf, np.inf), p, normals=normals_full, camera=camera, dtype=work)
+        # the full-resolution blur of the checked arrays: AO 0 at background, as ao_image gives it, and
+        # the geometry of cross_bilateral_blur's own taps (offsets up to 2 r + 2 px)
+        full_geo = None if geo is None else Geometry(geo.n, camera, vf.shape, vf, work, geo.power, geo.plane,
+                                                     2 * r + 2)
+        return cross_bilateral(np.where(vf, up, 0).astype(work), zf, vf, p, work, full_geo)
     nh = None
     if geo is not None and geo.power > 0:
         if normals_half is None:
             raise ValueError(f"normals_half is needed by BlurParams(normal_power={p.normal_power!r}): pass "
                              "normals_half=(ceil(H/2), ceil(W/2), 3) eye-space normals (downsample_depth gives them)")
-        nh = _normals_image("normals_half", normals_half, vh, work)
-    rng = None if math.isinf(p.sigma_range) else _Range(zf, vf, p.sigma_range, p.range_mode, work, zmax,
+        nh = normals_image("normals_half", normals_half, vh, work)
+    rng = None if math.isinf(p.sigma_range) else Range(zf, vf, p.sigma_range, p.range_mode, work, zmax,
                                                         None if geo is None else geo.slack)
     # >= every |offset| of _tap_range, or of _half_taps where the footprint is wider than the image
     pad = (min((r + 2) // 2, hh), min((r + 2) // 2, wh))
@@ -267,7 +273,7 @@ def bilateral_upsample_blur(ao_half, depth_half, depth_full, params: BlurParams 
     else:
         num, den = _upsample_exact(ah, bh, zh, zf, rng, r, sigma, p.border, pad, work, geo, nh)
 
-    out = _finish(num, den, vf, work)
+    out = finish(num, den, vf, work)
     need = vf & ~(den > 0)
     if need.any():
         ii, jj = np.nonzero(need)
@@ -338,11 +344,11 @@ def _nearest_depth(ah, vh, zh, zf, vf, p, work):
 
 def _half_taps(parity, r, n_half, border, sigma):
     """``(k, ln_w)`` of one axis of the half-resolution footprint when it is wider than the half image
-    (``_axis_taps``: ``dx = 2k + 0.5 - parity`` for every pixel of that parity), else ``None``."""
+    (``axis_taps``: ``dx = 2k + 0.5 - parity`` for every pixel of that parity), else ``None``."""
     lo, hi = _tap_range(parity, r)
     if lo >= -(n_half - 1) and hi <= n_half - 1:
         return None
-    return _axis_taps(lo, hi, n_half, border, lambda k: float(_ln_spatial(2.0 * k + 0.5 - parity, sigma)))
+    return axis_taps(lo, hi, n_half, border, lambda k: float(ln_spatial(2.0 * k + 0.5 - parity, sigma)))
 
 
 def _parity_taps(parity, r, n_half, n_full, full, border, sigma):
@@ -355,7 +361,7 @@ def _parity_taps(parity, r, n_half, n_full, full, border, sigma):
         return
     lo, hi = _tap_range(parity, r)
     for k in range(lo, hi + 1):
-        yield k, _ln_spatial(_half_centres(np.arange(full.size) + k, n_full) - (full + 0.5), sigma)
+        yield k, ln_spatial(_half_centres(np.arange(full.size) + k, n_full) - (full + 0.5), sigma)
 
 
 def _half_offsets(k, full, n_half):
@@ -368,8 +374,8 @@ def _upsample_exact(ah, bh, zh, zf, rng, r, sigma, border, pad, work, geo=None, 
     h, w = zf.shape
     hh, wh = ah.shape
     pad_y, pad_x = pad
-    ap, bp, zp = _pad((ah, bh, zh), ((pad_y, pad_y), (pad_x, pad_x)), border)
-    nhp = _pad_normals(nh, ((pad_y, pad_y), (pad_x, pad_x)), border)
+    ap, bp, zp = pad_arrays((ah, bh, zh), ((pad_y, pad_y), (pad_x, pad_x)), border)
+    nhp = pad_normals(nh, ((pad_y, pad_y), (pad_x, pad_x)), border)
     num = np.zeros((h, w), dtype=work)
     den = np.zeros((h, w), dtype=work)
     for pi in (0, 1):
@@ -402,7 +408,7 @@ def _upsample_exact(ah, bh, zh, zf, rng, r, sigma, border, pad, work, geo=None, 
                             yield (ln_s.astype(work), ap[sl], bp[sl], zp[sl], off,
                                    None if nhp is None else tuple(c[sl] for c in nhp))
 
-            nu, de = _accumulate(taps(), zc, sub, (n, m), work, gsub)
+            nu, de = accumulate(taps(), zc, sub, (n, m), work, gsub)
             num[index] = nu
             den[index] = de
     return num, den
@@ -413,10 +419,10 @@ def _upsample_separable(ah, bh, zh, zf, vf, rng, r, sigma, border, pad, work, ge
     # X pass: full-res rows i read half-res row i // 2 (no row padding needed), padded along x.
     wh = ah.shape[1]
     pad = pad[1]
-    ap, bp, zp = _pad((ah, bh, zh), ((0, 0), (pad, pad)), border)
+    ap, bp, zp = pad_arrays((ah, bh, zh), ((0, 0), (pad, pad)), border)
     rows_half = np.arange(h) // 2
     ap, bp, zp = ap[rows_half], bp[rows_half], zp[rows_half]
-    nhp = _pad_normals(nh, ((0, 0), (pad, pad)), border)
+    nhp = pad_normals(nh, ((0, 0), (pad, pad)), border)
     if nhp is not None:
         nhp = tuple(c[rows_half] for c in nhp)
     # the sample read by row i lies at y = 2 (i // 2) + 1, i.e. (i // 2) * 2 + 1 - (i + 0.5) px from the centre
@@ -443,9 +449,9 @@ def _upsample_separable(ah, bh, zh, zf, vf, rng, r, sigma, border, pad, work, ge
                     off = (_half_offsets(kx, cols, wh).astype(work)[None, :], oy_half)
                     yield ln_x, ap[sl], bp[sl], zp[sl], off, None if nhp is None else tuple(c[sl] for c in nhp)
 
-        nu, de = _accumulate(taps(), zf[index], sub, (h, m), work, gsub)
+        nu, de = accumulate(taps(), zf[index], sub, (h, m), work, gsub)
         nx[index] = nu
         dx_sum[index] = de
     # Y pass at full resolution: rows weighted by full-res depth, sums carried (see docstring).
     vfw = vf.astype(work)
-    return _pass_1d(nx * vfw, dx_sum * vfw, zf, rng, r, sigma, border, 0, work, geo)
+    return pass_1d(nx * vfw, dx_sum * vfw, zf, rng, r, sigma, border, 0, work, geo)

@@ -296,7 +296,8 @@ def run_glsl_blur(ao, depth, params: BlurParams | None = None, *, normals=None, 
     ``depth`` are uploaded as R32F textures (normals as RGB32F, normalised on the host) and every
     weight is computed in the shader (``blur.comp``) in float32. Conventions: ``docs/conventions.md``.
     """
-    from ..blur import _geometry, _options  # validation and the deprecated keyword form: host-side only
+    from .._blur_geometry import geometry as _geometry  # validation and the deprecated keyword form: host-side only
+    from .._blur_inputs import options as _options
 
     p, bd = _options(params, deprecated, background_depth)
     a = np.asarray(ao)
