@@ -915,7 +915,7 @@ def test_positional_encodings_are_deprecated_and_still_work():
 
 
 def test_arrays_given_to_io_are_checked_in_one_place(tmp_path):
-    # io._real_array: the writers, load_image (compare's arrays) and the normal encodings refuse the same
+    # io._files.real_array: the writers, load_image (compare's arrays) and the normal encodings refuse the same
     # non-numeric arrays with the same words, naming what they got; nothing is written.
     for call, words in ((lambda: hio.write_ao_exr(tmp_path / "ao.exr", np.zeros((2, 2), complex)), ["ao", "complex"]),
                         (lambda: hio.write_png(tmp_path / "ao.png", np.array([["a"]])), ["image", "<U1"]),

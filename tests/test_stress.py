@@ -533,12 +533,12 @@ def test_image_too_large_is_rejected_before_reading(tmp_path, monkeypatch, fmt):
         hio.write_exr(p, {"Z": np.full((8, 8), 2.0, np.float32)})
     else:
         hio.write_png(p, np.full((8, 8), 0.5))
-    monkeypatch.setattr(hio._files, "MAX_PIXELS", 63)  # where _check_image_size looks it up
+    monkeypatch.setattr(hio._files, "MAX_PIXELS", 63)  # where check_image_size looks it up
     with pytest.raises(hio.InputError, match="too large") as e:
         hio.read_depth(p, encoding="gl_window", near=0.1, far=10.0, camera=Camera.perspective(60, 8, 8))
     assert str(p) in str(e.value)
     monkeypatch.setattr(hio._files, "MAX_PIXELS", 2**31 - 1)
-    monkeypatch.setattr(hio._files, "_physical_memory", lambda: 64 * hio.BYTES_PER_PIXEL - 1)
+    monkeypatch.setattr(hio._files, "physical_memory", lambda: 64 * hio.BYTES_PER_PIXEL - 1)
     with pytest.raises(hio.InputError, match="in memory") as e:
         hio.read_depth(p, encoding="gl_window", near=0.1, far=10.0, camera=Camera.perspective(60, 8, 8))
     assert str(p) in str(e.value)

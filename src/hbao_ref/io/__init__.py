@@ -9,10 +9,12 @@ documented in ``docs/io.md``.
 
 The package (laid out as ``skimage.io``):
 
-* :mod:`._files`: input checks, format sniffing, ``FILE:CHANNEL`` specs, size limits, JSON files;
+* :mod:`._files`: input checks, format sniffing, size limits, JSON files;
 * :mod:`._outputs`: the output transaction: every output of a run validated, written to
   temporaries and renamed into place together (all or nothing);
 * :mod:`.exr`: OpenEXR reading and writing, channel discovery;
+* :mod:`.specs`: ``FILE:CHANNEL`` input specs;
+* :mod:`.channels`: float64 stages as three float32 channels, and the channel names of a stage;
 * :mod:`.encodings`: depth and normal conversions, pure arrays in and out;
 * :mod:`.images`: depth / normal / compared images read and converted, AO and PNG written;
 * :mod:`.camera_file`: camera JSON files.
@@ -34,29 +36,8 @@ Every public name is re-exported here: ``from hbao_ref.io import read_depth``.
   may be an input, another output or a non-regular file.
 """
 
-from ._files import (  # noqa: F401  (private names: used by hbao_ref.cli, stages_io, comparison and tests)
-    BYTES_PER_PIXEL,
-    JSON_MAX_DIGITS,
-    MAX_PIXELS,
-    InputError,
-    _check_file,
-    _check_image_size,
-    _physical_memory,
-    _sniff,
-    _where,
-    _exr_names_quiet,
-    parse_spec,
-    read_json,
-)
-from ._outputs import (  # noqa: F401  (_atomic_write: used by stages_io and comparison)
-    NAME_MAX,
-    TMP_PREFIX,
-    OutputTransaction,
-    Terminated,
-    _atomic_write,
-    output_transaction,
-    sweep_stale,
-)
+from ._files import BYTES_PER_PIXEL, JSON_MAX_DIGITS, MAX_PIXELS, InputError, read_json  # noqa: F401  (BYTES_PER_PIXEL, MAX_PIXELS: the limits, read as hbao_ref.io.X)
+from ._outputs import NAME_MAX, TMP_PREFIX, OutputTransaction, Terminated, atomic_write, output_transaction, sweep_stale
 from .camera_file import CameraFile, load_camera, save_camera
 from .encodings import (
     BLENDER_BACKGROUND,
@@ -68,8 +49,14 @@ from .encodings import (
     normals_to_eye,
     orient_normals,
 )
-from .exr import _exr_channels, find_depth_channel, find_normal_channels, read_exr, write_exr  # noqa: F401
+from .exr import exr_names_quiet, find_depth_channel, find_normal_channels, read_exr, write_exr
+from .specs import parse_spec
 from .images import load_image, read_depth, read_image, read_normals, write_ao_exr, write_png
+
+# The names under which hbao_ref.cli and hbao_ref._batch_manifest import these two (kept until they
+# import the public names, ``atomic_write`` and ``exr_names_quiet``).
+_atomic_write = atomic_write
+_exr_names_quiet = exr_names_quiet
 
 __all__ = [
     "InputError",

@@ -1,7 +1,7 @@
 """Outputs: one transaction per run, all or nothing (``docs/stability.md``, "The file contract").
 
 Part of :mod:`hbao_ref.io`. Every writer of the package (EXR, PNG, camera files, stage dumps, the
-compare reports) goes through :func:`_atomic_write`, which writes into the open
+compare reports) goes through :func:`atomic_write`, which writes into the open
 :func:`output_transaction` (or a one-file transaction of its own):
 
 * every target is validated first: no output may resolve to an input or to another output (same
@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .._compat import keyword_only_options
-from ._files import InputError, _where, read_json
+from ._files import InputError, file_label, read_json
 
 #: Every temporary file or directory hbao-ref creates starts with this, then ``<pid>-<8 hex>-``.
 TMP_PREFIX = ".hbao-ref-tmp-"
@@ -187,20 +187,20 @@ class OutputTransaction:
                     self._inputs.append((q, what, _identity(q)))
 
     def _refuse(self, shown, what, why):
-        raise InputError(f"cannot write {what} {_where(shown)}: {why}")
+        raise InputError(f"cannot write {what} {file_label(shown)}: {why}")
 
     def _check_identity(self, shown, what, ident, is_dir):
         for p, w, other in self._inputs:
             if _same(ident, other):
-                self._refuse(shown, what, f"it is the input {w} {_where(p)}; refusing to overwrite an input")
+                self._refuse(shown, what, f"it is the input {w} {file_label(p)}; refusing to overwrite an input")
             if is_dir and _inside(other[0], ident[0]):
-                self._refuse(shown, what, f"the input {w} {_where(p)} lies inside it")
+                self._refuse(shown, what, f"the input {w} {file_label(p)} lies inside it")
         for t in self._targets:
             other = _identity(t.dest)
             if _same(ident, (t.dest, other[1])):
-                self._refuse(shown, what, f"it is the same file as {t.what} {_where(t.shown)}")
+                self._refuse(shown, what, f"it is the same file as {t.what} {file_label(t.shown)}")
             if (is_dir and _inside(t.dest, ident[0])) or (t.is_dir and _inside(ident[0], t.dest)):
-                self._refuse(shown, what, f"it overlaps the output directory of {t.what} {_where(t.shown)}")
+                self._refuse(shown, what, f"it overlaps the output directory of {t.what} {file_label(t.shown)}")
 
     def output(self, path, *, what: str = "output", directory: bool = False) -> Path:
         """Register an output (a file, or a stage-dump directory) and create its temporary now.
@@ -304,7 +304,7 @@ class OutputTransaction:
                 if not t.written:
                     continue
                 if not os.path.lexists(t.tmp) or (not t.is_dir and os.path.getsize(t.tmp) == 0):
-                    raise InputError(f"cannot write {t.what} {_where(t.shown)}: the writer produced no data")
+                    raise InputError(f"cannot write {t.what} {file_label(t.shown)}: the writer produced no data")
                 self._final_mode(t)
                 if not t.is_dir:
                     backup = None
@@ -392,7 +392,7 @@ def _check_dump_dir(real: str, shown: str, what: str) -> None:
     extra = sorted(n for n in names - allowed if not _TMP_RE.match(n))
     if extra:
         raise InputError(
-            f"cannot write {what} {_where(shown)}: it holds files that are not part of a stage dump "
+            f"cannot write {what} {file_label(shown)}: it holds files that are not part of a stage dump "
             f"({', '.join(extra[:3])}{', ...' if len(extra) > 3 else ''}); it is replaced as a whole, so "
             "give a new or empty directory"
         )
@@ -465,7 +465,7 @@ def output_transaction(*, inputs: Iterable = ()):
             signal.signal(signal.SIGTERM, old)
 
 
-def _atomic_write(path, write: Callable[[str], None], what: str) -> Path:
+def atomic_write(path, write: Callable[[str], None], what: str) -> Path:
     """Call ``write(tmp)`` for the temporary of ``path`` in the open output transaction (or a new one).
 
     The destination is replaced only when the transaction commits; on any exception nothing is.
@@ -478,7 +478,7 @@ def _atomic_write(path, write: Callable[[str], None], what: str) -> Path:
         except InputError:
             raise
         except (OSError, RuntimeError, TypeError, ValueError) as e:
-            raise InputError(f"cannot write {what} {_where(path)}: {e}") from e
+            raise InputError(f"cannot write {what} {file_label(path)}: {e}") from e
         if not os.path.isfile(tmp) or os.path.getsize(tmp) == 0:
-            raise InputError(f"cannot write {what} {_where(path)}: the writer produced no data")
+            raise InputError(f"cannot write {what} {file_label(path)}: the writer produced no data")
     return path

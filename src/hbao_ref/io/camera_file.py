@@ -15,9 +15,8 @@ import numpy as np
 
 from .. import _validate
 from ..camera import Camera
-from ._files import InputError, _check_file, _input_error, _where, read_json
-from ._outputs import _atomic_write
-from .encodings import _camera_to_world, _matrix
+from ._files import InputError, camera_to_world_matrix, check_file, check_matrix, file_label, input_error, read_json
+from ._outputs import atomic_write
 
 __all__ = [
     "CameraFile",
@@ -89,7 +88,7 @@ def _json_number(src, key, v, *, allow_inf=False) -> float:
     string ``"inf"``, JSON having no infinity) is accepted, ``-inf`` never."""
     if isinstance(v, str) and allow_inf and v.strip().lower() in ("inf", "+inf", "infinity"):
         return math.inf
-    with _input_error(f"camera file {_where(src)}: "):
+    with input_error(f"camera file {file_label(src)}: "):
         f = _validate.number(repr(key), v, allow_inf=allow_inf)
         if f == -math.inf:
             raise ValueError(f"{key!r} must be finite or +inf, got {v!r}")
@@ -98,7 +97,7 @@ def _json_number(src, key, v, *, allow_inf=False) -> float:
 
 def _json_int(src, key, v) -> int:
     """A positive integer of the camera file (:func:`hbao_ref._validate.integer`)."""
-    with _input_error(f"camera file {_where(src)}: "):
+    with input_error(f"camera file {file_label(src)}: "):
         return _validate.integer(repr(key), v, lo=1)
 
 
@@ -125,16 +124,16 @@ def _close(x, y, rtol=1e-3):
 
 def _camera_from_dict(d: dict, src) -> CameraFile:
     if not isinstance(d, dict):
-        raise InputError(f"camera file {_where(src)}: expected a JSON object, got {type(d).__name__}")
+        raise InputError(f"camera file {file_label(src)}: expected a JSON object, got {type(d).__name__}")
     unknown = sorted(set(d) - _CAMERA_KEYS)
     if unknown:
         raise InputError(
-            f"camera file {_where(src)}: unknown key(s) {', '.join(map(repr, unknown))}; "
+            f"camera file {file_label(src)}: unknown key(s) {', '.join(map(repr, unknown))}; "
             f"allowed: {', '.join(sorted(_CAMERA_KEYS))}"
         )
     for k in ("width", "height"):
         if k not in d:
-            raise InputError(f"camera file {_where(src)}: missing {k!r}")
+            raise InputError(f"camera file {file_label(src)}: missing {k!r}")
     w = _json_int(src, "width", d["width"])
     h = _json_int(src, "height", d["height"])
     models = [m for m, keys in (("fovy_deg", ("fovy_deg",)), ("ortho_height", ("ortho_height",)),
@@ -142,12 +141,12 @@ def _camera_from_dict(d: dict, src) -> CameraFile:
               if any(k in d for k in keys)]
     if not models:
         raise InputError(
-            f"camera file {_where(src)}: missing the camera: give 'fovy_deg', 'projection', 'ortho_height' "
+            f"camera file {file_label(src)}: missing the camera: give 'fovy_deg', 'projection', 'ortho_height' "
             "or 'fx'/'fy'/'cx'/'cy'"
         )
     for k, owner in (("aspect", "fovy_deg"), ("ortho_width", "ortho_height"), ("ortho", "intrinsics")):
         if k in d and owner not in models:
-            raise InputError(f"camera file {_where(src)}: {k!r} is only allowed with {owner!r}")
+            raise InputError(f"camera file {file_label(src)}: {k!r} is only allowed with {owner!r}")
     projection = None
     cams = {}
     for model in models:
@@ -155,11 +154,11 @@ def _camera_from_dict(d: dict, src) -> CameraFile:
             if model == "fovy_deg":
                 fovy = _json_number(src, "fovy_deg", d["fovy_deg"])
                 if not 0.0 < fovy < 180.0:
-                    raise InputError(f"camera file {_where(src)}: 'fovy_deg' must lie in (0, 180), got {d['fovy_deg']!r}")
+                    raise InputError(f"camera file {file_label(src)}: 'fovy_deg' must lie in (0, 180), got {d['fovy_deg']!r}")
                 aspect = _json_number(src, "aspect", d["aspect"]) if "aspect" in d else None
                 cams[model] = Camera.perspective(fovy, w, h, aspect=aspect)
             elif model == "projection":
-                projection = _matrix(f"camera file '{src}': 'projection'", d["projection"])
+                projection = check_matrix(f"camera file '{src}': 'projection'", d["projection"])
                 cams[model] = Camera.from_projection(projection, w, h)
             elif model == "ortho_height":
                 vh = _json_number(src, "ortho_height", d["ortho_height"])
@@ -168,16 +167,16 @@ def _camera_from_dict(d: dict, src) -> CameraFile:
             else:
                 missing = [k for k in ("fx", "fy", "cx", "cy") if k not in d]
                 if missing:
-                    raise InputError(f"camera file {_where(src)}: missing {', '.join(map(repr, missing))}")
+                    raise InputError(f"camera file {file_label(src)}: missing {', '.join(map(repr, missing))}")
                 vals = {k: _json_number(src, k, d[k]) for k in ("fx", "fy", "cx", "cy")}
                 ortho = d.get("ortho", False)
                 if not isinstance(ortho, bool):
-                    raise InputError(f"camera file {_where(src)}: 'ortho' must be true or false, got {ortho!r}")
+                    raise InputError(f"camera file {file_label(src)}: 'ortho' must be true or false, got {ortho!r}")
                 cams[model] = Camera(w, h, vals["fx"], vals["fy"], vals["cx"], vals["cy"], ortho=ortho)
         except InputError:
             raise
         except ValueError as e:
-            raise InputError(f"camera file {_where(src)}: {model}: {e}") from None
+            raise InputError(f"camera file {file_label(src)}: {model}: {e}") from None
     # Redundant descriptions (e.g. fovy_deg and Blender's float32 projection) must agree.
     cam = cams[models[0]]
     for model in models[1:]:
@@ -187,24 +186,24 @@ def _camera_from_dict(d: dict, src) -> CameraFile:
             [other.fx, other.fy, other.cx, other.cy], [cam.fx, cam.fy, cam.cx, cam.cy], rtol=1e-4, atol=tol
         ):
             raise InputError(
-                f"camera file {_where(src)}: {models[0]!r} and {model!r} describe different cameras "
+                f"camera file {file_label(src)}: {models[0]!r} and {model!r} describe different cameras "
                 f"({cam} vs {other})"
             )
     near = far = None
     if ("near" in d) != ("far" in d):
         raise InputError(
-            f"camera file {_where(src)}: give both 'near' and 'far' or neither "
+            f"camera file {file_label(src)}: give both 'near' and 'far' or neither "
             "(\"far\": \"inf\" for an infinite far plane)"
         )
     if "near" in d:
         near = _json_number(src, "near", d["near"])
         far = _json_number(src, "far", d["far"], allow_inf=True)
         if not near > 0:
-            raise InputError(f"camera file {_where(src)}: 'near' must be > 0, got {d['near']!r}")
+            raise InputError(f"camera file {file_label(src)}: 'near' must be > 0, got {d['near']!r}")
         if not far > near:
-            raise InputError(f"camera file {_where(src)}: 'far' must be > 'near', got near={near}, far={far}")
+            raise InputError(f"camera file {file_label(src)}: 'far' must be > 'near', got near={near}, far={far}")
         if cam.ortho and math.isinf(far):
-            raise InputError(f"camera file {_where(src)}: 'far' = inf is impossible for an orthographic camera")
+            raise InputError(f"camera file {file_label(src)}: 'far' = inf is impossible for an orthographic camera")
         if projection is not None:
             ok = any(
                 (_close(p, near) and _close(q, far)) or (_close(p, far) and _close(q, near))
@@ -212,12 +211,12 @@ def _camera_from_dict(d: dict, src) -> CameraFile:
             )
             if not ok:
                 raise InputError(
-                    f"camera file {_where(src)}: 'near'/'far' ({near}, {far}) disagree with the clip planes of "
+                    f"camera file {file_label(src)}: 'near'/'far' ({near}, {far}) disagree with the clip planes of "
                     f"'projection' ({_planes_of(projection)[0]} read as OpenGL)"
                 )
     c2w = None
     if "camera_to_world" in d:
-        c2w = _camera_to_world(d["camera_to_world"], f"camera file '{src}': 'camera_to_world'")
+        c2w = camera_to_world_matrix(d["camera_to_world"], f"camera file '{src}': 'camera_to_world'")
         c2w.setflags(write=False)
     if projection is not None:
         projection.setflags(write=False)
@@ -243,7 +242,7 @@ def load_camera(path) -> CameraFile:
         nonsense values (e.g. ``width <= 0``, ``fovy_deg`` outside
         ``(0, 180)``); the message names the file and the key.
     """
-    path = _check_file(path, "camera file")
+    path = check_file(path, "camera file")
     d = read_json(path, what="camera file")
     return _camera_from_dict(d, path)
 
@@ -280,34 +279,34 @@ def save_camera(
     path = Path(os.fspath(path))
     if isinstance(camera, CameraFile):
         if any(x is not None for x in (projection, camera_to_world, near, far)):
-            raise InputError(f"cannot write camera file {_where(path)}: give a CameraFile or keyword fields, not both")
+            raise InputError(f"cannot write camera file {file_label(path)}: give a CameraFile or keyword fields, not both")
         cf = camera
         camera, projection, camera_to_world, near, far = cf.camera, cf.projection, cf.camera_to_world, cf.near, cf.far
     if not isinstance(camera, Camera):
-        raise InputError(f"cannot write camera file {_where(path)}: expected a Camera, got {type(camera).__name__}")
+        raise InputError(f"cannot write camera file {file_label(path)}: expected a Camera, got {type(camera).__name__}")
     d: dict = {"width": camera.width, "height": camera.height}
     if projection is not None:
-        P = _matrix("projection", projection)
+        P = check_matrix("projection", projection)
         try:
             back = Camera.from_projection(P, camera.width, camera.height)
         except ValueError as e:
-            raise InputError(f"cannot write camera file {_where(path)}: projection: {e}") from None
+            raise InputError(f"cannot write camera file {file_label(path)}: projection: {e}") from None
         if back.ortho != camera.ortho or not np.allclose(
             [back.fx, back.fy, back.cx, back.cy], [camera.fx, camera.fy, camera.cx, camera.cy], rtol=1e-9, atol=1e-9
         ):
-            raise InputError(f"cannot write camera file {_where(path)}: projection does not describe the camera")
+            raise InputError(f"cannot write camera file {file_label(path)}: projection does not describe the camera")
         d["projection"] = P.tolist()
     else:
         d.update(fx=camera.fx, fy=camera.fy, cx=camera.cx, cy=camera.cy)
         if camera.ortho:
             d["ortho"] = True
     if (near is None) != (far is None):
-        raise InputError(f"cannot write camera file {_where(path)}: give both near and far or neither")
+        raise InputError(f"cannot write camera file {file_label(path)}: give both near and far or neither")
     if near is not None:
         d["near"] = float(near)
         d["far"] = "inf" if math.isinf(float(far)) else float(far)
     if camera_to_world is not None:
-        d["camera_to_world"] = _matrix("camera_to_world", camera_to_world).tolist()
+        d["camera_to_world"] = check_matrix("camera_to_world", camera_to_world).tolist()
     _camera_from_dict(json.loads(json.dumps(d)), path)  # validate before writing
     text = json.dumps(d, indent=2) + "\n"
 
@@ -317,4 +316,4 @@ def save_camera(
             f.flush()
             os.fsync(f.fileno())
 
-    _atomic_write(path, write, "camera file")
+    atomic_write(path, write, "camera file")

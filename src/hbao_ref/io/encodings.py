@@ -13,10 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._compat import keyword_only_options
-from .._validate import is_real_dtype
 from ..camera import Camera
 from ..geometry import view_vectors
-from ._files import InputError
+from ._files import InputError, camera_to_world_matrix, check_encoding, check_matrix, real_array
 
 __all__ = [
     "DEPTH_ENCODINGS",
@@ -62,11 +61,6 @@ from ..pixels import MIN_NORMAL_LENGTH as _MIN_NORMAL_LENGTH  # the core's one r
 # =============================================================================================
 
 
-def _check_encoding(encoding, allowed, what):
-    if encoding not in allowed:
-        raise InputError(f"{what} encoding must be one of {', '.join(allowed)}; got {encoding!r}")
-
-
 def _near_far(near, far):
     try:
         n = float(near)
@@ -78,18 +72,6 @@ def _near_far(near, far):
     if math.isnan(f) or not f > n:
         raise InputError(f"far must be > near (or inf), got near={near!r}, far={far!r}")
     return n, f
-
-
-def _matrix(name, m, shape=(4, 4)) -> np.ndarray:
-    try:
-        a = np.array(m, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InputError(f"{name} must be a {shape[0]}x{shape[1]} matrix of numbers") from None
-    if a.shape != shape:
-        raise InputError(f"{name} must be a {shape[0]}x{shape[1]} matrix, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise InputError(f"{name} must be finite")
-    return a
 
 
 @dataclass(frozen=True)
@@ -128,7 +110,7 @@ def _zmap(encoding, camera, near, far, projection) -> _ZMap:
     if projection is not None:
         if near is not None or far is not None:
             raise InputError("give either near/far or projection for hardware depth, not both")
-        P = _matrix("projection", projection)
+        P = check_matrix("projection", projection)
         if abs(P[2, 0]) > 1e-12 or abs(P[2, 1]) > 1e-12:
             raise InputError("projection: P[2,0] and P[2,1] must be 0 (oblique near planes are not supported)")
         if np.allclose(P[3], [0, 0, -1, 0], atol=1e-12):
@@ -264,7 +246,7 @@ def depth_to_linear(
     >>> linear_to_depth(np.array([1.0, np.inf]), encoding="gl_window", camera=cam, near=0.5, far=100.0).round(6).tolist()
     [0.502513, 1.0]
     """
-    _check_encoding(encoding, DEPTH_ENCODINGS, "depth")
+    check_encoding(encoding, DEPTH_ENCODINGS, "depth")
     try:
         v = np.asarray(values, dtype=np.float64)
     except (TypeError, ValueError):
@@ -312,7 +294,7 @@ def linear_to_depth(
     range (depth beyond the far plane gives the far-plane value, i.e.
     background).
     """
-    _check_encoding(encoding, DEPTH_ENCODINGS, "depth")
+    check_encoding(encoding, DEPTH_ENCODINGS, "depth")
     try:
         d = np.asarray(depth, dtype=np.float64)
     except (TypeError, ValueError):
@@ -339,21 +321,6 @@ def linear_to_depth(
 # =============================================================================================
 
 
-def _camera_to_world(m, name="camera_to_world") -> np.ndarray:
-    M = _matrix(name, m)
-    if not np.allclose(M[3], [0, 0, 0, 1], atol=1e-6):
-        raise InputError(
-            f"{name}: last row must be (0, 0, 0, 1), got {M[3].tolist()} "
-            "(it is row-major, like Blender's matrix_world; a transposed matrix has the translation in the last row)"
-        )
-    R = M[:3, :3]
-    det = np.linalg.det(R)
-    scale = np.abs(R).max()
-    if not np.isfinite(det) or abs(det) <= 1e-12 * max(scale, 1e-300) ** 3:
-        raise InputError(f"{name}: the 3x3 part is singular")
-    return M
-
-
 def _unit_or_zero(n: np.ndarray) -> np.ndarray:
     with np.errstate(invalid="ignore", over="ignore"):
         length = np.sqrt(np.sum(n * n, axis=-1, keepdims=True))
@@ -362,22 +329,10 @@ def _unit_or_zero(n: np.ndarray) -> np.ndarray:
     return out
 
 
-def _real_array(a, what: str, *, allow_bool: bool = False) -> np.ndarray:
-    """``np.asarray(a)``, which must be real numeric (:func:`hbao_ref._validate.is_real_dtype`; bools with
-    ``allow_bool``): io's one check of an array given to it. ``what`` leads the message."""
-    try:
-        arr = np.asarray(a)
-    except Exception:  # ragged nested sequences, objects whose __array__ fails
-        raise InputError(f"{what} must be a real numeric array, got {type(a).__name__}") from None
-    if not (is_real_dtype(arr.dtype) or (allow_bool and arr.dtype.kind == "b")):
-        raise InputError(f"{what} must be a real numeric array, got dtype {arr.dtype}")
-    return arr
-
-
 def _normals_array(values) -> np.ndarray:
     """``values`` as a float64 copy of shape ``(..., 3)``: the one check of stored normals in io (the
     core's, of eye-space normals given to ``hbao``, is ``hbao_ref.estimator._check_normals``)."""
-    a = _real_array(values, "normals", allow_bool=True)
+    a = real_array(values, "normals", allow_bool=True)
     if a.ndim < 1 or a.shape[-1] != 3:
         raise InputError(f"normals must have shape (..., 3), got {a.shape}")
     return np.array(a, dtype=np.float64)
@@ -423,7 +378,7 @@ def normals_to_eye(values, *, encoding: str = "eye_gl", camera_to_world=None) ->
     >>> normals_to_eye(np.array([0.0, 0.0, 2.0]), encoding="eye_dx").tolist()   # D3D: +Z into the screen
     [0.0, 0.0, -1.0]
     """
-    _check_encoding(encoding, NORMAL_ENCODINGS, "normal")
+    check_encoding(encoding, NORMAL_ENCODINGS, "normal")
     n = _normals_array(values)
     base = encoding[len("packed_") :] if encoding.startswith("packed_") else encoding
     if encoding.startswith("packed_"):
@@ -432,7 +387,7 @@ def normals_to_eye(values, *, encoding: str = "eye_gl", camera_to_world=None) ->
     if base == "world":
         if camera_to_world is None:
             raise InputError(f"normal encoding {encoding!r} needs camera_to_world")
-        M = _camera_to_world(camera_to_world)
+        M = camera_to_world_matrix(camera_to_world)
         with np.errstate(invalid="ignore", over="ignore"):
             n = n @ M[:3, :3]  # row vectors: (M^T n)^T = n^T M
     elif camera_to_world is not None:
@@ -454,7 +409,7 @@ def normals_from_eye(normals, *, encoding: str = "eye_gl", camera_to_world=None)
     >>> normals_from_eye(np.array([[0.0, 0.6, 0.8], [0.0, 0.0, 0.0]]), encoding="packed_eye_gl").tolist()
     [[0.5, 0.8, 0.9], [0.0, 0.0, 0.0]]
     """
-    _check_encoding(encoding, NORMAL_ENCODINGS, "normal")
+    check_encoding(encoding, NORMAL_ENCODINGS, "normal")
     n = _normals_array(normals)
     n = _unit_or_zero(n)
     missing = np.all(n == 0, axis=-1, keepdims=True)
@@ -464,7 +419,7 @@ def normals_from_eye(normals, *, encoding: str = "eye_gl", camera_to_world=None)
     elif base == "world":
         if camera_to_world is None:
             raise InputError(f"normal encoding {encoding!r} needs camera_to_world")
-        M = _camera_to_world(camera_to_world)
+        M = camera_to_world_matrix(camera_to_world)
         n = _unit_or_zero(n @ np.linalg.inv(M[:3, :3]))  # row vectors: (M^-T n)^T = n^T M^-1
     if encoding.startswith("packed_"):
         n = np.where(missing, 0.0, (n + 1.0) / 2.0)

@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from .._validate import is_real_dtype
-from ._files import InputError, _check_file, _sniff, _where
-from ._outputs import _atomic_write
+from ._files import InputError, check_file, sniff_format, file_label
+from ._outputs import atomic_write
 
 __all__ = [
     "read_exr",
@@ -29,6 +29,11 @@ __all__ = [
     "AmbiguousChannels",
     "find_depth_channel",
     "find_normal_channels",
+    "exr_channels",
+    "exr_names_quiet",
+    "decoded_channels",
+    "lookup_channel",
+    "resolve_normal_choice",
 ]
 
 
@@ -91,10 +96,10 @@ def _exr_expected_parts(path: Path) -> int:
                 return _exr_header_part_count(buf)
             except _NeedMore:
                 if len(buf) >= size:
-                    raise InputError(f"EXR file {_where(path)}: truncated (the header is cut short)") from None
+                    raise InputError(f"EXR file {file_label(path)}: truncated (the header is cut short)") from None
                 n *= 4
             except ValueError as e:
-                raise InputError(f"EXR file {_where(path)}: corrupt header ({e})") from None
+                raise InputError(f"EXR file {file_label(path)}: corrupt header ({e})") from None
 
 
 @dataclass(frozen=True)
@@ -171,13 +176,13 @@ def _library_says(said: list[str], path: Path) -> str:
     return f" [OpenEXR: {first}{more}]"
 
 
-def _exr_channels(path: Path, *, header_only: bool = False) -> dict[str, _ExrChannel]:
+def exr_channels(path: Path, *, header_only: bool = False) -> dict[str, _ExrChannel]:
     """All channels of all parts of an EXR file, keyed by their names in this file."""
     import OpenEXR
 
-    path = _check_file(path, "EXR file")
-    if _sniff(path, "EXR file") != "exr":
-        raise InputError(f"EXR file {_where(path)}: not an OpenEXR file")
+    path = check_file(path, "EXR file")
+    if sniff_format(path, "EXR file") != "exr":
+        raise InputError(f"EXR file {file_label(path)}: not an OpenEXR file")
     expected = _exr_expected_parts(path)
     # The bindings print "Warning: Exception raised reading pixel data ..." on sys.stdout (and
     # may then return a File with no parts), the C library its messages on fd 2: both are
@@ -191,14 +196,14 @@ def _exr_channels(path: Path, *, header_only: bool = False) -> dict[str, _ExrCha
             failure = e
     if failure is not None:
         raise InputError(
-            f"EXR file {_where(path)}: cannot be read (truncated or corrupt?): {failure}{_library_says(said, path)}"
+            f"EXR file {file_label(path)}: cannot be read (truncated or corrupt?): {failure}{_library_says(said, path)}"
         ) from failure
     stdout_said = " ".join(said[0].split())
     if stdout_said:
-        raise InputError(f"EXR file {_where(path)}: truncated or corrupt: {stdout_said}{_library_says(said, path)}")
+        raise InputError(f"EXR file {file_label(path)}: truncated or corrupt: {stdout_said}{_library_says(said, path)}")
     if len(parts) != expected:
         raise InputError(
-            f"EXR file {_where(path)}: truncated or corrupt: its header lists {expected} part(s) "
+            f"EXR file {file_label(path)}: truncated or corrupt: its header lists {expected} part(s) "
             f"but only {len(parts)} could be read"
         )
     raw_parts = []
@@ -208,7 +213,7 @@ def _exr_channels(path: Path, *, header_only: bool = False) -> dict[str, _ExrCha
             pname = p.name() or ""
             storage = hdr.get("type")
             if storage is not None and "deep" in str(storage).lower():
-                raise InputError(f"EXR file {_where(path)}: part {i} ({pname!r}) is a deep image, which is not supported")
+                raise InputError(f"EXR file {file_label(path)}: part {i} ({pname!r}) is a deep image, which is not supported")
             dw = _box(hdr["dataWindow"])
             disp = _box(hdr.get("displayWindow", hdr["dataWindow"]))
             chans = []
@@ -221,7 +226,7 @@ def _exr_channels(path: Path, *, header_only: bool = False) -> dict[str, _ExrCha
         except InputError:
             raise
         except Exception as e:
-            raise InputError(f"EXR file {_where(path)}: part {i} cannot be read (truncated or corrupt?): {e}") from e
+            raise InputError(f"EXR file {file_label(path)}: part {i} cannot be read (truncated or corrupt?): {e}") from e
         raw_parts.append((pname, dw, disp, chans))
 
     # Keys: a channel keeps its stored name, unless some stored name occurs in more than one part;
@@ -240,13 +245,23 @@ def _exr_channels(path: Path, *, header_only: bool = False) -> dict[str, _ExrCha
             if collide and not (pname and raw.startswith(pname + ".")):
                 if not pname:
                     raise InputError(
-                        f"EXR file {_where(path)}: channel names repeat across parts and part {i} has no name"
+                        f"EXR file {file_label(path)}: channel names repeat across parts and part {i} has no name"
                     )
                 key = f"{pname}.{raw}"
             if key in out:
-                raise InputError(f"EXR file {_where(path)}: channel name {key!r} occurs twice (duplicate part names?)")
+                raise InputError(f"EXR file {file_label(path)}: channel name {key!r} occurs twice (duplicate part names?)")
             out[key] = _ExrChannel(key, raw, i, pname, pix, samp, dw, disp)
     return out
+
+
+def exr_names_quiet(path: str) -> list[str] | None:
+    """The channel names of an EXR file, or ``None`` when ``path`` is not a readable EXR file."""
+    try:
+        if Path(path).is_file() and sniff_format(Path(path), "file") == "exr":
+            return list(exr_channels(Path(path), header_only=True))
+    except (InputError, OSError):
+        return None
+    return None
 
 
 def read_exr(path) -> dict[str, np.ndarray]:
@@ -272,10 +287,10 @@ def read_exr(path) -> dict[str, np.ndarray]:
     InputError
         Missing, empty, truncated, corrupt or non-EXR file; deep images.
     """
-    return {k: c.pixels for k, c in _exr_channels(Path(os.fspath(path))).items()}
+    return {k: c.pixels for k, c in exr_channels(Path(os.fspath(path))).items()}
 
 
-def _decoded(chans: dict[str, _ExrChannel], names: list[str]) -> list[_ExrChannel]:
+def decoded_channels(chans: dict[str, _ExrChannel], names: list[str]) -> list[_ExrChannel]:
     """The channels :func:`read_channels` decodes to get ``names``: those alone where it can, else all."""
     import OpenEXR
 
@@ -304,7 +319,7 @@ def read_channels(path, names: Iterable[str], *, header: dict | None = None) -> 
     names : iterable of str
         Channel keys of this file.
     header : dict, optional
-        The file's channels from a header-only read (``_exr_channels(path, header_only=True)``),
+        The file's channels from a header-only read (``exr_channels(path, header_only=True)``),
         when the caller has it already.
 
     Raises
@@ -315,14 +330,14 @@ def read_channels(path, names: Iterable[str], *, header: dict | None = None) -> 
     import OpenEXR
 
     path = Path(os.fspath(path))
-    chans = header if header is not None else _exr_channels(path, header_only=True)
+    chans = header if header is not None else exr_channels(path, header_only=True)
     names = list(names)
     for n in names:
         if n not in chans:
-            raise InputError(f"EXR file {_where(path, n)}: no such channel; channels: {', '.join(sorted(chans))}")
+            raise InputError(f"EXR file {file_label(path, n)}: no such channel; channels: {', '.join(sorted(chans))}")
     sel = [chans[n] for n in names]
-    if len(_decoded(chans, names)) != len(sel):
-        full = _exr_channels(path)
+    if len(decoded_channels(chans, names)) != len(sel):
+        full = exr_channels(path)
         return {n: full[n].pixels for n in names}
     out: dict[str, np.ndarray] = {}
     failure = None
@@ -346,7 +361,7 @@ def read_channels(path, names: Iterable[str], *, header: dict | None = None) -> 
             failure = e
     if failure is not None:
         raise InputError(
-            f"EXR file {_where(path)}: cannot be read (truncated or corrupt?): {failure}{_library_says(said, path)}"
+            f"EXR file {file_label(path)}: cannot be read (truncated or corrupt?): {failure}{_library_says(said, path)}"
         ) from failure
     return out
 
@@ -354,9 +369,9 @@ def read_channels(path, names: Iterable[str], *, header: dict | None = None) -> 
 def _as_exr_array(name, a, path, dtype):
     arr = np.asarray(a)
     if not is_real_dtype(arr.dtype):
-        raise InputError(f"cannot write EXR {_where(path, name)}: expected a real numeric array, got dtype {arr.dtype}")
+        raise InputError(f"cannot write EXR {file_label(path, name)}: expected a real numeric array, got dtype {arr.dtype}")
     if arr.ndim != 2 or 0 in arr.shape:
-        raise InputError(f"cannot write EXR {_where(path, name)}: expected a non-empty 2-D (rows, cols) array, got shape {arr.shape}")
+        raise InputError(f"cannot write EXR {file_label(path, name)}: expected a non-empty 2-D (rows, cols) array, got shape {arr.shape}")
     with np.errstate(over="ignore", invalid="ignore"):
         return np.ascontiguousarray(arr, dtype=dtype)
 
@@ -387,19 +402,19 @@ def write_exr(path, channels: Mapping[str, np.ndarray], *, half: bool = False) -
 
     path = Path(os.fspath(path))
     if not isinstance(channels, Mapping) or not channels:
-        raise InputError(f"cannot write EXR {_where(path)}: expected a non-empty mapping of channel names to arrays")
+        raise InputError(f"cannot write EXR {file_label(path)}: expected a non-empty mapping of channel names to arrays")
     dtype = np.float16 if half else np.float32
     arrays = {}
     shape = None
     for name, a in channels.items():
         if not isinstance(name, str) or not name:
-            raise InputError(f"cannot write EXR {_where(path)}: channel names must be non-empty strings, got {name!r}")
+            raise InputError(f"cannot write EXR {file_label(path)}: channel names must be non-empty strings, got {name!r}")
         arr = _as_exr_array(name, a, path, dtype)
         if shape is None:
             shape = arr.shape
         elif arr.shape != shape:
             raise InputError(
-                f"cannot write EXR {_where(path, name)}: shape {arr.shape} differs from the other channels' {shape}"
+                f"cannot write EXR {file_label(path, name)}: shape {arr.shape} differs from the other channels' {shape}"
             )
         arrays[name] = arr
 
@@ -407,7 +422,7 @@ def write_exr(path, channels: Mapping[str, np.ndarray], *, half: bool = False) -
         header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
         OpenEXR.File(header, arrays).write(tmp)
 
-    _atomic_write(path, write, "EXR")
+    atomic_write(path, write, "EXR")
 
 
 # =============================================================================================
@@ -521,24 +536,24 @@ def find_normal_channels(names: Iterable[str], *, source: str = "file") -> tuple
     )
 
 
-def _lookup(chans: dict[str, _ExrChannel], name: str, path: Path, kind: str) -> _ExrChannel:
+def lookup_channel(chans: dict[str, _ExrChannel], name: str, path: Path, kind: str) -> _ExrChannel:
     if name in chans:
         return chans[name]
     hits = [c for c in chans.values() if name in c.aliases()]
     if len(hits) == 1:
         return hits[0]
     if len(hits) > 1:
-        raise _ambiguous(kind, _where(path, name), sorted(c.name for c in hits), str(path))
-    raise InputError(f"{kind} {_where(path, name)}: no such channel; channels: {', '.join(sorted(chans))}")
+        raise _ambiguous(kind, file_label(path, name), sorted(c.name for c in hits), str(path))
+    raise InputError(f"{kind} {file_label(path, name)}: no such channel; channels: {', '.join(sorted(chans))}")
 
 
-def _resolve_normal_choice(chans, choice: str, path: Path) -> tuple[str, str, str]:
+def resolve_normal_choice(chans, choice: str, path: Path) -> tuple[str, str, str]:
     parts = [c.strip() for c in choice.split(",")]
     if len(parts) == 3:
-        return tuple(_lookup(chans, p, path, "normal channel").name for p in parts)
+        return tuple(lookup_channel(chans, p, path, "normal channel").name for p in parts)
     if len(parts) != 1:
         raise InputError(
-            f"normal channels {_where(path, choice)}: expected a prefix or three comma-separated channel names"
+            f"normal channels {file_label(path, choice)}: expected a prefix or three comma-separated channel names"
         )
     aliases: dict[str, str] = {}
     for c in chans.values():
@@ -546,10 +561,10 @@ def _resolve_normal_choice(chans, choice: str, path: Path) -> tuple[str, str, st
             aliases.setdefault(a, c.name)
     groups = _groups_for_prefix(set(aliases), choice)
     if len(groups) > 1:
-        raise _ambiguous("normal channels", _where(path, choice), [",".join(g) for g in groups], str(path))
+        raise _ambiguous("normal channels", file_label(path, choice), [",".join(g) for g in groups], str(path))
     if not groups:
         raise InputError(
-            f"normal channels {_where(path, choice)}: no channels {choice}.X/Y/Z or {choice}.R/G/B; "
+            f"normal channels {file_label(path, choice)}: no channels {choice}.X/Y/Z or {choice}.R/G/B; "
             f"channels: {', '.join(sorted(chans))}"
         )
     return tuple(aliases[g] for g in groups[0])

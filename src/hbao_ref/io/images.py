@@ -18,10 +18,13 @@ import numpy as np
 
 from ..camera import Camera
 from . import _files
-from ._files import _EXR_MAGIC, BYTES_PER_PIXEL, InputError, _check_file, _check_image_size, _sniff, _where, parse_spec
-from ._outputs import _atomic_write
-from .encodings import BLENDER_BACKGROUND, DEPTH_ENCODINGS, NORMAL_ENCODINGS, _check_encoding, _real_array, depth_to_linear, normals_to_eye, orient_normals
-from .exr import _decoded, _exr_channels, _lookup, _resolve_normal_choice, read_channels, find_depth_channel, find_normal_channels, read_exr, write_exr
+from ._files import (BYTES_PER_PIXEL, EXR_MAGIC, InputError, check_encoding, check_file, check_image_size, file_label, real_array,
+                     sniff_format)
+from ._outputs import atomic_write
+from .channels import decode_channels, stage_channels
+from .encodings import BLENDER_BACKGROUND, DEPTH_ENCODINGS, NORMAL_ENCODINGS, depth_to_linear, normals_to_eye, orient_normals
+from .exr import decoded_channels, exr_channels, lookup_channel, resolve_normal_choice, read_channels, find_depth_channel, find_normal_channels, read_exr, write_exr
+from .specs import parse_spec
 
 __all__ = [
     "read_image",
@@ -30,6 +33,7 @@ __all__ = [
     "write_ao_exr",
     "write_png",
     "load_image",
+    "as_float_array",
 ]
 
 # =============================================================================================
@@ -47,28 +51,28 @@ def _read_pillow(path: Path, what: str) -> np.ndarray:
         with Image.open(path) as im:
             cols, rows = im.size
     except Exception as e:
-        raise InputError(f"{what} {_where(path)}: cannot be read (truncated or corrupt?): {e}") from e
-    _check_image_size(rows, cols, what, _where(path))
+        raise InputError(f"{what} {file_label(path)}: cannot be read (truncated or corrupt?): {e}") from e
+    check_image_size(rows, cols, what, file_label(path))
     try:
         a = np.asarray(iio.imread(path, plugin="pillow", index=0))
     except MemoryError:
-        raise InputError(f"{what} {_where(path)}: too large to read into memory") from None
+        raise InputError(f"{what} {file_label(path)}: too large to read into memory") from None
     except Exception as e:
-        raise InputError(f"{what} {_where(path)}: cannot be read (truncated or corrupt?): {e}") from e
+        raise InputError(f"{what} {file_label(path)}: cannot be read (truncated or corrupt?): {e}") from e
     if a.ndim not in (2, 3) or 0 in a.shape:
-        raise InputError(f"{what} {_where(path)}: unexpected image shape {a.shape}")
+        raise InputError(f"{what} {file_label(path)}: unexpected image shape {a.shape}")
     return a
 
 
 def _unorm(a: np.ndarray, path: Path, what: str) -> tuple[np.ndarray, bool]:
     """Float64 values; integers are UNORM-normalised to [0, 1]. Returns (values, was_integer)."""
     if a.dtype == bool:
-        raise InputError(f"{what} {_where(path)}: boolean image")
+        raise InputError(f"{what} {file_label(path)}: boolean image")
     if a.dtype in (np.uint8, np.uint16):
         return a.astype(np.float64) / np.iinfo(a.dtype).max, True
     if np.issubdtype(a.dtype, np.floating):
         return a.astype(np.float64), False
-    raise InputError(f"{what} {_where(path)}: unsupported pixel type {a.dtype} (use float, uint8 or uint16)")
+    raise InputError(f"{what} {file_label(path)}: unsupported pixel type {a.dtype} (use float, uint8 or uint16)")
 
 
 def _check_decode_size(decoded, what: str, where: str) -> None:
@@ -77,7 +81,7 @@ def _check_decode_size(decoded, what: str, where: str) -> None:
     Counted at 4 bytes per sample (float and uint; half takes 2), plus :data:`BYTES_PER_PIXEL`
     per pixel of the image for the run itself (docs/io.md, "Memory").
     """
-    mem = _files._physical_memory()
+    mem = _files.physical_memory()
     if mem is None or not decoded:
         return
     need = 0
@@ -119,49 +123,49 @@ def read_image(spec, *, kind: str = "depth") -> tuple[np.ndarray, str, bool]:
         raise InputError(f"kind must be 'depth' or 'normals', got {kind!r}")
     path, choice = parse_spec(spec)
     what = "depth file" if kind == "depth" else "normals file"
-    path = _check_file(path, what)
-    fmt = _sniff(path, what)
+    path = check_file(path, what)
+    fmt = sniff_format(path, what)
     if fmt == "exr":
         # Robustness (docs/stability.md, "Files"): the size is checked from the header before any
         # pixel is read, only the channels used are decoded where the bindings allow it, the memory
         # that decoding takes is bounded first, and a MemoryError becomes an InputError naming the file.
-        chans = _exr_channels(path, header_only=True)
+        chans = exr_channels(path, header_only=True)
         for c in chans.values():
             (x0, y0), (x1, y1) = c.data_window
-            _check_image_size(y1 - y0 + 1, x1 - x0 + 1, what, _where(path))
+            check_image_size(y1 - y0 + 1, x1 - x0 + 1, what, file_label(path))
         if kind == "depth":
-            name = _lookup(chans, choice, path, "depth channel").name if choice else find_depth_channel(chans, source=str(path))
+            name = lookup_channel(chans, choice, path, "depth channel").name if choice else find_depth_channel(chans, source=str(path))
             names = (name,)
         else:
-            names = _resolve_normal_choice(chans, choice, path) if choice else find_normal_channels(chans, source=str(path))
+            names = resolve_normal_choice(chans, choice, path) if choice else find_normal_channels(chans, source=str(path))
         sel = [chans[n] for n in names]
-        where = _where(path, names[0] if len(names) == 1 else names)
+        where = file_label(path, names[0] if len(names) == 1 else names)
         for c in sel:
             if c.sampling != (1, 1):
-                raise InputError(f"{what} {_where(path, c.name)}: subsampled channel ({c.sampling}) is not supported")
+                raise InputError(f"{what} {file_label(path, c.name)}: subsampled channel ({c.sampling}) is not supported")
             if c.data_window != c.display_window:
                 raise InputError(
-                    f"{what} {_where(path, c.name)}: data window {c.data_window} differs from display window "
+                    f"{what} {file_label(path, c.name)}: data window {c.data_window} differs from display window "
                     f"{c.display_window}; crop/pad the image first"
                 )
-        _check_decode_size(_decoded(chans, list(names)), what, _where(path))
+        _check_decode_size(decoded_channels(chans, list(names)), what, file_label(path))
         try:
             pixels = read_channels(path, names, header=chans)
         except MemoryError:
-            raise InputError(f"{what} {_where(path)}: too large to read into memory") from None
+            raise InputError(f"{what} {file_label(path)}: too large to read into memory") from None
         for n in names:
             if pixels[n].dtype.kind != "f":
-                raise InputError(f"{what} {_where(path, n)}: channel type {pixels[n].dtype} is not half or float")
+                raise InputError(f"{what} {file_label(path, n)}: channel type {pixels[n].dtype} is not half or float")
         if len({pixels[n].shape for n in names}) > 1:
             raise InputError(f"{what} {where}: channels have different sizes")
         arrays = [pixels[n].astype(np.float64) for n in names]
         values = arrays[0] if kind == "depth" else np.stack(arrays, axis=-1)
         return values, where, False
     if choice is not None:
-        raise InputError(f"{what} {_where(path, choice)}: channel choices are only supported for EXR files")
+        raise InputError(f"{what} {file_label(path, choice)}: channel choices are only supported for EXR files")
     raw = _read_pillow(path, what)
     values, integer = _unorm(raw, path, what)
-    where = _where(path)
+    where = file_label(path)
     if kind == "depth":
         if values.ndim == 3:
             c = values[..., : min(3, values.shape[-1])]
@@ -234,7 +238,7 @@ def read_depth(
     >>> read_depth(path).tolist()
     [[1.5, 2.0, inf]]
     """
-    _check_encoding(encoding, DEPTH_ENCODINGS, "depth")
+    check_encoding(encoding, DEPTH_ENCODINGS, "depth")
     values, where, integer = read_image(spec, kind="depth")
     if integer and encoding in ("linear", "ray"):
         raise InputError(
@@ -286,7 +290,7 @@ def read_normals(
         (``docs/conventions.md``); missing ones (non-finite or length below
         ``1e-6``) are zero vectors for the core to replace.
     """
-    _check_encoding(encoding, NORMAL_ENCODINGS, "normal")
+    check_encoding(encoding, NORMAL_ENCODINGS, "normal")
     if not isinstance(camera, Camera):
         raise InputError(f"camera must be a Camera, got {type(camera).__name__}")
     values, where, _integer = read_image(spec, kind="normals")
@@ -314,13 +318,13 @@ def read_normals(
 
 
 def _unit_interval(name, img, path, *, tol=1e-6) -> np.ndarray:
-    a = _real_array(img, f"cannot write {_where(path)}: {name}")
+    a = real_array(img, f"cannot write {file_label(path)}: {name}")
     a = a.astype(np.float64)
     if not np.all(np.isfinite(a)):
-        raise InputError(f"cannot write {_where(path)}: {name} has {int(np.sum(~np.isfinite(a)))} non-finite value(s)")
+        raise InputError(f"cannot write {file_label(path)}: {name} has {int(np.sum(~np.isfinite(a)))} non-finite value(s)")
     if a.size and (a.min() < -tol or a.max() > 1 + tol):
         raise InputError(
-            f"cannot write {_where(path)}: {name} must lie in [0, 1], got values in [{a.min():.6g}, {a.max():.6g}]"
+            f"cannot write {file_label(path)}: {name} must lie in [0, 1], got values in [{a.min():.6g}, {a.max():.6g}]"
         )
     return np.clip(a, 0.0, 1.0)
 
@@ -359,7 +363,7 @@ def write_ao_exr(path, ao, *, half: bool = False) -> None:
     path = Path(os.fspath(path))
     a = np.asarray(ao)
     if a.ndim != 2 or 0 in a.shape:
-        raise InputError(f"cannot write {_where(path)}: ao must be a non-empty (H, W) array, got shape {a.shape}")
+        raise InputError(f"cannot write {file_label(path)}: ao must be a non-empty (H, W) array, got shape {a.shape}")
     a = _unit_interval("ao", a, path)
     write_exr(path, {"Y": a}, half=half)
 
@@ -390,12 +394,12 @@ def write_png(path, img, *, bits: int = 8) -> None:
 
     path = Path(os.fspath(path))
     if bits not in (8, 16):
-        raise InputError(f"cannot write {_where(path)}: bits must be 8 or 16, got {bits!r}")
+        raise InputError(f"cannot write {file_label(path)}: bits must be 8 or 16, got {bits!r}")
     a = np.asarray(img)
     if not (a.ndim == 2 or (a.ndim == 3 and a.shape[-1] in (3, 4))) or 0 in a.shape:
-        raise InputError(f"cannot write {_where(path)}: image must be (H, W), (H, W, 3) or (H, W, 4), got shape {a.shape}")
+        raise InputError(f"cannot write {file_label(path)}: image must be (H, W), (H, W, 3) or (H, W, 4), got shape {a.shape}")
     if bits == 16 and a.ndim == 3:
-        raise InputError(f"cannot write {_where(path)}: 16-bit PNG is supported for grey images only")
+        raise InputError(f"cannot write {file_label(path)}: 16-bit PNG is supported for grey images only")
     itype = np.uint8 if bits == 8 else np.uint16
     if a.dtype == itype:
         q = np.ascontiguousarray(a)  # already quantised
@@ -406,7 +410,7 @@ def write_png(path, img, *, bits: int = 8) -> None:
     def write(tmp):
         iio.imwrite(tmp, q, plugin="pillow", extension=".png")
 
-    _atomic_write(path, write, "PNG")
+    atomic_write(path, write, "PNG")
 
 
 # =============================================================================================
@@ -414,11 +418,14 @@ def write_png(path, img, *, bits: int = 8) -> None:
 # =============================================================================================
 
 
-def _as_float_array(a, what: str) -> np.ndarray:
-    arr = _real_array(a, what)
+def as_float_array(a, what: str) -> np.ndarray:
+    arr = real_array(a, what)
     if arr.ndim not in (2, 3) or 0 in arr.shape:
         raise InputError(f"{what}: expected a non-empty (H, W) or (H, W, C) array, got shape {arr.shape}")
     return arr.astype(np.float64)
+
+
+_as_float_array = as_float_array  # the name hbao_ref.comparison imports (kept until it imports as_float_array)
 
 
 def _exr_choice(chans: Mapping[str, np.ndarray], choice: str | None, where: str) -> list[str]:
@@ -434,8 +441,6 @@ def _exr_choice(chans: Mapping[str, np.ndarray], choice: str | None, where: str)
         if group:
             return group
         raise InputError(f"{where}: no channel {choice!r} (has {', '.join(base)})")
-    from ..stages_io import stage_channels
-
     per_dir = sorted(n for n in base if len(n) >= 3 and n[0] == "k" and n[1:].isdigit())
     if per_dir and len(per_dir) == len(base):
         want = stage_channels("per_direction", n=len(per_dir))
@@ -475,7 +480,7 @@ def load_image(src, *, what: str = "image") -> np.ndarray:
           ``v / 65535``.
     """
     if not isinstance(src, (str, os.PathLike, tuple)):
-        return _as_float_array(src, what)
+        return as_float_array(src, what)
     path, choice = parse_spec(src)
     if not path.exists():
         raise InputError(f"{what} '{path}': no such file")
@@ -483,9 +488,7 @@ def load_image(src, *, what: str = "image") -> np.ndarray:
         raise InputError(f"{what} '{path}': is a directory (compare two stage dumps with compare_stages)")
     with open(path, "rb") as f:
         magic = f.read(4)
-    if magic == _EXR_MAGIC:
-        from ..stages_io import decode_channels
-
+    if magic == EXR_MAGIC:
         chans = read_exr(path)
         where = f"{what} '{path}'"
         names = _exr_choice(chans, choice, where)
