@@ -708,10 +708,10 @@ def test_largest_radius_costs_no_more_taps_than_the_image(monkeypatch, separable
     seen = []
     real = kernel.accumulate
 
-    def counting(taps, *args):
+    def counting(taps, *args, **kwargs):
         taps = list(taps)
         seen.append(len(taps))
-        return real(taps, *args)
+        return real(taps, *args, **kwargs)
 
     monkeypatch.setattr(kernel, "accumulate", counting)  # pass_1d's and exact_2d's
     monkeypatch.setattr(full, "accumulate", counting)  # the banded path's Y pass

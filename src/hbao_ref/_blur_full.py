@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from ._blur_kernel import Range, accumulate, exact_2d, finish, ln_spatial, pad_arrays, pass_1d
+from ._blur_kernel import Range, accumulate, exact_2d, finish, ln_spatial, needed, pad_arrays, pass_1d
 from .parallel import resolve_workers, run_parallel
 
 __all__ = ["BAND", "separable_bands", "cross_bilateral"]
@@ -31,6 +31,12 @@ def separable_bands(a, b, z, valid, p, work):
     operations in the same order as in the whole-image passes (the X pass is row by row, the range
     coefficients pixel by pixel; ``Range``'s clip, decided per band, changes no weight): the same
     bits. Bands run in threads (:mod:`hbao_ref.parallel`), each band's passes in one thread.
+
+    Background is skipped (:func:`hbao_ref._blur_kernel.needed`): a band without foreground is 1
+    (what ``finish`` gives there), and each pass computes only the rectangles of its blocks that
+    hold foreground pixels; a background pixel's X-pass value is 0 (``t``) and its output 1 either
+    way, and background taps add ``w * 0 = +0`` to the sums. So the bits are those of the full
+    computation.
     """
     h, w = z.shape
     r, sigma, border = p.radius_px, p.effective_sigma_spatial, p.border
@@ -42,10 +48,13 @@ def separable_bands(a, b, z, valid, p, work):
 
     def band(r0):
         r1 = min(r0 + rows, h)
+        if needed(valid) is not None and not valid[r0:r1].any():
+            out[r0:r1] = 1
+            return
         lo, hi = max(0, r0 - r), min(h, r1 + r)
         zb, vb = z[lo:hi], valid[lo:hi]
         rng = None if math.isinf(p.sigma_range) else Range(zb, vb, p.sigma_range, p.range_mode, work, zmax)
-        num, den = pass_1d(a[lo:hi], b[lo:hi], zb, rng, r, sigma, border, 1, work, workers=1)
+        num, den = pass_1d(a[lo:hi], b[lo:hi], zb, rng, r, sigma, border, 1, work, workers=1, need=needed(vb))
         t = np.zeros(zb.shape, dtype=work)
         np.divide(num, den, out=t, where=vb)  # den >= 1 where valid (see cross_bilateral_blur's Notes)
         # Y pass over rows r0 - r .. r1 + r of t, padded where they leave the image (as pass_1d pads)
@@ -53,7 +62,7 @@ def separable_bands(a, b, z, valid, p, work):
         n = r1 - r0
         taps = [(ln_w, tp[r + k:r + k + n], bp[r + k:r + k + n], zp[r + k:r + k + n]) for k, ln_w in ks]
         sub = None if rng is None else rng.view((slice(r0 - lo, r1 - lo), slice(None)))
-        num, den = accumulate(taps, z[r0:r1], sub, (n, w), work, workers=1)
+        num, den = accumulate(taps, z[r0:r1], sub, (n, w), work, workers=1, need=needed(valid[r0:r1]))
         out[r0:r1] = finish(num, den, valid[r0:r1], work)
 
     run_parallel(band, range(0, h, rows), resolve_workers(None))
@@ -78,10 +87,10 @@ def cross_bilateral(a, z, valid, p, work, geo=None):
         rng = Range(z, valid, p.sigma_range, p.range_mode, work, z.max(), None if geo is None else geo.slack)
 
     if p.separable:
-        num, den = pass_1d(a, b, z, rng, r, sigma, p.border, 1, work, geo)
+        num, den = pass_1d(a, b, z, rng, r, sigma, p.border, 1, work, geo, need=needed(valid))
         t = np.zeros(z.shape, dtype=work)
         np.divide(num, den, out=t, where=valid)  # den >= 1 where valid (see Notes; >= 0.99 with normals)
-        num, den = pass_1d(t, b, z, rng, r, sigma, p.border, 0, work, geo)
+        num, den = pass_1d(t, b, z, rng, r, sigma, p.border, 0, work, geo, need=needed(valid))
     else:
-        num, den = exact_2d(a, b, z, rng, r, sigma, p.border, work, geo)
+        num, den = exact_2d(a, b, z, rng, r, sigma, p.border, work, geo, need=needed(valid))
     return finish(num, den, valid, work)

@@ -17,7 +17,7 @@ import numpy as np
 
 from .parallel import resolve_workers, run_parallel
 
-__all__ = ["T_MAX", "Range", "accumulate", "pass_1d", "exact_2d", "finish", "pad_arrays", "pad_normals",
+__all__ = ["T_MAX", "SKIP_BACKGROUND", "needed", "Range", "accumulate", "need_box", "pass_1d", "exact_2d", "finish", "pad_arrays", "pad_normals",
            "ln_spatial", "axis_taps"]
 
 # |dz| * k, with k = 1 / (sqrt(2) sigma_r), beyond which the range weight exp(-t^2) is exactly 0 in
@@ -44,11 +44,18 @@ class Range:
             k = np.asarray(1.0 / (math.sqrt(2.0) * s), dtype=work)
             kmax = float(k)
         else:
-            z64 = zc.astype(np.float64)
-            if sigma_range > 1.0:
-                z64 = np.minimum(z64, hi / sigma_range)
-            sr = np.clip(z64 * sigma_range, lo, hi)
-            k = np.where(valid, 1.0 / (math.sqrt(2.0) * sr), 0.0).astype(work)
+            # computed on the rectangle that holds the foreground (needed), 0 around it as at any
+            # background centre: elementwise, so the same bits as over the whole grid
+            h, w = zc.shape
+            box = (0, h, 0, w) if needed(valid) is None else need_box(valid, 0, h)
+            k = np.zeros((h, w), dtype=work)
+            if box is not None:
+                sl = (slice(box[0], box[1]), slice(box[2], box[3]))
+                z64 = zc[sl].astype(np.float64)
+                if sigma_range > 1.0:
+                    z64 = np.minimum(z64, hi / sigma_range)
+                sr = np.clip(z64 * sigma_range, lo, hi)
+                k[sl] = np.where(valid[sl], 1.0 / (math.sqrt(2.0) * sr), 0.0).astype(work)
             kmax = float(k.max())
         self.k = k
         bound = float(zmax) * kmax  # |t| <= |dz| k <= zmax * kmax (all depths used lie in [0, zmax])
@@ -89,6 +96,18 @@ def _rows(x, r0, r1):
     return x[r0:r1]
 
 
+def _cut(x, r0, r1, c0, c1):
+    """The rectangle ``r0:r1, c0:c1`` of an array aligned with the output grid (scalars, single rows
+    and single columns broadcast)."""
+    if np.ndim(x) == 0:
+        return x
+    if x.shape[0] != 1:
+        x = x[r0:r1]
+    if x.shape[1] != 1:
+        x = x[:, c0:c1]
+    return x
+
+
 # Output elements per block of rows (all taps of a block run before the next block): the working
 # set stays cache-resident while the Python overhead per block stays small. 2^16 measured fastest of
 # 2^12..2^21 on the development machine, 1.1-1.5x faster than whole-image passes (docs/blur.md).
@@ -96,24 +115,26 @@ _BLOCK = 1 << 16
 
 
 class _Block:
-    """One block of output rows ``r0:r1`` of :func:`accumulate`: its scratch rows (``w`` and
-    ``spares`` more), its views of ``num`` and ``den``, and the centre's depth and range constants
-    cut to its rows."""
+    """One block of :func:`accumulate`'s output, rows ``r0:r1`` and columns ``c0:c1``: its scratch
+    (``w`` and ``spares`` more), its views of ``num`` and ``den``, and the centre's depth and range
+    constants cut to it."""
 
-    def __init__(self, r0, r1, num, den, zc, rng, work, spares):
-        self.r0, self.r1 = r0, r1
-        self.w = np.empty((r1 - r0, num.shape[1]), dtype=work)
+    def __init__(self, r0, r1, num, den, zc, rng, work, spares, c0=0, c1=None):
+        c1 = num.shape[1] if c1 is None else c1
+        self.r0, self.r1, self.c0, self.c1 = r0, r1, c0, c1
+        self.w = np.empty((r1 - r0, c1 - c0), dtype=work)
         self.tmp = tuple(np.empty_like(self.w) for _ in range(spares))
-        self.nu, self.de = num[r0:r1], den[r0:r1]
-        self.zc = _rows(zc, r0, r1)
+        self.nu, self.de = num[r0:r1, c0:c1], den[r0:r1, c0:c1]
+        self.zc = self.rows(zc)
         self.rng = rng
         if rng is not None:
-            self.k = _rows(rng.k, r0, r1)
+            self.k = self.rows(rng.k)
             if rng.clip is not None:
-                self.lo, self.hi = _rows(rng.neg_clip, r0, r1), _rows(rng.clip, r0, r1)
+                self.lo, self.hi = self.rows(rng.neg_clip), self.rows(rng.clip)
 
     def rows(self, x):
-        return _rows(x, self.r0, self.r1)
+        """``x`` (aligned with the output grid, or broadcasting to it) cut to the block."""
+        return _cut(x, self.r0, self.r1, self.c0, self.c1)
 
     def weight(self, ln_s):
         """``w = exp(ln_s - (k clip(w))^2)``, ``w`` holding the tap's depth residual on entry; or
@@ -132,28 +153,64 @@ class _Block:
     def add(self, a_q, b_q):
         """``num += w A_q``, ``den += w B_q`` over the block's rows."""
         tmp = self.tmp[0]
-        np.multiply(self.w, a_q[self.r0:self.r1], out=tmp)
+        np.multiply(self.w, self.rows(a_q), out=tmp)
         self.nu += tmp
-        np.multiply(self.w, b_q[self.r0:self.r1], out=tmp)
+        np.multiply(self.w, self.rows(b_q), out=tmp)
         self.de += tmp
 
 
-def _blocks(run, shape, zc, rng, work, workers, spares=1):
+#: Whether the passes skip the output pixels whose result is thrown away (background: their output
+#: is 1, and as taps they weigh 0): :func:`needed` gives the mask the passes compute on. ``False``
+#: runs the plain computation over every pixel, the twin the tests hold the skipping bit-equal to.
+SKIP_BACKGROUND = True
+
+
+def needed(valid):
+    """The output pixels a pass must compute: ``valid`` (the foreground), or ``None`` (every pixel)
+    when :data:`SKIP_BACKGROUND` is off."""
+    return valid if SKIP_BACKGROUND else None
+
+
+def need_box(need, r0, r1):
+    """The rectangle ``(r0', r1', c0, c1)`` of rows ``r0:r1`` of the mask ``need`` that holds all of
+    its true pixels (the rows from the first to the last that have one, the columns likewise), or
+    ``None`` when those rows have none."""
+    rows = np.flatnonzero(need[r0:r1].any(axis=1))
+    if rows.size == 0:
+        return None
+    r0, r1 = r0 + int(rows[0]), r0 + int(rows[-1]) + 1
+    cols = np.flatnonzero(need[r0:r1].any(axis=0))
+    return r0, r1, int(cols[0]), int(cols[-1]) + 1
+
+
+def _blocks(run, shape, zc, rng, work, workers, spares=1, need=None):
     """``(num, den)``, zero, filled by ``run(block)`` for every :class:`_Block` of rows of ``shape``.
 
     Blocks of rows are independent (they write disjoint rows of num and den), so they run in
-    threads (hbao_ref.parallel) and the result does not depend on the number of workers.
+    threads (hbao_ref.parallel) and the result does not depend on the number of workers. With
+    ``need`` (a boolean mask of ``shape``) a block is cut to the rectangle of its rows that holds
+    every needed pixel (:func:`need_box`), and a block with none is skipped: num and den stay 0
+    outside those rectangles. Every element computed goes through the same operations as
+    without ``need`` (each of them is elementwise), so it gets the same bits.
     """
     h, w_ = shape
     num = np.zeros(shape, dtype=work)
     den = np.zeros(shape, dtype=work)
     step = max(1, _BLOCK // w_)
-    run_parallel(lambda r0: run(_Block(r0, min(r0 + step, h), num, den, zc, rng, work, spares)),
-                 range(0, h, step), resolve_workers(workers))
+
+    def block(r0):
+        r1 = min(r0 + step, h)
+        if need is None:
+            return run(_Block(r0, r1, num, den, zc, rng, work, spares))
+        box = need_box(need, r0, r1)
+        if box is not None:
+            run(_Block(box[0], box[1], num, den, zc, rng, work, spares, box[2], box[3]))
+
+    run_parallel(block, range(0, h, step), resolve_workers(workers))
     return num, den
 
 
-def accumulate(taps, zc, rng, shape, work, geo=None, workers=None):
+def accumulate(taps, zc, rng, shape, work, geo=None, workers=None, need=None):
     """``num = sum_q w A_q``, ``den = sum_q w B_q`` with ``w = exp(ln_s - t^2)`` (or ``exp(ln_s)``).
 
     ``taps`` yields ``(ln_s, A_q, B_q, z_q)``: the log spatial weight (scalar or array), the tap's
@@ -163,22 +220,26 @@ def accumulate(taps, zc, rng, shape, work, geo=None, workers=None):
     also carries ``((ox, oy), (nx_q, ny_q, nz_q))``: its offset to the sample read (scalars or
     arrays broadcasting to the grid) and that sample's normal; ``t`` then uses the plane residual
     and ``w`` is multiplied by the normal term (see Geometry).
+
+    ``need`` (a boolean mask of ``shape``, or ``None``: every pixel): the output pixels whose sums
+    are wanted. Elsewhere ``num`` and ``den`` may be left 0 (see :func:`_blocks`); the sums at the
+    needed pixels are the same bits either way.
     """
     if geo is not None:
-        return _accumulate_geometry(taps, zc, rng, shape, work, geo, workers)
+        return _accumulate_geometry(taps, zc, rng, shape, work, geo, workers, need)
     taps = list(taps)
 
     def run(b):
         for ln_s, a_q, b_q, z_q in taps:
             if rng is not None:
-                np.subtract(z_q[b.r0:b.r1], b.zc, out=b.w)
+                np.subtract(b.rows(z_q), b.zc, out=b.w)
             b.weight(b.rows(ln_s))
             b.add(a_q, b_q)
 
-    return _blocks(run, shape, zc, rng, work, workers)
+    return _blocks(run, shape, zc, rng, work, workers, need=need)
 
 
-def _accumulate_geometry(taps, zc, rng, shape, work, geo, workers=None):
+def _accumulate_geometry(taps, zc, rng, shape, work, geo, workers=None, need=None):
     """:func:`accumulate` with the geometry terms (kept apart so that the seed's blur runs unchanged)."""
     taps = list(taps)
     plane = rng is not None and geo.plane
@@ -196,7 +257,7 @@ def _accumulate_geometry(taps, zc, rng, shape, work, geo, workers=None):
             ncx, ncy, ncz = (b.rows(c) for c in geo.n)
         for ln_s, a_q, b_q, z_q, (ox, oy), n_q in taps:
             ln_s = b.rows(ln_s)
-            zq = z_q[b.r0:b.r1]
+            zq = b.rows(z_q)
             if rng is not None:
                 np.subtract(zq, b.zc, out=w)
                 if plane and not (zero(ox) and zero(oy)):
@@ -218,7 +279,7 @@ def _accumulate_geometry(taps, zc, rng, shape, work, geo, workers=None):
                         w += tmp
             b.weight(ln_s)
             if power > 0:
-                nqx, nqy, nqz = (c[b.r0:b.r1] for c in n_q)
+                nqx, nqy, nqz = (b.rows(c) for c in n_q)
                 np.multiply(ncx, nqx, out=tmp)
                 np.multiply(ncy, nqy, out=tmp2)
                 tmp += tmp2
@@ -228,7 +289,7 @@ def _accumulate_geometry(taps, zc, rng, shape, work, geo, workers=None):
                 w *= _power(tmp, power, tmp2)
             b.add(a_q, b_q)
 
-    return _blocks(run, shape, zc, rng, work, workers, spares=2)
+    return _blocks(run, shape, zc, rng, work, workers, spares=2, need=need)
 
 
 def _power(x, p, spare):
@@ -311,8 +372,9 @@ def axis_taps(lo, hi, n, border, ln):
     return out
 
 
-def pass_1d(a, b, z, rng, r, sigma, border, axis, work, geo=None, workers=None):
-    """One separable pass along ``axis`` (1 = X, 0 = Y) over the full-resolution grid."""
+def pass_1d(a, b, z, rng, r, sigma, border, axis, work, geo=None, workers=None, need=None):
+    """One separable pass along ``axis`` (1 = X, 0 = Y) over the full-resolution grid (``need``: see
+    :func:`accumulate`)."""
     h, w = a.shape
     n = w if axis == 1 else h
     if r <= n - 1:
@@ -336,11 +398,12 @@ def pass_1d(a, b, z, rng, r, sigma, border, axis, work, geo=None, workers=None):
             off = (o[None, :], 0.0) if axis == 1 else (0.0, o[:, None])
             yield ln_w, ap[sl], bp[sl], zp[sl], off, None if npad is None else tuple(c[sl] for c in npad)
 
-    return accumulate(taps(), z, rng, a.shape, work, geo, workers)
+    return accumulate(taps(), z, rng, a.shape, work, geo, workers, need)
 
 
-def exact_2d(a, b, z, rng, r, sigma, border, work, geo=None):
-    """The exact non-separable ``(2r+1)^2`` filter over the full-resolution grid."""
+def exact_2d(a, b, z, rng, r, sigma, border, work, geo=None, need=None):
+    """The exact non-separable ``(2r+1)^2`` filter over the full-resolution grid (``need``: see
+    :func:`accumulate`)."""
     h, w = a.shape
 
     def extra(ky, kx, sl):
@@ -361,7 +424,7 @@ def exact_2d(a, b, z, rng, r, sigma, border, work, geo=None):
                         yield (-(kx * kx + ky * ky) / (2.0 * sigma * sigma), ap[sl], bp[sl], zp[sl],
                                *extra(ky, kx, sl))
 
-        return accumulate(taps(), z, rng, a.shape, work, geo)
+        return accumulate(taps(), z, rng, a.shape, work, geo, need=need)
     # Wider than the image: the 2-D Gaussian is a product, so each axis' taps merge on their own
     # (the merged taps read one edge sample, at one position, so the geometry terms merge too).
     ln1 = lambda k: -(k * k) / (2.0 * sigma * sigma)  # noqa: E731
@@ -379,7 +442,7 @@ def exact_2d(a, b, z, rng, r, sigma, border, work, geo=None):
                 else:
                     yield (ln_y + ln_x, ap[sl], bp[sl], zp[sl], *extra(ky, kx, sl))
 
-    return accumulate(taps_wide(), z, rng, a.shape, work, geo)
+    return accumulate(taps_wide(), z, rng, a.shape, work, geo, need=need)
 
 
 

@@ -30,7 +30,7 @@ from ._errstate import own_errstate
 from ._blur_full import cross_bilateral
 from ._blur_geometry import Geometry, geometry
 from ._blur_inputs import ao_image, depth_image, normals_image, options, working_dtype
-from ._blur_kernel import Range, accumulate, axis_taps, finish, ln_spatial, pad_arrays, pad_normals, pass_1d
+from ._blur_kernel import Range, accumulate, axis_taps, finish, ln_spatial, needed, pad_arrays, pad_normals, pass_1d
 from .blur_units import half_resolution_shape
 from .params import BlurParams
 
@@ -271,7 +271,7 @@ def bilateral_upsample_blur(ao_half, depth_half, depth_full, params: BlurParams 
     if p.separable:
         num, den = _upsample_separable(ah, bh, zh, zf, vf, rng, r, sigma, p.border, pad, work, geo, nh)
     else:
-        num, den = _upsample_exact(ah, bh, zh, zf, rng, r, sigma, p.border, pad, work, geo, nh)
+        num, den = _upsample_exact(ah, bh, zh, zf, vf, rng, r, sigma, p.border, pad, work, geo, nh)
 
     out = finish(num, den, vf, work)
     need = vf & ~(den > 0)
@@ -370,7 +370,7 @@ def _half_offsets(k, full, n_half):
     return _half_centres(np.clip(full // 2 + k, 0, n_half - 1), None) - (full + 0.5)
 
 
-def _upsample_exact(ah, bh, zh, zf, rng, r, sigma, border, pad, work, geo=None, nh=None):
+def _upsample_exact(ah, bh, zh, zf, vf, rng, r, sigma, border, pad, work, geo=None, nh=None):
     h, w = zf.shape
     hh, wh = ah.shape
     pad_y, pad_x = pad
@@ -408,7 +408,7 @@ def _upsample_exact(ah, bh, zh, zf, rng, r, sigma, border, pad, work, geo=None, 
                             yield (ln_s.astype(work), ap[sl], bp[sl], zp[sl], off,
                                    None if nhp is None else tuple(c[sl] for c in nhp))
 
-            nu, de = accumulate(taps(), zc, sub, (n, m), work, gsub)
+            nu, de = accumulate(taps(), zc, sub, (n, m), work, gsub, need=needed(vf[index]))
             num[index] = nu
             den[index] = de
     return num, den
@@ -449,9 +449,9 @@ def _upsample_separable(ah, bh, zh, zf, vf, rng, r, sigma, border, pad, work, ge
                     off = (_half_offsets(kx, cols, wh).astype(work)[None, :], oy_half)
                     yield ln_x, ap[sl], bp[sl], zp[sl], off, None if nhp is None else tuple(c[sl] for c in nhp)
 
-        nu, de = accumulate(taps(), zf[index], sub, (h, m), work, gsub)
+        nu, de = accumulate(taps(), zf[index], sub, (h, m), work, gsub, need=needed(vf[index]))
         nx[index] = nu
         dx_sum[index] = de
     # Y pass at full resolution: rows weighted by full-res depth, sums carried (see docstring).
     vfw = vf.astype(work)
-    return pass_1d(nx * vfw, dx_sum * vfw, zf, rng, r, sigma, border, 0, work, geo)
+    return pass_1d(nx * vfw, dx_sum * vfw, zf, rng, r, sigma, border, 0, work, geo, need=needed(vf))
