@@ -29,13 +29,16 @@ OFFSCREEN = ("clamp", "skip", "edge_depth")
 ANGLE_BIAS_MODES = ("angle", "tangent")
 TANGENTS = ("slice", "direction")
 SNAPPINGS = ("sample", "step")
-STEP_COUNTS = ("floor", "sdk")
+STEP_COUNTS = ("floor", "sdk", "fixed")
 NOISE = ("texture", "none")
 BORDERS = ("nearest", "skip")
 RANGE_REFERENCES = ("depth", "plane")
 UPSAMPLINGS = ("joint", "nearest_depth")
 JITTERS = ("pixel", "direction", "step")
 DEPTH_MIPS = ("none", "nearest")
+ESTIMATORS = ("horizon", "ndotv")
+MARCH_STARTS = ("step", "pixel")
+DEINTERLEAVES = (1, 4)
 
 
 # The checks live in hbao_ref._validate (issue 17); these names stay importable from here for the
@@ -81,6 +84,24 @@ MAX_NORMAL_POWER = 1e4
 #: 0.04 % of R_px (inside the centre texel at any radius below 2500 px); below 1/4 the samples bunch
 #: at the rim, where the falloff weighs them least.
 SPACING_POWER_BOUNDS = (0.25, 4.0)
+#: Bounds of ``HBAOParams.power`` (the exponent of ``A ** power``). HBAO+ clamps its PowerExponent to
+#: [1, 4] (ConstantBuffers.cpp, SetAOParameters); gl_ssao uploads its intensity (default 1.5) unclamped
+#: above 0. 16 keeps ``A ** power`` of an A of 0.5 above 1e-5, well inside float32.
+MAX_POWER = 16.0
+#: Upper bound of ``HBAOParams.march_radius_scale``: gl_ssao marches half the falloff radius (0.5),
+#: HBAO+ the whole of it (1.0); a march beyond the falloff radius only adds samples that weigh 0.
+MAX_MARCH_RADIUS_SCALE = 1.0
+#: Bounds of HBAO+'s SmallScaleAO and LargeScaleAO (ConstantBuffers.cpp, SetAOParameters: Clamp(.., 0, 2)).
+SCALE_AO_BOUNDS = (0.0, 2.0)
+#: The HBAO+ lineage's fields and their defaults (docs/algorithm.md, "The N.V estimator"): with
+#: ``estimator="horizon"`` each must keep its default (they are defined for ``"ndotv"`` only).
+NDOTV_FIELDS = dict(ndotv_bias=0.0, power=1.0, march_radius_scale=1.0, march_start="step", deinterleave=1,
+                    small_scale_ao=None, large_scale_ao=1.0)
+#: Fields of the horizon estimator that ``estimator="ndotv"`` does not read: its term has no horizon
+#: and no angle bias. The switches that choose how a horizon starts (``angle_bias_mode``, ``tangent``)
+#: raise with "ndotv" instead, since a value other than their default would be silently dropped.
+NDOTV_IGNORES = ("angle_bias_deg",)
+
 #: Upper bound of ``HBAOParams.mip_footprint``: a footprint four times the spacing of the samples
 #: already overlaps the next three samples' footprints on each side.
 MAX_MIP_FOOTPRINT = 4.0
@@ -207,6 +228,37 @@ class HBAOParams(_JSONMixin):
         hierarchical-Z lookup that keeps the texel's own position).
     mip_footprint : float
         Scale of the footprint of ``depth_mip`` (``(0, 4]``, default 1).
+    estimator : {"horizon", "ndotv"}
+        ``"horizon"`` (default): the seed's horizon integral (steps 5-8).
+        ``"ndotv"``: the HBAO+ lineage's sum of
+        ``clamp(n.V/|V| - ndotv_bias, 0, 1) clamp(1 - |V|^2/R^2, 0, 1)`` over
+        every sample, its mean times ``1 / (1 - ndotv_bias)``, then
+        ``A = clamp(1 - 2 AO, 0, 1)`` (gl_ssao ``hbao.frag.glsl``, HBAO+
+        ``CoarseAO_PS.hlsl``; docs/algorithm.md, "The N.V estimator").
+    ndotv_bias : float
+        HBAO+'s NDotVBias, in ``[0, 1)`` (``"ndotv"`` only).
+    power : float
+        ``A ** power``, applied last to foreground pixels, in ``(0, 16]``
+        (HBAO+'s PowerExponent, gl_ssao's intensity; ``"ndotv"`` only).
+    march_radius_scale : float
+        The march's projected radius relative to ``R_px``, in ``(0, 1]``; the
+        falloff keeps ``radius`` (gl_ssao 0.5, HBAO+ 1; ``"ndotv"`` only).
+    march_start : {"step", "pixel"}
+        Sample ``m`` at ``(m + 1 + s) step`` (default) or at ``1 + (m + s) step``
+        texels (the HBAO+ lineage; ``"ndotv"`` only).
+    deinterleave : {1, 4}
+        4: each pixel is computed in its layer ``(y mod 4, x mod 4)``, the
+        march on the quarter-resolution grid of that layer (``"ndotv"`` only).
+    small_scale_ao : float or None
+        ``None``: every sample weighs 1 (gl_ssao). A number in ``[0, 2]``:
+        HBAO+'s SmallScaleAO, the first sample of each direction weighs
+        ``2 small_scale_ao`` (``"ndotv"`` only).
+    large_scale_ao : float
+        HBAO+'s LargeScaleAO in ``[0, 2]``, the weight of samples ``2..steps``;
+        needs ``small_scale_ao``.
+
+    ``step_count="fixed"`` (``"ndotv"`` only) always takes ``steps`` samples, with
+    ``step = R / (steps + 1)``, no ``floor(R_px)`` cut and no early out.
 
     The sampling options (``spacing_power``, ``jitter``, ``depth_mip``) need
     ``snapping="sample"``; docs/algorithm.md, "Sample placement".
@@ -247,6 +299,14 @@ class HBAOParams(_JSONMixin):
     jitter: str = "pixel"
     depth_mip: str = "none"
     mip_footprint: float = 1.0
+    estimator: str = "horizon"
+    ndotv_bias: float = 0.0
+    power: float = 1.0
+    march_radius_scale: float = 1.0
+    march_start: str = "step"
+    deinterleave: int = 1
+    small_scale_ao: float | None = None
+    large_scale_ao: float = 1.0
 
     _INF_FIELDS = ("background_depth",)
 
@@ -283,6 +343,43 @@ class HBAOParams(_JSONMixin):
                 if getattr(self, name) != default:
                     raise ValueError(f"{name}={getattr(self, name)!r} needs snapping='sample', "
                                      f"got snapping={self.snapping!r}")
+        self._check_ndotv_fields()
+
+    def _check_ndotv_fields(self):
+        """The HBAO+ lineage's fields (docs/algorithm.md, "The N.V estimator"): bounds, then combinations."""
+        s = object.__setattr__
+        s(self, "estimator", _v.choice("estimator", self.estimator, ESTIMATORS))
+        s(self, "ndotv_bias", _v.number("ndotv_bias", self.ndotv_bias, lo=0.0, hi=1.0, hi_open=True))
+        s(self, "power", _v.number("power", self.power, lo=0.0, lo_open=True, hi=MAX_POWER))
+        s(self, "march_radius_scale", _v.number("march_radius_scale", self.march_radius_scale, lo=0.0,
+                                                lo_open=True, hi=MAX_MARCH_RADIUS_SCALE))
+        s(self, "march_start", _v.choice("march_start", self.march_start, MARCH_STARTS))
+        g = _v.integer("deinterleave", self.deinterleave, lo=1, hi=4)
+        if g not in DEINTERLEAVES:
+            raise ValueError(f"deinterleave must be one of 1, 4, got {self.deinterleave!r}")
+        s(self, "deinterleave", g)
+        lo, hi = SCALE_AO_BOUNDS
+        if self.small_scale_ao is not None:
+            s(self, "small_scale_ao", _v.number("small_scale_ao", self.small_scale_ao, lo=lo, hi=hi))
+        s(self, "large_scale_ao", _v.number("large_scale_ao", self.large_scale_ao, lo=lo, hi=hi))
+        if self.small_scale_ao is None and self.large_scale_ao != 1.0:
+            raise ValueError(f"large_scale_ao={self.large_scale_ao!r} needs small_scale_ao set (HBAO+'s "
+                             "SmallScaleAO and LargeScaleAO come as a pair), got small_scale_ao=None")
+        if self.estimator == "horizon":
+            if self.step_count == "fixed":
+                raise ValueError("step_count='fixed' needs estimator='ndotv', got estimator='horizon'")
+            for name, default in NDOTV_FIELDS.items():
+                if getattr(self, name) != default:
+                    raise ValueError(f"{name}={getattr(self, name)!r} needs estimator='ndotv', "
+                                     f"got estimator='horizon'")
+            return
+        # "ndotv": the switches that choose how a horizon starts or where the samples of the
+        # horizon march go have no meaning here; refused rather than silently dropped.
+        for name, default in (("angle_bias_mode", "angle"), ("tangent", "slice"), ("snapping", "sample"),
+                              ("spacing_power", 1.0), ("depth_mip", "none")):
+            if getattr(self, name) != default:
+                raise ValueError(f"{name}={getattr(self, name)!r} needs estimator='horizon', got estimator='ndotv' "
+                                 f"(docs/algorithm.md, 'The N.V estimator')")
 
     @property
     def placed(self) -> bool:
@@ -337,6 +434,34 @@ PRESETS = {
                   "(XeGTAO.hlsli, s = pow(s, SampleDistributionPower); its default 2 measured within noise of 1.75) "
                   "and a 7th step, 1.09-1.12x the time of the seed's 6x6 (measured at 1600x1200)",
         "params": dict(spacing_power=1.75, steps=7),
+    },
+    "gl_ssao": {
+        "source": "nvpro-samples/gl_ssao hbao.frag.glsl (classic path, AO_DEINTERLEAVED 0): NUM_STEPS 4, "
+                  "NUM_DIRECTIONS 8 (lines 54-55, at f6b010d), ComputeAO (175-183), ComputeCoarseAO (205-245); ssao.cpp host "
+                  "defaults intensity 1.5, bias 0.1 (158-159), RadiusToScreen = R 0.5 projScale (739), PowExponent = "
+                  "intensity (742), AOMultiplier = 1 / (1 - NDotVBias) (744), GL_CLAMP_TO_EDGE depth (504-505)",
+        "params": dict(estimator="ndotv", directions=8, steps=4, ndotv_bias=0.1, power=1.5, march_radius_scale=0.5,
+                       step_count="fixed", march_start="pixel", offscreen="edge_depth"),
+    },
+    "gl_ssao_cacheaware": {
+        "source": "nvpro-samples/gl_ssao hbao.frag.glsl with AO_DEINTERLEAVED 1 (the 'cache-aware' path): "
+                  "RadiusPixels /= 4 (208), quarter-resolution snapping (230), the layer's jitter g_Jitter (197), "
+                  "full-resolution normals (256-257); ssao.cpp float2Offsets and jitters per layer (754-757)",
+        "params": dict(estimator="ndotv", directions=8, steps=4, ndotv_bias=0.1, power=1.5, march_radius_scale=0.5,
+                       step_count="fixed", march_start="pixel", offscreen="edge_depth", deinterleave=4),
+    },
+    "hbao_plus": {
+        "source": "NVIDIAGameWorks/HBAOPlus 4.0 (ea2885c) CoarseAO_PS.hlsl: ComputeAO (146-154), ComputeCoarseAO "
+                  "(189-231: NUM_STEPS 4, 8 directions, the first step into SmallScaleAO 216, the rest 220-223), "
+                  "CoarseAO_PS (234-267); ConstantBuffers.cpp SetAORadiusConstants (77: RadiusToScreen = "
+                  "R 0.5 / tan(fovy/2) H, i.e. R fy) and SetAOParameters (93-98); BlurY_PS.hlsl 45 (pow); "
+                  "include/GFSDK_SSAO.h defaults (624-630: Bias 0.1, SmallScaleAO 1, LargeScaleAO 1, PowerExponent 2, "
+                  "STEP_COUNT_4); PointClampSampler (CoarseAO_PS.hlsl 50). The clamps "
+                  "of SetAOParameters (bias [0, 0.5], power [1, 4]) are the host's and are not enforced: "
+                  "the preset's values lie inside them",
+        "params": dict(estimator="ndotv", directions=8, steps=4, ndotv_bias=0.1, power=2.0, march_radius_scale=1.0,
+                       step_count="fixed", march_start="pixel", deinterleave=4, offscreen="edge_depth",
+                       small_scale_ao=1.0, large_scale_ao=1.0),
     },
 }
 
