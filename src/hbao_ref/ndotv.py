@@ -1,0 +1,260 @@
+"""The N.V estimator of the HBAO+ lineage (``HBAOParams(estimator="ndotv")``; docs/algorithm.md, N1-N6).
+
+HBAO+ (NVIDIAGameWorks/HBAOPlus ``CoarseAO_PS.hlsl``) and its public GLSL
+sample (nvpro-samples/gl_ssao ``hbao.frag.glsl``) do not integrate horizons:
+every sample ``S`` of every direction adds::
+
+    term(S) = clamp(n.V/|V| - ndotv_bias, 0, 1) * clamp(1 - |V|^2/R^2, 0, 1),   V = S - P
+    AO      = sum_k sum_m w_m term(S_km) / (N n) / (1 - ndotv_bias)
+    A       = clamp(1 - 2 contrast AO, 0, 1) ** power
+
+with the march radius ``march_radius_scale * R_px``, ``n`` samples per
+direction by ``step_count`` (``"fixed"``: always ``steps``), sample ``m`` at
+``(m + 1 + s) step`` or ``1 + (m + s) step`` texels (``march_start``), and,
+with ``deinterleave=4``, the march on the quarter-resolution grid of the
+pixel's layer ``(y mod 4, x mod 4)``. Positions, normals and the fetch rules
+are the horizon estimator's (steps 1, 2, 6'' and 7 of docs/algorithm.md).
+Conventions: docs/conventions.md. The slow twin is tests/reference/ndotv.py.
+
+Vectorisation: a Python loop over tiles of pixels, directions and steps; every
+operation is over the pixels of a tile. A sample's offset ``D' = (S - P) / R``
+is rebuilt from its integer texel offset and the depth difference, as the
+horizon march does (docs/algorithm.md, "How the vectorised code evaluates it").
+
+References
+----------
+- L. Bavoil, NVIDIA HBAO+ 4.0, ``CoarseAO_PS.hlsl``, ``ConstantBuffers.cpp``.
+- nvpro-samples/gl_ssao, ``hbao.frag.glsl`` and ``ssao.cpp`` (after Bavoil's
+  DeinterleavedTexturing sample).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._placement import jitter_shift
+from .noise import tile_noise
+from .parallel import run_parallel
+from .params import HBAOParams
+
+__all__ = ["march_radius_px", "sample_plan", "STAGE_MEANINGS"]
+
+#: What the stage dumps hold under ``estimator="ndotv"`` (the names and shapes of the horizon's; docs/algorithm.md).
+STAGE_MEANINGS = {
+    "radius_px": "the march radius R_m = march_radius_scale R_px after max_radius_px, full-resolution pixels (N2)",
+    "steps": "samples per direction n (N3); 0 = not marched",
+    "rotation": "rotation fraction u read from the noise (the layer's texel under deinterleave=4, N5)",
+    "jitter": "jitter s read from the noise (the layer's texel under deinterleave=4, N5)",
+    "sin_h": "NaN: no horizon",
+    "sin_t": "NaN: no horizon",
+    "a_max": "0: no horizon",
+    "wao": "sum over the samples of direction k of w_m term(S) (N1, N6), before the division by N n",
+    "ao": "A = clamp(1 - 2 contrast AO, 0, 1) ** power (N6)",
+}
+
+#: Pixels per tile.
+TILE = 1 << 14
+
+
+def march_radius_px(radius_px: np.ndarray, params: HBAOParams) -> np.ndarray:
+    """N2: the march radius ``R_m`` (full-resolution pixels) from step 3's unclamped ``R_px``."""
+    r = params.march_radius_scale * np.asarray(radius_px, dtype=np.float64)
+    if params.max_radius_px is not None and params.step_count != "sdk":
+        r = np.minimum(r, params.max_radius_px)
+    return r
+
+
+def sample_plan(radius_g: np.ndarray, jitter, params: HBAOParams):
+    """N3: samples per direction (int64) and step length (float64 grid texels) for the grid radius ``R_g``."""
+    r = np.asarray(radius_g, dtype=np.float64)
+    if params.step_count == "fixed":
+        return np.full(r.shape, params.steps, np.int64), r / (params.steps + 1)
+    if params.step_count == "floor":
+        ns = np.where(r >= 1, np.minimum(params.steps, np.floor(r)), 0).astype(np.int64)
+        return ns, r / (ns + 1)
+    n = np.minimum(float(params.steps), r)  # "sdk": step 3' on R_g and M / G
+    step = r / (n + 1)
+    if params.max_radius_px is not None:
+        M = params.max_radius_px / params.deinterleave
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cut = M / step < n
+            n = np.where(cut, np.maximum(np.floor(M / step + jitter), 1.0), n)
+            step = np.where(cut, M / n, step)
+    ns = np.where(r > 1, np.floor(n), 0).astype(np.int64)
+    return ns, step
+
+
+def _in_layer(x, size, G):
+    """Clamp integer indices ``x`` to the nearest index of their residue class mod ``G`` inside ``[0, size)``."""
+    if G == 1:
+        return np.clip(x, 0, size - 1)
+    r = np.mod(x, G)
+    q = (x - r) // G
+    q_max = (size - r + G - 1) // G - 1
+    return r + G * np.clip(q, 0, q_max)
+
+
+def _noise_at(noise_tile, rows, cols, G):
+    """Rotation and jitter (float64) of pixels (rows, cols): the layer's texel under deinterleave=4 (N5)."""
+    if noise_tile is None:
+        z = np.zeros(rows.shape)
+        return z, z
+    if G == 4:
+        rows, cols = rows % 4, cols % 4
+    return tile_noise(noise_tile, rows, cols)
+
+
+def ndotv_prepared(prep, params: HBAOParams, noise_tile, dt, sel=None, stages=None, workers=1) -> np.ndarray:
+    """N1-N6 for the flat pixel indices ``sel`` (default: all) of a prepared image; returns a flat array.
+
+    ``prep`` must come from :func:`hbao_ref.estimator.prepare` without ``max_radius_px``
+    (N2 applies it after the scale). ``stages``: a dict to fill (see :data:`STAGE_MEANINGS`).
+    """
+    cam = prep.camera
+    H, W = cam.shape
+    G = params.deinterleave
+    N = params.directions
+    R = prep.radius
+    size = H * W if sel is None else sel.size
+    out = np.ones(size, dtype=dt)
+    rpx_all = march_radius_px(prep.radius_px.reshape(-1), params)
+    ax, bx, ay, by = cam.unproject_coefficients()
+    ax_, ay_, bx_, by_ = dt(ax), dt(ay), dt(bx / R), dt(by / R)
+    tiny = dt(np.finfo(dt).tiny)
+    bias = dt(params.ndotv_bias)
+    quadratic = params.falloff == "quadratic"
+    skip, edge = params.offscreen == "skip", params.offscreen == "edge_depth"
+    if params.small_scale_ao is None:
+        w_first = w_rest = None
+    else:
+        w_first, w_rest = dt(2.0 * params.small_scale_ao), dt(params.large_scale_ao)
+    scale = 1.0 / (1.0 - params.ndotv_bias)
+    depth_r = prep.depth_r
+
+    def tile(bounds):
+        start, stop = bounds
+        pos = np.arange(start, stop)
+        idx = pos if sel is None else sel[pos]
+        fg = ~prep.background[idx]
+        rows, cols = np.divmod(idx, W)
+        rot64, jit64 = _noise_at(noise_tile, rows, cols, G)
+        ns, step64 = sample_plan(rpx_all[idx] / G, jit64, params)
+        ns = np.where(fg, ns, 0)
+        if stages is not None:
+            stages["radius_px"][idx] = np.where(fg, rpx_all[idx], 0.0)
+            stages["steps"][idx] = ns
+            stages["rotation"][idx], stages["jitter"][idx] = rot64, jit64
+        keep = np.flatnonzero(ns >= 1)
+        if keep.size == 0:
+            return
+        pos, idx, ns, rows, cols = pos[keep], idx[keep], ns[keep], rows[keep], cols[keep]
+        rot, j64 = rot64[keep].astype(dt), jit64[keep]
+        step = step64[keep].astype(dt)
+        P, _, nrm = prep.geometry_at(idx)
+        nx, ny, nz = (c.astype(dt) for c in nrm)
+        dp = depth_r[idx]
+        kx = ((cols + 0.5 - cam.cx) * ax).astype(dt)
+        ky = ((rows + 0.5 - cam.cy) * ay).astype(dt)
+        total = np.zeros(idx.size, dt)
+        for k in range(N):
+            theta = (dt(2 * math.pi) * (dt(k) + rot)) / dt(N)
+            dx, dy = np.cos(theta), -np.sin(theta)
+            wsum = np.zeros(idx.size, dt)
+            for m in range(int(ns.max())):
+                shift = jitter_shift(params.jitter, k, m, N)
+                s = (np.mod(j64 + shift, 1.0) if shift else j64).astype(dt)
+                t = (dt(m + 1) + s) * step if params.march_start == "step" else dt(1) + (dt(m) + s) * step
+                o_col = np.floor(t * dx + dt(0.5)).astype(np.int64)
+                o_row = np.floor(t * dy + dt(0.5)).astype(np.int64)
+                r_s, c_s = rows + G * o_row, cols + G * o_col  # N5: the full-resolution texel
+                inside = (r_s >= 0) & (r_s < H) & (c_s >= 0) & (c_s < W)
+                r_f, c_f = _in_layer(r_s, H, G), _in_layer(c_s, W, G)  # the texel fetched
+                if not edge:  # "clamp": the fetched texel's own point; "skip" masks the off-screen ones
+                    r_s, c_s = r_f, c_f
+                g = depth_r[r_f * W + c_f]
+                Dz = dp - g
+                dcol, drow = (c_s - cols).astype(dt), (r_s - rows).astype(dt)
+                Dx = dcol * (ax_ * g + bx_) - kx * Dz
+                Dy = -drow * (ay_ * g + by_) + ky * Dz
+                vv = Dx * Dx + Dy * Dy + Dz * Dz
+                ndv = (nx * Dx + ny * Dy + nz * Dz) / np.sqrt(vv + tiny)
+                a = np.clip(ndv - bias, 0, 1)
+                w = np.clip(1 - vv, 0, 1) if quadratic else (vv < 1).astype(dt)
+                term = a * w
+                if skip:
+                    term = np.where(inside, term, dt(0))
+                if ns.min() <= m:
+                    term = np.where(ns > m, term, dt(0))
+                if w_first is not None:
+                    term = term * (w_first if m == 0 else w_rest)
+                wsum += term
+            if stages is not None:
+                stages["wao"][idx, k] = wsum
+            total += wsum
+        ao = total / (dt(N) * ns.astype(dt)) * dt(scale)
+        A = np.clip(1 - dt(2.0 * params.contrast) * ao, 0, 1)
+        if params.power != 1.0:
+            A = A ** dt(params.power)
+        out[pos] = A
+
+    run_parallel(tile, [(s, min(s + TILE, size)) for s in range(0, size, TILE)], max(1, workers))
+    return out
+
+
+def new_stages(prep, params: HBAOParams, dt):
+    """The stage arrays of :func:`ndotv_prepared` (flat), with positions and normals filled."""
+    H, W = prep.camera.shape
+    n, N = H * W, params.directions
+    P, _, nrm = prep.geometry_at(np.arange(n))
+    return {
+        "positions": np.stack(P, axis=-1).reshape(H, W, 3),
+        "normals": np.stack(nrm, axis=-1).reshape(H, W, 3),
+        "radius_px": np.zeros(n),
+        "steps": np.zeros(n, np.int64),
+        "rotation": np.zeros(n),
+        "jitter": np.zeros(n),
+        "sin_h": np.full((n, N), np.nan, dt),
+        "sin_t": np.full((n, N), np.nan, dt),
+        "a_max": np.zeros((n, N), dt),
+        "wao": np.zeros((n, N), dt),
+    }
+
+
+def finish_stages(st, ao, shape, N, names):
+    H, W = shape
+    for k in ("radius_px", "steps", "rotation", "jitter"):
+        st[k] = st[k].reshape(H, W)
+    for k in ("sin_h", "sin_t", "a_max", "wao"):
+        st[k] = st[k].reshape(H, W, N)
+    st["ao"] = ao.copy()
+    return {k: st[k] for k in names}
+
+
+def hbao_ndotv(depth, camera, params: HBAOParams, *, normals=None, noise=None, dtype=np.float64, pixels=None,
+               workers: int | None = None, return_stages: bool = False):
+    """:func:`hbao_ref.hbao` for ``params.estimator == "ndotv"`` (the same arguments and results).
+
+    Conventions: docs/conventions.md; the estimator: docs/algorithm.md, "The N.V estimator".
+    """
+    from . import estimator as _est
+    from .parallel import resolve_workers
+
+    if params.estimator != "ndotv":
+        raise ValueError(f"estimator must be 'ndotv' here, got {params.estimator!r}")
+    dt = _est._check_dtype(dtype)
+    noise_tile = _est._resolve_noise(params, noise)
+    prep = _est.prepare(depth, camera, radius=params.radius, normals=normals,
+                        background_depth=params.background_depth, max_radius_px=None, dtype=dt,
+                        edge_depth=params.offscreen == "edge_depth", sky_depth=params.sky_depth)
+    workers = resolve_workers(workers)
+    if return_stages:
+        if pixels is not None:
+            raise ValueError("return_stages needs the whole image: pass pixels=None")
+        st = new_stages(prep, params, dt)
+        ao = ndotv_prepared(prep, params, noise_tile, dt, stages=st, workers=workers).reshape(camera.shape)
+        return ao, finish_stages(st, ao, camera.shape, params.directions, list(_est.STAGES))
+    sel = None if pixels is None else _est._check_pixels(pixels, camera.shape)
+    out = ndotv_prepared(prep, params, noise_tile, dt, sel, workers=workers)
+    return out.reshape(camera.shape) if sel is None else out
