@@ -404,3 +404,61 @@ def test_preset_values():
     # inside HBAO+'s host clamps (ConstantBuffers.cpp 93-98), which the preset does not enforce
     assert 0 <= h.ndotv_bias <= 0.5 and 1 <= h.power <= 4
     assert HBAOParams.preset("hbao_plus", power=6.0).power == 6.0
+
+
+# ---------------------------------------------------------------------------------------------
+# The converged limit
+# ---------------------------------------------------------------------------------------------
+
+
+def conv(depth, cam, params, **kw):
+    from hbao_ref.ndotv import converged_ndotv
+
+    return converged_ndotv(depth, cam, params, **kw)
+
+
+@pytest.mark.parametrize("ortho", [False, True], ids=["persp", "ortho"])
+@pytest.mark.parametrize("name, extra", [("gl_ssao", {}), ("hbao_plus", {}), ("hbao_plus", dict(offscreen="skip")),
+                                         ("gl_ssao", dict(offscreen="clamp", falloff="none", max_radius_px=3.0)),
+                                         ("hbao_plus", dict(large_scale_ao=0.6, contrast=1.3, ndotv_bias=0.3))])
+def test_converged_equals_its_slow_loop(name, extra, ortho):
+    from reference.ndotv import converged_pixel
+
+    d, cam = _scene(ortho)
+    p = HBAOParams.preset(name, radius=_radius(ortho), sky_depth=3.9, **extra)
+    normals = random_normals(np.random.default_rng(5), d.shape)
+    pix = np.array([[3, 4], [10, 17], [0, 23], [19, 0], [12, 14], [7, 9]])
+    for nrm in (None, normals):
+        c = conv(d, cam, p, directions=24, normals=nrm, pixels=pix)
+        slow = [converged_pixel(d, cam, p, i, j, normals=nrm, directions=24) for i, j in pix]
+        assert np.max(np.abs(c - slow)) < 1e-10
+        assert min(slow) < 0.95
+
+
+def test_converged_is_the_limit_of_many_samples():
+    """64 directions x 48 steps of the sampled estimator (no layers, no noise) lie near the converged mean."""
+    d, cam = _scene(False)
+    for name in ("gl_ssao", "hbao_plus"):
+        q = HBAOParams.preset(name, radius=2.2, sky_depth=3.9, directions=64, steps=48, deinterleave=1,
+                              march_start="step", noise="none", small_scale_ao=None, large_scale_ao=1.0)
+        diff = np.abs(fast(d, cam, q) - conv(d, cam, q, directions=64))
+        assert np.mean(diff) < 1e-2 and np.max(diff) < 0.05
+        # and the 8 x 4 preset itself is further off than that
+        p = HBAOParams.preset(name, radius=2.2, sky_depth=3.9)
+        assert np.mean(np.abs(fast(d, cam, p) - conv(d, cam, p, directions=64))) > np.mean(diff)
+
+
+@pytest.mark.parametrize("name", LINEAGE)
+def test_converged_plane_is_unoccluded(name):
+    H, W = 24, 32
+    cam = Camera.perspective(60.0, W, H)
+    nv = tilted_normal(50.0, 200.0)
+    d = plane_depth(cam, nv, (0.0, 0.0, -5.0))
+    p = HBAOParams.preset(name, radius=1.5, offscreen="clamp", ndotv_bias=0.0)
+    assert np.min(conv(d, cam, p, directions=16, normals=np.broadcast_to(nv, (H, W, 3)))) > 1 - 1e-9
+
+
+def test_converged_radius_limit_names_max_radius_px():
+    d, cam = _scene(False)
+    with pytest.raises(ValueError, match="^max_radius_px"):
+        conv(d, cam, HBAOParams.preset("hbao_plus", radius=1e6), directions=4)

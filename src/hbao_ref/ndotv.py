@@ -258,3 +258,108 @@ def hbao_ndotv(depth, camera, params: HBAOParams, *, normals=None, noise=None, d
     sel = None if pixels is None else _est._check_pixels(pixels, camera.shape)
     out = ndotv_prepared(prep, params, noise_tile, dt, sel, workers=workers)
     return out.reshape(camera.shape) if sel is None else out
+
+
+#: Upper bound of the converged march radius (pixels): every texel out to R_m is visited, also past the
+#: image's border (clamped or edge-depth texels still add their term to the mean), so the work grows with R_m.
+CONVERGED_LIMIT_PX = 1e5
+#: The settings that ``converged_hbao`` ignores under ``estimator="ndotv"``: they only choose samples.
+CONVERGED_NDOTV_IGNORES = ("directions", "steps", "noise", "noise_size", "seed", "step_count", "march_start",
+                           "deinterleave", "jitter", "small_scale_ao", "angle_bias_deg")
+
+
+def converged_ndotv(depth, camera, params: HBAOParams, *, directions: int = 256, normals=None, pixels=None,
+                    dtype=np.float64, workers: int | None = None):
+    """The continuous limit of ``estimator="ndotv"`` (docs/algorithm.md, "The N.V estimator", converged meaning).
+
+    Direction ``k`` of ``N`` at ``2 pi k / N``; along it one sample per texel of
+    the major axis at ``m u`` pixels, ``u = 1 / max(|cos|, |sin|)``, ``m = 1, 2, ...``
+    while ``m u <= R_m`` (``R_m = march_radius_scale R_px``, clamped by
+    ``max_radius_px``), at full resolution. The direction's mean is the Riemann
+    sum ``(u / R_m) sum_m term``, so it tends to the mean of the term over the
+    segment ``[0, R_m]``; off-screen samples count as the sampled estimator's
+    do (``"skip"``: 0). Every sample weighs ``large_scale_ao`` when
+    ``small_scale_ao`` is set (the first sample's share of a direction tends to
+    0), else 1. ``A = clamp(1 - 2 contrast AO / (1 - ndotv_bias), 0, 1) ** power``
+    with ``AO`` the mean over directions; ``A = 1`` where ``R_m < 1``.
+    Ignored: :data:`CONVERGED_NDOTV_IGNORES`. Conventions: docs/conventions.md.
+    """
+    from . import estimator as _est
+    from .parallel import resolve_workers
+
+    dt = _est._check_dtype(dtype)
+    prep = _est.prepare(depth, camera, radius=params.radius, normals=normals,
+                        background_depth=params.background_depth, max_radius_px=None, dtype=dt,
+                        edge_depth=params.offscreen == "edge_depth", sky_depth=params.sky_depth)
+    H, W = camera.shape
+    rm = params.march_radius_scale * prep.radius_px.reshape(-1)
+    if params.max_radius_px is not None:
+        rm = np.minimum(rm, params.max_radius_px)
+    if rm.size and rm.max() > CONVERGED_LIMIT_PX:
+        raise ValueError(f"max_radius_px: converged_hbao with estimator='ndotv' visits every texel out to the march "
+                         f"radius, here up to {rm.max():.3g} px; set max_radius_px <= {CONVERGED_LIMIT_PX:g}")
+    sel = None if pixels is None else _est._check_pixels(pixels, camera.shape)
+    size = H * W if sel is None else sel.size
+    out = np.ones(size, dtype=dt)
+    N = directions
+    R = prep.radius
+    ax, bx, ay, by = camera.unproject_coefficients()
+    ax_, ay_, bx_, by_ = dt(ax), dt(ay), dt(bx / R), dt(by / R)
+    tiny = dt(np.finfo(dt).tiny)
+    bias = dt(params.ndotv_bias)
+    quadratic = params.falloff == "quadratic"
+    skip, edge = params.offscreen == "skip", params.offscreen == "edge_depth"
+    weight = 1.0 if params.small_scale_ao is None else params.large_scale_ao
+    depth_r = prep.depth_r
+
+    def tile(bounds):
+        start, stop = bounds
+        pos = np.arange(start, stop)
+        idx = pos if sel is None else sel[pos]
+        r = np.where(prep.background[idx], 0.0, rm[idx])
+        keep = np.flatnonzero(r >= 1)
+        if keep.size == 0:
+            return
+        pos, idx, r = pos[keep], idx[keep], r[keep]
+        rows, cols = np.divmod(idx, W)
+        _, _, nrm = prep.geometry_at(idx)
+        nx, ny, nz = (c.astype(dt) for c in nrm)
+        dp = depth_r[idx]
+        kx = ((cols + 0.5 - camera.cx) * ax).astype(dt)
+        ky = ((rows + 0.5 - camera.cy) * ay).astype(dt)
+        total = np.zeros(idx.size)
+        for k in range(N):
+            theta = 2 * math.pi * k / N
+            c, s = math.cos(theta), -math.sin(theta)
+            unit = 1.0 / max(abs(c), abs(s))
+            wsum = np.zeros(idx.size, dt)
+            for m in range(1, int(math.floor(r.max() / unit)) + 1):
+                dist = m * unit
+                o_col = math.floor(dist * c + 0.5)
+                o_row = math.floor(dist * s + 0.5)
+                r_s, c_s = rows + o_row, cols + o_col
+                inside = (r_s >= 0) & (r_s < H) & (c_s >= 0) & (c_s < W)
+                r_f, c_f = np.clip(r_s, 0, H - 1), np.clip(c_s, 0, W - 1)
+                if not edge:
+                    r_s, c_s = r_f, c_f
+                g = depth_r[r_f * W + c_f]
+                Dz = dp - g
+                dcol, drow = (c_s - cols).astype(dt), (r_s - rows).astype(dt)
+                Dx = dcol * (ax_ * g + bx_) - kx * Dz
+                Dy = -drow * (ay_ * g + by_) + ky * Dz
+                vv = Dx * Dx + Dy * Dy + Dz * Dz
+                ndv = (nx * Dx + ny * Dy + nz * Dz) / np.sqrt(vv + tiny)
+                term = np.clip(ndv - bias, 0, 1) * (np.clip(1 - vv, 0, 1) if quadratic else (vv < 1).astype(dt))
+                live = dist <= r
+                if skip:
+                    live &= inside
+                wsum += np.where(live, term, dt(0))
+            total += wsum.astype(np.float64) * (unit / r)
+        ao = total / N * (weight / (1.0 - params.ndotv_bias))
+        A = np.clip(1 - 2.0 * params.contrast * ao, 0, 1)
+        if params.power != 1.0:
+            A = A ** params.power
+        out[pos] = A.astype(dt)
+
+    run_parallel(tile, [(s, min(s + TILE, size)) for s in range(0, size, TILE)], resolve_workers(workers))
+    return out.reshape(H, W) if pixels is None else out

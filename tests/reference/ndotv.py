@@ -164,3 +164,40 @@ def ndotv_loop(depth, cam, params, normals=None, noise=None):
         for j in range(depth.shape[1]):
             out[i, j] = ndotv_pixel(depth, cam, params, i, j, normals, noise)
     return out
+
+
+def converged_pixel(depth, cam, params, i, j, normals=None, directions=256):
+    """The converged limit of "ndotv" at pixel (i, j): every texel of each direction out to R_m, full resolution.
+
+    R_m = march_radius_scale R_px clamped by max_radius_px (always); direction k at 2 pi k / N, samples at
+    m u px, u = 1 / max(|cos|, |sin|), while m u <= R_m; the direction's mean (u / R_m) sum term; the
+    weight large_scale_ao (small_scale_ao set) or 1; A = clamp(1 - 2 contrast AO / (1 - bias), 0, 1) ** power.
+    """
+    bgd = params.background_depth
+    d = float(depth[i, j])
+    if _is_background(d, bgd):
+        return 1.0
+    P = _unproject(cam, i, j, d)
+    n = used_normal(depth, cam, i, j, normals, bgd, params)
+    r = params.radius * cam.fy if cam.ortho else params.radius * cam.fy / d
+    r = params.march_radius_scale * min(r, MAX_RADIUS_PX)
+    if params.max_radius_px is not None:
+        r = min(r, params.max_radius_px)
+    if r < 1:
+        return 1.0
+    flat = params.replace(deinterleave=1, march_start="step")  # the fetch rules at full resolution
+    total = 0.0
+    for k in range(directions):
+        theta = 2 * math.pi * k / directions
+        c, s = math.cos(theta), -math.sin(theta)
+        unit = 1.0 / max(abs(c), abs(s))
+        m, acc = 1, 0.0
+        while m * unit <= r:
+            dist = m * unit
+            S = sample_point(depth, cam, flat, i + math.floor(dist * s + 0.5), j + math.floor(dist * c + 0.5))
+            acc += term(P, n, S, params)
+            m += 1
+        total += acc * unit / r
+    w = 1.0 if params.small_scale_ao is None else params.large_scale_ao
+    ao = total / directions * w / (1.0 - params.ndotv_bias)
+    return min(max(1.0 - 2.0 * params.contrast * ao, 0.0), 1.0) ** params.power
