@@ -310,8 +310,8 @@ def test_presets_set_what_docs_porting_md_says():
 
 
 def test_unknown_preset_names_the_known_ones():
-    with pytest.raises(ValueError, match="preset.*sdk_normal.*got 'hbao_plus'"):
-        HBAOParams.preset("hbao_plus")
+    with pytest.raises(ValueError, match="preset.*sdk_normal.*got 'xegtao'"):
+        HBAOParams.preset("xegtao")
     with pytest.raises(ValueError, match="tangent"):
         HBAOParams.preset("dx11", tangent="diagonal")
 
@@ -446,7 +446,7 @@ def test_cli_switch_flags_and_preset(tmp_path):
 
 @pytest.mark.parametrize("flags,words", [(["--contrast", "-1"], ["contrast"]), (["--sky-depth", "0"], ["sky_depth"]),
                                          (["--tangent", "diagonal"], ["--tangent"]),
-                                         (["--preset", "hbao_plus"], ["--preset"]),
+                                         (["--preset", "xegtao"], ["--preset"]),
                                          (["--preset", "dx11", "--params", "p.json"], ["--preset", "--params"])])
 def test_cli_bad_switch_values_exit_2(tmp_path, capsys, flags, words):
     from pathlib import Path

@@ -2,7 +2,7 @@
 
 Truths: closed forms worked by hand from the shaders' formulas (one sample of a
 step, the weights, the denominator, planes), and the slow per-pixel loop
-tests/reference/ndotv.py written from the algorithm text, which the vectorised
+hbao_ref/reference/ndotv.py written from the algorithm text, which the vectorised
 code must match to 1e-10 in float64 for every field and combination, with and
 without normals, perspective and orthographic. Each field is shown to change
 the result on the test scene, so a fast path that ignored it would fail.
@@ -17,9 +17,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from hbao_ref import Camera, HBAOParams, hbao, noise_texture
+from hbao_ref import Camera, HBAOParams, converged_hbao, hbao, noise_texture
 from hbao_ref.params import NDOTV_FIELDS, PRESETS
-from reference.ndotv import ndotv_loop, ndotv_pixel
+from hbao_ref.reference.ndotv import converged_pixel, ndotv_loop, ndotv_pixel
 from scenes import plane_depth, random_normals, tilted_normal
 
 NOISE = noise_texture(size=4, seed=0)
@@ -27,9 +27,7 @@ LINEAGE = ("gl_ssao", "gl_ssao_cacheaware", "hbao_plus")
 
 
 def fast(depth, cam, params, **kw):
-    from hbao_ref.ndotv import hbao_ndotv
-
-    return hbao_ndotv(depth, cam, params, **kw)
+    return hbao(depth, cam, params, **kw)
 
 
 def _scene(ortho: bool, H: int = 20, W: int = 24):
@@ -310,7 +308,7 @@ def test_stages_reproduce_the_result_and_the_slow_loop(name):
     d, cam = _scene(False)
     p = HBAOParams.preset(name, radius=2.2, sky_depth=3.9)
     ao, st = fast(d, cam, p, return_stages=True)
-    from hbao_ref.estimator import STAGES
+    from hbao_ref.stages import STAGES
 
     assert set(st) == set(STAGES)
     fg = np.isfinite(d)
@@ -412,9 +410,7 @@ def test_preset_values():
 
 
 def conv(depth, cam, params, **kw):
-    from hbao_ref.ndotv import converged_ndotv
-
-    return converged_ndotv(depth, cam, params, **kw)
+    return converged_hbao(depth, cam, params, **kw)
 
 
 @pytest.mark.parametrize("ortho", [False, True], ids=["persp", "ortho"])
@@ -422,8 +418,6 @@ def conv(depth, cam, params, **kw):
                                          ("gl_ssao", dict(offscreen="clamp", falloff="none", max_radius_px=3.0)),
                                          ("hbao_plus", dict(large_scale_ao=0.6, contrast=1.3, ndotv_bias=0.3))])
 def test_converged_equals_its_slow_loop(name, extra, ortho):
-    from reference.ndotv import converged_pixel
-
     d, cam = _scene(ortho)
     p = HBAOParams.preset(name, radius=_radius(ortho), sky_depth=3.9, **extra)
     normals = random_normals(np.random.default_rng(5), d.shape)

@@ -23,6 +23,7 @@ from ._errstate import own_errstate
 from ._validate import float_dtype
 from .camera import Camera
 from .march import TileConstants, accessibility
+from .ndotv import converged_ndotv
 from .parallel import resolve_workers
 from .params import HBAOParams
 from .prepare import prepare_params
@@ -96,6 +97,9 @@ def converged_hbao(depth, camera: Camera, params: HBAOParams | None = None, *, d
       (every texel is visited, so no spacing or jitter is left to choose) and
       ``depth_mip``, ``mip_footprint`` (samples one texel apart stand for a
       footprint of half-width 1/2 texel: level 0, the texel itself).
+    - ``estimator="ndotv"``: the mean of the N.V term over every texel of each
+      direction out to the march radius (:func:`hbao_ref.ndotv.converged_ndotv`;
+      ignored there: :data:`hbao_ref.ndotv.CONVERGED_NDOTV_IGNORES`).
 
     Parameters
     ----------
@@ -134,6 +138,10 @@ def converged_hbao(depth, camera: Camera, params: HBAOParams | None = None, *, d
     old = dict(radius=radius, angle_bias_deg=angle_bias_deg, falloff=falloff, offscreen=offscreen,
                background_depth=background_depth, max_radius_px=max_radius_px)
     base = _converged_params(params, old)
+    if base.estimator == "ndotv":  # the N.V estimator's limit (docs/algorithm.md, "The N.V estimator")
+        base.replace(directions=directions)  # checks the count like the horizon's
+        return converged_ndotv(depth, camera, base, directions=directions, normals=normals, pixels=pixels,
+                               dtype=dtype, workers=workers)
     p = base.replace(directions=directions, steps=1, noise="none", snapping="sample", step_count="floor",
                      spacing_power=1.0, jitter="pixel", depth_mip="none", mip_footprint=1.0)
     dt = float_dtype(dtype).type

@@ -60,6 +60,7 @@ from ._validate import float_dtype
 from .camera import Camera
 from .converged import CONVERGED_EDGE_LIMIT_PX, CONVERGED_IGNORES, converged_hbao
 from .march import TileConstants, accessibility, round_half_away
+from .ndotv import hbao_ndotv
 from .noise import resolve_noise, tile_noise
 from .parallel import resolve_workers, shared_ones, use_processes
 from .params import HBAOParams
@@ -137,6 +138,9 @@ def hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=Non
     params = HBAOParams() if params is None else params
     if not isinstance(params, HBAOParams):
         raise ValueError(f"params must be an HBAOParams, got {type(params).__name__}")
+    if params.estimator == "ndotv":  # the HBAO+ lineage's N.V estimator (docs/algorithm.md, "The N.V estimator")
+        return hbao_ndotv(depth, camera, params, normals=normals, noise=noise, dtype=dtype, pixels=pixels,
+                          workers=workers, return_stages=return_stages)
     dt = float_dtype(dtype).type
     noise_tile = resolve_noise(params, noise)
     prep = prepare_params(depth, camera, params, normals, dt)

@@ -34,12 +34,18 @@ import math
 
 import numpy as np
 
+from ._errstate import own_errstate
 from ._placement import jitter_shift
-from .noise import tile_noise
-from .parallel import run_parallel
+from ._validate import float_dtype
+from .noise import resolve_noise, tile_noise
+from .parallel import resolve_workers, run_parallel
 from .params import HBAOParams
+from .prepare import prepare
+from .stages import STAGES
+from .tiles import check_pixels
 
-__all__ = ["march_radius_px", "sample_plan", "STAGE_MEANINGS"]
+__all__ = ["hbao_ndotv", "converged_ndotv", "march_radius_px", "sample_plan", "STAGE_MEANINGS", "CONVERGED_LIMIT_PX",
+           "CONVERGED_NDOTV_IGNORES"]
 
 #: What the stage dumps hold under ``estimator="ndotv"`` (the names and shapes of the horizon's; docs/algorithm.md).
 STAGE_MEANINGS = {
@@ -59,7 +65,10 @@ TILE = 1 << 14
 
 
 def march_radius_px(radius_px: np.ndarray, params: HBAOParams) -> np.ndarray:
-    """N2: the march radius ``R_m`` (full-resolution pixels) from step 3's unclamped ``R_px``."""
+    """N2: the march radius ``R_m`` (full-resolution pixels) from step 3's unclamped ``R_px``.
+
+    Conventions: docs/conventions.md.
+    """
     r = params.march_radius_scale * np.asarray(radius_px, dtype=np.float64)
     if params.max_radius_px is not None and params.step_count != "sdk":
         r = np.minimum(r, params.max_radius_px)
@@ -67,7 +76,10 @@ def march_radius_px(radius_px: np.ndarray, params: HBAOParams) -> np.ndarray:
 
 
 def sample_plan(radius_g: np.ndarray, jitter, params: HBAOParams):
-    """N3: samples per direction (int64) and step length (float64 grid texels) for the grid radius ``R_g``."""
+    """N3: samples per direction (int64) and step length (float64 grid texels) for the grid radius ``R_g``.
+
+    Conventions: docs/conventions.md.
+    """
     r = np.asarray(radius_g, dtype=np.float64)
     if params.step_count == "fixed":
         return np.full(r.shape, params.steps, np.int64), r / (params.steps + 1)
@@ -106,10 +118,10 @@ def _noise_at(noise_tile, rows, cols, G):
     return tile_noise(noise_tile, rows, cols)
 
 
-def ndotv_prepared(prep, params: HBAOParams, noise_tile, dt, sel=None, stages=None, workers=1) -> np.ndarray:
+def _ndotv_prepared(prep, params: HBAOParams, noise_tile, dt, sel=None, stages=None, workers=1) -> np.ndarray:
     """N1-N6 for the flat pixel indices ``sel`` (default: all) of a prepared image; returns a flat array.
 
-    ``prep`` must come from :func:`hbao_ref.estimator.prepare` without ``max_radius_px``
+    ``prep`` must come from :func:`hbao_ref.prepare.prepare` without ``max_radius_px``
     (N2 applies it after the scale). ``stages``: a dict to fill (see :data:`STAGE_MEANINGS`).
     """
     cam = prep.camera
@@ -203,8 +215,8 @@ def ndotv_prepared(prep, params: HBAOParams, noise_tile, dt, sel=None, stages=No
     return out
 
 
-def new_stages(prep, params: HBAOParams, dt):
-    """The stage arrays of :func:`ndotv_prepared` (flat), with positions and normals filled."""
+def _new_stages(prep, params: HBAOParams, dt):
+    """The stage arrays of :func:`_ndotv_prepared` (flat), with positions and normals filled."""
     H, W = prep.camera.shape
     n, N = H * W, params.directions
     P, _, nrm = prep.geometry_at(np.arange(n))
@@ -222,7 +234,7 @@ def new_stages(prep, params: HBAOParams, dt):
     }
 
 
-def finish_stages(st, ao, shape, N, names):
+def _finish_stages(st, ao, shape, N, names):
     H, W = shape
     for k in ("radius_px", "steps", "rotation", "jitter"):
         st[k] = st[k].reshape(H, W)
@@ -232,31 +244,29 @@ def finish_stages(st, ao, shape, N, names):
     return {k: st[k] for k in names}
 
 
+@own_errstate
 def hbao_ndotv(depth, camera, params: HBAOParams, *, normals=None, noise=None, dtype=np.float64, pixels=None,
                workers: int | None = None, return_stages: bool = False):
     """:func:`hbao_ref.hbao` for ``params.estimator == "ndotv"`` (the same arguments and results).
 
     Conventions: docs/conventions.md; the estimator: docs/algorithm.md, "The N.V estimator".
     """
-    from . import estimator as _est
-    from .parallel import resolve_workers
-
     if params.estimator != "ndotv":
         raise ValueError(f"estimator must be 'ndotv' here, got {params.estimator!r}")
-    dt = _est._check_dtype(dtype)
-    noise_tile = _est._resolve_noise(params, noise)
-    prep = _est.prepare(depth, camera, radius=params.radius, normals=normals,
+    dt = float_dtype(dtype).type
+    noise_tile = resolve_noise(params, noise)
+    prep = prepare(depth, camera, radius=params.radius, normals=normals,
                         background_depth=params.background_depth, max_radius_px=None, dtype=dt,
                         edge_depth=params.offscreen == "edge_depth", sky_depth=params.sky_depth)
     workers = resolve_workers(workers)
     if return_stages:
         if pixels is not None:
             raise ValueError("return_stages needs the whole image: pass pixels=None")
-        st = new_stages(prep, params, dt)
-        ao = ndotv_prepared(prep, params, noise_tile, dt, stages=st, workers=workers).reshape(camera.shape)
-        return ao, finish_stages(st, ao, camera.shape, params.directions, list(_est.STAGES))
-    sel = None if pixels is None else _est._check_pixels(pixels, camera.shape)
-    out = ndotv_prepared(prep, params, noise_tile, dt, sel, workers=workers)
+        st = _new_stages(prep, params, dt)
+        ao = _ndotv_prepared(prep, params, noise_tile, dt, stages=st, workers=workers).reshape(camera.shape)
+        return ao, _finish_stages(st, ao, camera.shape, params.directions, list(STAGES))
+    sel = None if pixels is None else check_pixels(pixels, camera.shape)
+    out = _ndotv_prepared(prep, params, noise_tile, dt, sel, workers=workers)
     return out.reshape(camera.shape) if sel is None else out
 
 
@@ -268,6 +278,7 @@ CONVERGED_NDOTV_IGNORES = ("directions", "steps", "noise", "noise_size", "seed",
                            "deinterleave", "jitter", "small_scale_ao", "angle_bias_deg")
 
 
+@own_errstate
 def converged_ndotv(depth, camera, params: HBAOParams, *, directions: int = 256, normals=None, pixels=None,
                     dtype=np.float64, workers: int | None = None):
     """The continuous limit of ``estimator="ndotv"`` (docs/algorithm.md, "The N.V estimator", converged meaning).
@@ -284,11 +295,8 @@ def converged_ndotv(depth, camera, params: HBAOParams, *, directions: int = 256,
     with ``AO`` the mean over directions; ``A = 1`` where ``R_m < 1``.
     Ignored: :data:`CONVERGED_NDOTV_IGNORES`. Conventions: docs/conventions.md.
     """
-    from . import estimator as _est
-    from .parallel import resolve_workers
-
-    dt = _est._check_dtype(dtype)
-    prep = _est.prepare(depth, camera, radius=params.radius, normals=normals,
+    dt = float_dtype(dtype).type
+    prep = prepare(depth, camera, radius=params.radius, normals=normals,
                         background_depth=params.background_depth, max_radius_px=None, dtype=dt,
                         edge_depth=params.offscreen == "edge_depth", sky_depth=params.sky_depth)
     H, W = camera.shape
@@ -298,7 +306,7 @@ def converged_ndotv(depth, camera, params: HBAOParams, *, directions: int = 256,
     if rm.size and rm.max() > CONVERGED_LIMIT_PX:
         raise ValueError(f"max_radius_px: converged_hbao with estimator='ndotv' visits every texel out to the march "
                          f"radius, here up to {rm.max():.3g} px; set max_radius_px <= {CONVERGED_LIMIT_PX:g}")
-    sel = None if pixels is None else _est._check_pixels(pixels, camera.shape)
+    sel = None if pixels is None else check_pixels(pixels, camera.shape)
     size = H * W if sel is None else sel.size
     out = np.ones(size, dtype=dt)
     N = directions

@@ -310,6 +310,17 @@ class HBAOParams(_JSONMixin):
 
     _INF_FIELDS = ("background_depth",)
 
+    def to_dict(self) -> dict:
+        """The fields as JSON values; the HBAO+ lineage's are left out at their defaults (``estimator="horizon"``),
+        so that the settings files written before them stay byte-identical (``from_dict`` fills them in)."""
+        d = super().to_dict()
+        if d["estimator"] == "horizon":
+            del d["estimator"]
+            for k, v in NDOTV_FIELDS.items():
+                if d[k] == v:
+                    del d[k]
+        return d
+
     def __post_init__(self):
         s = object.__setattr__
         s(self, "radius", _v.number("radius", self.radius, lo=0.0, lo_open=True))

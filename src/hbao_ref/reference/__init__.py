@@ -2,7 +2,8 @@
 
 :mod:`hbao_ref.reference.estimator` transcribes docs/algorithm.md, steps 1-8 and every switch of
 :class:`hbao_ref.HBAOParams`, one pixel, one direction, one sample at a time, from the text and not
-from the vectorised code; the tests hold :func:`hbao_ref.hbao` equal to it. It is the specification
+from the vectorised code; the tests hold :func:`hbao_ref.hbao` equal to it. :mod:`hbao_ref.reference.ndotv`
+does the same for ``estimator="ndotv"`` (docs/algorithm.md, "The N.V estimator", N1-N6) and its converged limit. It is the specification
 a port author can read. Conventions: docs/conventions.md.
 """
 
