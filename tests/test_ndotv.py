@@ -456,3 +456,17 @@ def test_converged_radius_limit_names_max_radius_px():
     d, cam = _scene(False)
     with pytest.raises(ValueError, match="^max_radius_px"):
         conv(d, cam, HBAOParams.preset("hbao_plus", radius=1e6), directions=4)
+
+
+@pytest.mark.parametrize("resolution", ["full", "half"])
+def test_render_runs_the_ndotv_estimator(resolution):
+    """render() hands the preset to hbao(): at full resolution without a blur it is hbao() itself."""
+    from hbao_ref import BlurParams, render
+
+    d, cam = _scene(False)
+    p = HBAOParams.preset("hbao_plus", radius=2.2, sky_depth=3.9)
+    a = render(d, cam, p, blur=None, resolution=resolution)
+    if resolution == "full":
+        assert np.array_equal(a, fast(d, cam, p))
+    b = render(d, cam, p, blur=BlurParams(), resolution=resolution)
+    assert a.shape == b.shape == d.shape and np.all(np.isfinite(b)) and np.min(b) < 0.9
