@@ -95,6 +95,9 @@ def hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=Non
     params : HBAOParams, optional
         Estimator parameters (defaults: ``HBAOParams()``), the port-convention
         switches included (``HBAOParams.preset``; docs/porting.md, section 6).
+        ``estimator="ndotv"`` runs the HBAO+ lineage's N.V estimator instead
+        (:func:`hbao_ref.ndotv.hbao_ndotv`; docs/algorithm.md, "The N.V
+        estimator"), with the same arguments and results (``progress`` unused).
     normals : (H, W, 3) array_like, optional
         Unit eye-space normals facing the camera; cleaned by the rule in
         docs/conventions.md. ``None``: face normals reconstructed from depth.

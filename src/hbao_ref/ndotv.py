@@ -14,7 +14,7 @@ direction by ``step_count`` (``"fixed"``: always ``steps``), sample ``m`` at
 with ``deinterleave=4``, the march on the quarter-resolution grid of the
 pixel's layer ``(y mod 4, x mod 4)``. Positions, normals and the fetch rules
 are the horizon estimator's (steps 1, 2, 6'' and 7 of docs/algorithm.md).
-Conventions: docs/conventions.md. The slow twin is tests/reference/ndotv.py.
+Conventions: docs/conventions.md. The slow twin is hbao_ref/reference/ndotv.py.
 
 Vectorisation: a Python loop over tiles of pixels, directions and steps; every
 operation is over the pixels of a tile. A sample's offset ``D' = (S - P) / R``
