@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 
 from hbao_ref import Camera, HBAOParams, converged_hbao, hbao, noise_texture
 from hbao_ref.params import NDOTV_FIELDS, PRESETS
+from hbao_ref.reference.estimator import hbao_loop
 from hbao_ref.reference.ndotv import converged_pixel, ndotv_loop, ndotv_pixel
 from scenes import plane_depth, random_normals, tilted_normal
 
@@ -49,7 +50,7 @@ BASE = dict(estimator="ndotv", directions=5, steps=3)
 
 #: name -> (the case's fields on top of BASE, the fields it is compared against to show it matters).
 CASES = {
-    "base": ({}, None),
+    "base": ({}, dict(estimator="horizon")),  # the estimator field itself
     "ndotv_bias": (dict(ndotv_bias=0.3), {}),
     "power": (dict(power=2.5), {}),
     "march_radius_scale": (dict(march_radius_scale=0.5), {}),
@@ -110,7 +111,8 @@ def test_fast_equals_slow_loop(name, given_normals, ortho):
     other = None if name in LINEAGE else CASES[name][1]
     if other is not None:
         # The field matters here: a fast path that ignored it would compute `reset`, which differs.
-        reset = ndotv_loop(d, cam, _params(other, ortho), normals=normals, noise=_noise(_params(other, ortho)))
+        q = _params(other, ortho)
+        reset = hbao_loop(d, cam, q, normals=normals, noise=_noise(q))
         assert np.max(np.abs(slow - reset)) > 1e-3, name
 
 
