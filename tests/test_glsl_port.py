@@ -636,6 +636,91 @@ def test_port_matches_the_preset_golden_cases(tmp_path, case):
     assert json.loads((tmp_path / "r.json").read_text())["region"] == "foreground"
 
 
+# ----------------------------------------------------------------------------- the N.V estimator (HBAO+ lineage)
+
+_HAS_NDOTV = "estimator" in {f.name for f in __import__("dataclasses").fields(HBAOParams)}
+needs_ndotv = pytest.mark.skipif(not _HAS_NDOTV, reason="HBAOParams has no estimator field yet")
+
+#: The lineage's fields on their own and in the presets' combinations (docs/algorithm.md, N1-N6); each
+#: must change the result, so a port that ignored a uniform would fail.
+NDOTV_SWITCHES = [
+    dict(preset="gl_ssao"),
+    dict(preset="gl_ssao_cacheaware"),
+    dict(preset="hbao_plus"),
+    dict(preset="hbao_plus", small_scale_ao=0.4, large_scale_ao=1.6),
+    dict(preset="hbao_plus", offscreen="clamp"),
+    dict(preset="hbao_plus", offscreen="skip"),
+    dict(preset="gl_ssao", falloff="none"),
+    dict(preset="gl_ssao", march_start="step"),
+    dict(preset="gl_ssao", step_count="floor", march_radius_scale=1.0),
+    dict(preset="gl_ssao_cacheaware", step_count="sdk", max_radius_px=6.0, march_radius_scale=1.0),
+    dict(preset="gl_ssao", power=3.0, contrast=1.4),
+    dict(preset="gl_ssao_cacheaware", sky_depth=None),
+]
+
+
+def _ndotv_params(sw, **extra):
+    sw = dict(sw)
+    name = sw.pop("preset")
+    kw = dict(radius=0.8, sky_depth=4.2)
+    kw.update(sw)
+    kw.update(extra)
+    return HBAOParams.preset(name, **kw)
+
+
+@needs_ndotv
+@pytest.mark.parametrize("switch", NDOTV_SWITCHES, ids=lambda sw: ",".join(f"{k}={v}" for k, v in sw.items()))
+def test_ndotv_port_matches_the_oracle(switch):
+    """Every field of the N.V estimator, a uniform of hbao.comp, equals hbao(dtype=float64) at float32
+    tolerance on small scenes (perspective, orthographic, given normals), and changes the result there."""
+    moved = 0.0
+    for name, d, cam, normals in conventions_scenes():
+        p = _ndotv_params(switch)
+        ref = hbao(d, cam, p, normals=normals)
+        _assert_float32_agreement(f"{switch} {name}", run_glsl_hbao(d, cam, p, normals=normals), ref)
+        if len(switch) > 1:  # a field on top of a preset: it must move the result away from the preset
+            base = hbao(d, cam, _ndotv_params({"preset": switch["preset"]}), normals=normals)
+            moved = max(moved, float(np.max(np.abs(ref - base))))
+    assert len(switch) == 1 or moved > 100 * TOL_DECIDED, (switch, moved)
+
+
+@needs_ndotv
+@pytest.mark.parametrize("preset", ["gl_ssao", "gl_ssao_cacheaware", "hbao_plus"])
+@pytest.mark.parametrize("view", ["perspective", "orthographic"])
+def test_ndotv_port_matches_the_specification_on_the_bunny(preset, view):
+    """The GLSL port against tests/ports/ndotv_spec.py (a NumPy transcription of the specification that
+    shares no code with hbao-ref's estimator), on the bunny with gl_ssao's own noise: measured RMSE
+    3.5e-8 to 5.2e-7 (llvmpipe)."""
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "ports"))
+    import lineage
+    import ndotv_spec
+
+    d, cam, near, far = lineage.bunny_perspective() if view == "perspective" else lineage.bunny_orthographic()
+    noise = lineage.noise_from_cos_sin(lineage.snorm16(lineage.gl_ssao_jitters())[1].reshape(4, 4, 4)[::-1], 8)
+    p = HBAOParams.preset(preset, radius=0.25, sky_depth=far)
+    g = run_glsl_hbao(d, cam, p, noise=noise)
+    ref = ndotv_spec.ndotv_ao(d, cam, radius=0.25, sky_depth=far, noise=noise, preset=preset)
+    rmse, frac, _ = lineage.compare(g, ref, d)
+    assert rmse <= 1e-5 and frac == 0.0, (preset, view, rmse, frac)
+
+
+@needs_ndotv
+@pytest.mark.parametrize("preset", ["gl_ssao", "hbao_plus"])
+def test_ndotv_port_stage_dump_matches_reference_stages(preset):
+    """With the N.V estimator the shader's stages are the reference's (docs/stages.md): radius_px is the
+    march radius R_m, steps its n, wao[k] the undivided weighted sum of direction k."""
+    d, cam = terrain(24, 32, seed=5)
+    p = HBAOParams.preset(preset, radius=0.8)
+    ao, st = run_glsl_hbao(d, cam, p, stages=True)
+    _, ref = hbao(d, cam, p, return_stages=True)
+    fg = np.isfinite(ref["positions"][..., 2])
+    np.testing.assert_allclose(st["radius_px"][fg], ref["radius_px"][fg], rtol=1e-6)
+    np.testing.assert_array_equal(st["steps"][fg], ref["steps"][fg])
+    np.testing.assert_allclose(st["wao"][fg], ref["wao"][fg], atol=TOL_DECIDED)
+    np.testing.assert_allclose(ao, ref["ao"], atol=TOL_DECIDED)
+    assert np.ptp(ref["wao"][fg]) > 0.1
+
+
 # ----------------------------------------------------------------------------- the blur port
 
 #: |blur_glsl - blur_ref64|: the blur is continuous in its inputs (no decisions but the background

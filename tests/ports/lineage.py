@@ -321,11 +321,14 @@ def run_hbao_plus(depth, camera, *, radius, far, bias=0.1, power=2.0, small_scal
 # ----------------------------------------------------------------------------- scenes
 def bunny_perspective():
     """``(depth, camera, near, far)`` of data/bunny (320x240, background non-finite)."""
-    from hbao_ref.scenes import load_scene
     import json
 
-    depth, camera, _ = load_scene("bunny")
-    cam = json.loads((HERE.parents[1] / "data" / "bunny" / "camera.json").read_text())
+    from hbao_ref.io import load_camera, read_depth
+
+    root = HERE.parents[1] / "data" / "bunny"
+    camera = load_camera(root / "camera.json").camera
+    depth = read_depth(root / "depth.exr", camera=camera)
+    cam = json.loads((root / "camera.json").read_text())
     return np.asarray(depth, np.float64), camera, float(cam["near"]), float(cam["far"])
 
 

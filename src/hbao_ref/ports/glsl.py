@@ -14,7 +14,12 @@ and the noise tile:
 * every port-convention switch of :class:`HBAOParams` (``angle_bias_mode``,
   ``tangent``, ``snapping``, ``offscreen="edge_depth"``, ``step_count``,
   ``sky_depth``, ``contrast``), so the presets (``HBAOParams.preset``) run
-  too; and deliberate bugs (:data:`BUGS`, ``#define`` switches) for the
+  too;
+* the N.V estimator of the HBAO+ lineage (``estimator="ndotv"``, ``ndotv_bias``,
+  ``power``, ``march_radius_scale``, ``step_count="fixed"``, ``march_start``,
+  ``deinterleave``, ``small_scale_ao``, ``large_scale_ao``; docs/algorithm.md,
+  "The N.V estimator"), so the presets ``gl_ssao``, ``gl_ssao_cacheaware`` and
+  ``hbao_plus`` run too; and deliberate bugs (:data:`BUGS`, ``#define`` switches) for the
   negative controls of docs/porting.md.
 
 :func:`run_glsl_blur` is the port of :func:`hbao_ref.blur.cross_bilateral_blur`
@@ -250,6 +255,20 @@ class GLSLHBAO:
             _set(prog, "u_contrast", params.contrast)
             _set(prog, "u_has_normals", int(normals is not None))
             _set(prog, "u_dump", int(bool(stages)))
+            # The N.V estimator (docs/algorithm.md, "The N.V estimator"); getattr keeps the port running
+            # with an HBAOParams that predates these fields (their defaults are the horizon's).
+            small = getattr(params, "small_scale_ao", None)
+            for name, value in dict(u_ndotv=int(getattr(params, "estimator", "horizon") == "ndotv"),
+                                    u_ndotv_bias=float(getattr(params, "ndotv_bias", 0.0)),
+                                    u_power=float(getattr(params, "power", 1.0)),
+                                    u_march_scale=float(getattr(params, "march_radius_scale", 1.0)),
+                                    u_fixed_steps=int(params.step_count == "fixed"),
+                                    u_march_pixel=int(getattr(params, "march_start", "step") == "pixel"),
+                                    u_grid=int(getattr(params, "deinterleave", 1)),
+                                    u_has_small_scale=int(small is not None),
+                                    u_small_scale=0.0 if small is None else float(small),
+                                    u_large_scale=float(getattr(params, "large_scale_ao", 1.0))).items():
+                _set(prog, name, value)
             out.bind_to_storage_buffer(0)
             st_buf.bind_to_storage_buffer(1)
             prog.run(-(-W // _GROUP), -(-H // _GROUP), 1)

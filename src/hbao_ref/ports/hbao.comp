@@ -3,7 +3,9 @@
 // One invocation per pixel, float32 throughout. Conventions: docs/conventions.md. Every switch of
 // HBAOParams is a uniform (docs/algorithm.md, "Port conventions"; the SDK lines they follow are cited
 // there): angle_bias_mode, tangent, snapping, offscreen (clamp/skip/edge_depth), step_count, sky_depth,
-// contrast.
+// contrast; and the N.V estimator of the HBAO+ lineage (docs/algorithm.md, "The N.V estimator", N1-N6):
+// estimator, ndotv_bias, power, march_radius_scale, step_count "fixed", march_start, deinterleave,
+// small_scale_ao, large_scale_ao.
 //
 // Inputs
 //   u_depth   R32F  (W x H)   linear eye depth d = -Z_eye; texelFetch(ivec2(col, row)) is depth[row, col]
@@ -15,7 +17,9 @@
 //   ao[row * W + col]         ambient accessibility A in [0, 1] (SSBO, binding 0).
 //   stages[...]               with u_dump != 0 (SSBO, binding 1), per pixel 10 + N floats: positions xyz,
 //                             normals xyz, radius_px, steps, rotation, jitter, wao_0 .. wao_{N-1}
-//                             (docs/stages.md meanings; NaN positions/normals at background).
+//                             (docs/stages.md meanings; NaN positions/normals at background). With the
+//                             N.V estimator radius_px is the march radius R_m (full-resolution pixels),
+//                             steps its n and wao_k the undivided weighted sum of direction k's terms.
 //
 // Design notes (see docs/glsl_port.md): every difference of eye-space points is formed from the
 // depth difference and the integer texel offset, never by subtracting two unprojected positions,
@@ -63,6 +67,16 @@ uniform float u_sky_depth;
 uniform float u_contrast;       // output clamp(1 - contrast (1 - A), 0, 1)
 uniform int   u_has_normals;    // 1: u_normals holds given normals
 uniform int   u_dump;           // 1: write the stages buffer
+uniform int   u_ndotv;          // estimator: 0 "horizon", 1 "ndotv"
+uniform float u_ndotv_bias;     // ndotv_bias (HBAO+'s NDotVBias)
+uniform float u_power;          // power: A ** power, last
+uniform float u_march_scale;    // march_radius_scale: R_m = scale * R_px
+uniform int   u_fixed_steps;    // step_count "fixed": always u_steps samples, no cut, no early out
+uniform int   u_march_pixel;    // march_start: 0 "step" (m + 1 + s) step, 1 "pixel" 1 + (m + s) step
+uniform int   u_grid;           // deinterleave: 1, or 4 (the march on the pixel's quarter-resolution layer)
+uniform int   u_has_small_scale;// 1: small_scale_ao set (the first sample weighs 2 u_small_scale)
+uniform float u_small_scale;
+uniform float u_large_scale;    // large_scale_ao: the weight of samples 2..n
 
 const float TINY = 1.17549435e-38;   // float32 smallest normal (the reference's finfo(dtype).tiny)
 const float TWO_PI = 6.28318530717958647692;
@@ -325,6 +339,92 @@ void dump(int out_index, vec3 P, vec3 n, float rpx, float nsteps, float rot, flo
     for (int k = 0; k < u_directions; ++k) stages[b + 10 + k] = 0.0;
 }
 
+// ------------------------------------------------------------------ the N.V estimator (HBAO+ lineage)
+
+// The texel a sample of the layer march reads (N5): the layer of pixel p holds the full-resolution
+// texels a + g q (a = p mod g); q outside the layer is clamped inside it.
+ivec2 layer_clamp(ivec2 p, ivec2 q) {
+    ivec2 a = p % u_grid;
+    ivec2 count = (u_size - a + ivec2(u_grid - 1)) / u_grid;   // ceil((size - a) / g) texels in the layer
+    ivec2 qi = (q - a) / u_grid;   // exact, negatives included: q - a is a multiple of g
+    return a + u_grid * clamp(qi, ivec2(0), count - ivec2(1));
+}
+
+// Depth a sample at texel q of pixel p's march reads (false: the term is 0), by the off-screen rule (N5).
+bool ndotv_sample_depth(ivec2 p, inout ivec2 q, out float dq) {
+    if (!inside(q)) {
+        if (u_offscreen == 0) { dq = 0.0; return false; }
+        ivec2 c = layer_clamp(p, q);
+        if (u_offscreen == 1) q = c;                           // the layer-clamped texel's own point
+        dq = depth_at(c);                                       // "edge_depth": q keeps its own centre
+        if (is_background(dq)) {
+            if (u_has_sky == 0) return false;
+            dq = u_sky_depth;
+        }
+        return true;
+    }
+    return fetch_depth(q, dq);
+}
+
+void ndotv_main(ivec2 p, int out_index, float dp, vec3 P, vec3 n, float rpx_raw, float rot, float jit) {
+    // N2: the march radius, clamped by max_radius_px ("floor", "fixed"), on the layer grid.
+    float rm = u_march_scale * rpx_raw;
+    float g = float(u_grid);
+    if (u_sdk_steps == 0) rm = min(rm, u_max_radius_px);
+    float rg = rm / g;
+    // N3: the step count and step length in grid texels.
+    int nsteps;
+    float step_g;
+    if (u_fixed_steps != 0) {
+        nsteps = u_steps;
+        step_g = rg / float(u_steps + 1);
+    } else if (u_sdk_steps == 0) {
+        nsteps = rg < 1.0 ? 0 : int(min(float(u_steps), floor(rg)));
+        step_g = rg / float(nsteps + 1);
+    } else {
+        float mg = u_max_radius / g;
+        float fn = min(float(u_steps), rg);
+        step_g = rg / (fn + 1.0);
+        if (u_has_max_radius != 0 && mg / step_g < fn) {
+            fn = max(floor(mg / step_g + jit), 1.0);
+            step_g = mg / fn;
+        }
+        nsteps = rg <= 1.0 ? 0 : int(floor(fn));
+    }
+    dump(out_index, P, n, rm, float(nsteps), rot, jit);
+    if (nsteps == 0) { ao[out_index] = 1.0; return; }
+
+    float inv_r = 1.0 / u_radius;
+    float bias = u_ndotv_bias;
+    float total = 0.0;
+    for (int k = 0; k < u_directions; ++k) {
+        float theta = (TWO_PI * (float(k) + rot)) / float(u_directions);
+        vec2 dir = vec2(cos(theta), -sin(theta));    // screen step (dx, dy), y down
+        float wao = 0.0;
+        for (int m = 0; m < nsteps; ++m) {
+            // N4: each sample snapped on its own from the pixel, the texel containing the point.
+            float t = u_march_pixel != 0 ? 1.0 + (float(m) + jit) * step_g : (float(m + 1) + jit) * step_g;
+            ivec2 q = p + u_grid * ivec2(floor(vec2(0.5) + t * dir));
+            float dq;
+            if (!ndotv_sample_depth(p, q, dq)) continue;
+            if (!(abs(dq - dp) * inv_r < 1.0)) continue;   // |V| >= R: W = 0
+            vec3 D = eye_diff(p, dp, q - p, dq) * inv_r;   // V / R
+            float r2 = dot(D, D);
+            if (!(r2 < 1.0) || !(r2 > 0.0)) continue;       // beyond R, or V = 0: the term is 0
+            float c = dot(n, D) / sqrt(r2);
+            float w = u_quadratic != 0 ? 1.0 - r2 : 1.0;
+            float wm = u_has_small_scale == 0 ? 1.0 : (m == 0 ? 2.0 * u_small_scale : u_large_scale);
+            wao += wm * clamp(c - bias, 0.0, 1.0) * w;
+        }
+        if (u_dump != 0) stages[out_index * (10 + u_directions) + 10 + k] = wao;
+        total += wao;
+    }
+    // N6: the mean over every sample, over (1 - bias), then 1 - 2 contrast AO, then the power.
+    float occ = total / float(u_directions * nsteps) / (1.0 - bias);
+    float a = clamp(1.0 - 2.0 * u_contrast * occ, 0.0, 1.0);
+    ao[out_index] = a > 0.0 ? pow(a, u_power) : 0.0;
+}
+
 // ------------------------------------------------------------------ the estimator
 
 void main() {
@@ -334,7 +434,8 @@ void main() {
 
     // Step 4 (read first: the SDK's step count takes the jitter): rotation and jitter.
     ivec2 ns = textureSize(u_noise, 0);
-    vec2 rs = texelFetch(u_noise, ivec2(p.x % ns.x, p.y % ns.y), 0).rg;
+    ivec2 np = (u_ndotv != 0 && u_grid > 1) ? p % u_grid : p;   // N5: a layer's pixels share the texel of (i mod 4, j mod 4)
+    vec2 rs = texelFetch(u_noise, ivec2(np.x % ns.x, np.y % ns.y), 0).rg;
     float rot = rs.r, jit = rs.g;
 
     float dp = depth_at(p);
@@ -358,6 +459,7 @@ void main() {
         float rf = u_radius * u_cam.y;
         rpx = rf / max(dp, rf / MAX_RADIUS_PX);
     }
+    if (u_ndotv != 0) { ndotv_main(p, out_index, dp, P, n, rpx, rot, jit); return; }
     int nsteps;
     float step_px;
     if (u_sdk_steps == 0) {
