@@ -376,3 +376,41 @@ def compare(port, ref, depth):
     fg = np.isfinite(depth) & (depth > 0)
     d = (np.asarray(port, np.float64) - np.asarray(ref, np.float64))[fg]
     return float(np.sqrt(np.mean(d * d))), float(np.mean(np.abs(d) > 1e-2)), float(np.max(np.abs(d)))
+
+
+# ----------------------------------------------------------------------------- storage-format costs
+def format_costs(radius=0.25):
+    """Rows ``(port, view, format, rmse vs the same port in float32, fraction > 1e-2, max)``: what each
+    host storage format costs by itself (``python tests/ports/lineage.py`` prints them)."""
+    rows = []
+    for view in ("perspective", "orthographic"):
+        d, cam, near, far = bunny_perspective() if view == "perspective" else bunny_orthographic()
+        for port, dein in (("gl_ssao", False), ("gl_ssao_cacheaware", True)):
+            base, _ = run_gl_ssao(d, cam, radius=radius, near=near, far=far, deinterleaved=dein)
+            variants = [("RG16F AO", dict(formats={"ao": "f2"}))]
+            if dein:
+                variants.append(("RGBA8 normals", dict(formats={"normals": "f1"})))
+            else:
+                fl, _ = run_gl_ssao(d, cam, radius=radius, near=near, far=far, random_texture="float")
+                rows.append((port, view, "RGBA16_SNORM noise (vs RGBA32F noise)", *compare(base, fl, d)))
+            variants.append(("all host formats", dict(formats=HOST_FORMATS["gl_ssao"])))
+            for label, kw in variants:
+                a, _ = run_gl_ssao(d, cam, radius=radius, near=near, far=far, deinterleaved=dein, **kw)
+                rows.append((port, view, label, *compare(a, base, d)))
+        if view == "perspective":
+            base, _ = run_hbao_plus(d, cam, radius=radius, far=far)
+            for label, fmt in (("FP16 depth layers", {"depth_layers": "f2"}), ("RGBA8 normals", {"normals": "f1"}),
+                               ("R8 AO layers", {"ao": "f1"}), ("all host formats", HOST_FORMATS["hbao_plus"])):
+                a, _ = run_hbao_plus(d, cam, radius=radius, far=far, formats=fmt)
+                rows.append(("hbao_plus", view, label, *compare(a, base, d)))
+    return rows
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.path.insert(0, str(HERE))
+    print("| port | view | storage format | RMSE | pixels > 1e-2 | max abs |")
+    print("|---|---|---|---|---|---|")
+    for port, view, label, rmse, frac, mx in format_costs():
+        print(f"| {port} | {view} | {label} | {rmse:.2g} | {100 * frac:.2g} % | {mx:.2g} |")
