@@ -721,6 +721,37 @@ def test_ndotv_port_stage_dump_matches_reference_stages(preset):
     assert np.ptp(ref["wao"][fg]) > 0.1
 
 
+@needs_ndotv
+@pytest.mark.parametrize("wrong,first", [(None, None), (dict(ndotv_bias=0.0), "wao"),
+                                         (dict(march_radius_scale=1.0), "radius_px"),
+                                         (dict(march_start="step"), "wao"), ("noise", "rotation")],
+                         ids=["right", "no_bias", "radius_scale", "march_start", "noise_transposed"])
+def test_compare_names_the_first_departing_stage_of_an_ndotv_port(tmp_path, wrong, first):
+    """`hbao-ref compare PORT_STAGES REF_STAGES` names the first stage where an N.V port departs, as for
+    horizon ports: the right port passes; a wrong bias departs first in `wao`, a wrong march radius in
+    `radius_px`, a transposed noise tile in `rotation` (the reference's sin_t, sin_h and a_max carry no
+    horizon and are skipped or missing)."""
+    from hbao_ref.comparison_stages import compare_stages
+    from hbao_ref.stages_io import write_stages
+
+    d, cam = terrain(48, 64, seed=3)
+    p = HBAOParams.preset("gl_ssao_cacheaware", radius=1.6)
+    _, ref = hbao(d, cam, p, return_stages=True)
+    write_stages(tmp_path / "ref", ref, meta={"params": p.to_dict(), "normals": "reconstructed"})
+    noise = None
+    port_params = p
+    if wrong == "noise":
+        noise = np.ascontiguousarray(noise_texture(size=p.noise_size, seed=p.seed).transpose(1, 0, 2))
+    elif wrong is not None:
+        port_params = p.replace(**wrong)
+    _, st = run_glsl_hbao(d, cam, port_params, noise=noise, stages=True)
+    write_stages(tmp_path / "port", st)
+    rep = compare_stages(tmp_path / "port", tmp_path / "ref")
+    assert rep.first_failure == first, (wrong, rep.first_failure, rep.format())
+    r = _cli("compare", tmp_path / "port", tmp_path / "ref")
+    assert r.returncode == (0 if first is None else 1), r.stdout + r.stderr
+
+
 # ----------------------------------------------------------------------------- the blur port
 
 #: |blur_glsl - blur_ref64|: the blur is continuous in its inputs (no decisions but the background
