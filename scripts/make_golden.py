@@ -214,6 +214,21 @@ def cases():
     out.append(_case("16_preset_low_bias", "HBAOParams.preset('low_bias'): issue 19's sample placement (power-law "
                      "spacing, spacing_power 1.75, 6 directions x 7 steps), given normals, no blur", "perspective",
                      HBAOParams.preset("low_bias", radius=r_p), blur=None))
+    # One case per preset of the HBAO+ lineage (the N.V estimator, docs/algorithm.md N1-N6), the sky at
+    # 6.5 as the hosts' far plane; radii that put 2-4 samples of a direction on distinct texels.
+    out.append(_case("17_preset_gl_ssao", "HBAOParams.preset('gl_ssao'): nvpro-samples/gl_ssao's classic HBAO "
+                     "(the N.V sum, 8 directions x 4 fixed steps from 1 px, march radius R_px / 2, bias 0.1, "
+                     "power 1.5, edge_depth), sky_depth 6.5, reconstructed normals, no blur", "perspective",
+                     HBAOParams.preset("gl_ssao", radius=2.0, sky_depth=6.5), blur=None, normals="reconstructed"))
+    out.append(_case("18_preset_gl_ssao_cacheaware", "HBAOParams.preset('gl_ssao_cacheaware'): gl_ssao's "
+                     "cache-aware path (4x4 deinterleaved quarter-resolution layers, one jitter per layer), "
+                     "sky_depth 6.5, orthographic, reconstructed normals, no blur", "orthographic",
+                     HBAOParams.preset("gl_ssao_cacheaware", radius=2.0, sky_depth=6.5), blur=None,
+                     normals="reconstructed"))
+    out.append(_case("19_preset_hbao_plus", "HBAOParams.preset('hbao_plus'): HBAO+ 4.0's defaults (N.V sum, "
+                     "8 x 4 fixed steps, deinterleaved, bias 0.1, power 2, the first sample doubled), sky_depth "
+                     "6.5, given normals, no blur", "perspective",
+                     HBAOParams.preset("hbao_plus", radius=1.5, sky_depth=6.5), blur=None))
     return out
 
 
@@ -231,7 +246,9 @@ def _write_json(path: Path, obj) -> None:
 #: (HBAOParams.from_json fills the defaults back in).
 _SWITCH_DEFAULTS = dict(angle_bias_mode="angle", tangent="slice", snapping="sample", step_count="floor",
                         sky_depth=None, contrast=1.0, spacing_power=1.0, jitter="pixel", depth_mip="none",
-                        mip_footprint=1.0)
+                        mip_footprint=1.0, estimator="horizon", ndotv_bias=0.0, power=1.0,
+                        march_radius_scale=1.0, march_start="step", deinterleave=1, small_scale_ao=None,
+                        large_scale_ao=1.0)
 
 
 def _params_dict(params: HBAOParams) -> dict:
@@ -330,6 +347,30 @@ def generate(out: Path) -> dict:
         "files": files,
     }
     _write_json(out / "manifest.json", manifest)
+    return manifest
+
+
+def add_missing(dest: Path = GOLDEN) -> dict:
+    """Add the cases that ``dest`` lacks, leaving every existing file byte for byte as it is.
+
+    A full regeneration rewrites every file, and files whose values agree to 1e-12 (the test's rule) may
+    still differ in their last bits across library versions; adding a case must not touch the others.
+    The new cases are generated with the rest (in a temporary directory) and moved in; the manifest keeps
+    its entries and gains the new cases and their files."""
+    dest = Path(dest)
+    old = json.loads((dest / "manifest.json").read_text(encoding="utf-8"))
+    tmp = Path(tempfile.mkdtemp(prefix=".golden.", dir=dest.parent))
+    try:
+        fresh = generate(tmp / "golden")
+        new = [c for c in fresh["cases"] if c not in old["cases"]]
+        for c in new:
+            shutil.move(str(tmp / "golden" / c), str(dest / c))
+        files = dict(old["files"])
+        files.update({f: h for f, h in fresh["files"].items() if f.split("/", 1)[0] in new})
+        manifest = dict(old, cases=fresh["cases"], files=dict(sorted(files.items())))
+        _write_json(dest / "manifest.json", manifest)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
     return manifest
 
 
@@ -456,11 +497,16 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, help=f"output directory (default: replace {GOLDEN.relative_to(ROOT)})")
     ap.add_argument("--measure", action="store_true", help="print the float32-vs-float64 tables of docs/tolerances.md")
+    ap.add_argument("--add-missing", action="store_true",
+                    help=f"only add the cases {GOLDEN.relative_to(ROOT)} lacks (every existing file kept byte for byte)")
     args = ap.parse_args(argv)
     if args.measure:
         measure()
         return 0
-    if args.out is None:
+    if args.add_missing:
+        m = add_missing(GOLDEN)
+        where = GOLDEN
+    elif args.out is None:
         m = regenerate(GOLDEN)
         where = GOLDEN
     else:

@@ -70,7 +70,7 @@ def test_manifest_fields(manifest):
     assert isinstance(manifest["commit"], str) and manifest["commit"]  # its value is not checked
     assert manifest["command"] == "python scripts/make_golden.py"
     assert manifest["cases"] == [p.name for p in case_dirs()]
-    assert 8 <= len(manifest["cases"]) <= 16
+    assert 8 <= len(manifest["cases"]) <= 24
 
 
 def test_golden_is_small():
@@ -135,7 +135,13 @@ def test_case_files_and_stage_layout(case):
     total = np.zeros((H, W))
     for k in range(N):  # in direction order, as the estimator sums (np.sum would sum pairwise)
         total += st["wao"][..., k]
-    if p.contrast == 1.0:
+    if getattr(p, "estimator", "horizon") == "ndotv":  # N6 of the N.V estimator (docs/algorithm.md)
+        n = st["steps"].astype(np.float64)
+        fg = n > 0
+        mean = np.where(fg, total / (N * np.where(fg, n, 1)) / (1 - p.ndotv_bias), 0.0)
+        want = np.where(fg, np.clip(1 - 2 * p.contrast * mean, 0, 1) ** p.power, 1.0)
+        np.testing.assert_allclose(st["ao"], want, rtol=1e-12, atol=1e-15)
+    elif p.contrast == 1.0:
         np.testing.assert_array_equal(st["ao"], np.clip(1 - total / N, 0, 1))
     else:  # step 8 with the SDK's contrast (the preset cases)
         np.testing.assert_array_equal(st["ao"], np.clip(1 - p.contrast * (total / N), 0, 1))
