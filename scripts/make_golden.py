@@ -215,7 +215,12 @@ def cases():
                      "spacing, spacing_power 1.75, 6 directions x 7 steps), given normals, no blur", "perspective",
                      HBAOParams.preset("low_bias", radius=r_p), blur=None))
     # One case per preset of the HBAO+ lineage (the N.V estimator, docs/algorithm.md N1-N6), the sky at
-    # 6.5 as the hosts' far plane; radii that put 2-4 samples of a direction on distinct texels.
+    # 6.5 as the hosts' far plane; radii that put 2-4 samples of a direction on distinct texels. (Written
+    # where the library has those presets; tests/test_golden.py requires a case for every preset.)
+    from hbao_ref.params import PRESETS
+
+    if "hbao_plus" not in PRESETS:
+        return out
     out.append(_case("17_preset_gl_ssao", "HBAOParams.preset('gl_ssao'): nvpro-samples/gl_ssao's classic HBAO "
                      "(the N.V sum, 8 directions x 4 fixed steps from 1 px, march radius R_px / 2, bias 0.1, "
                      "power 1.5, edge_depth), sky_depth 6.5, reconstructed normals, no blur", "perspective",
