@@ -259,7 +259,7 @@ _SWITCH_DEFAULTS = dict(angle_bias_mode="angle", tangent="slice", snapping="samp
 def _params_dict(params: HBAOParams) -> dict:
     d = params.to_dict()
     for k, v in _SWITCH_DEFAULTS.items():
-        if d[k] == v:
+        if k in d and d[k] == v:
             del d[k]
     return d
 
