@@ -611,7 +611,8 @@ def test_done_when_edge_clamp_bug_is_shown_at_the_border(tmp_path, sdk_demo):
     assert np.all(np.minimum.reduce([i, j, H - 1 - i, W - 1 - j]) <= rpx + 2), (i, j)
 
 
-@pytest.mark.parametrize("case", ["13_preset_sdk_normal", "14_preset_sdk_quality", "15_preset_dx11"])
+@pytest.mark.parametrize("case", ["13_preset_sdk_normal", "14_preset_sdk_quality", "15_preset_dx11",
+                                  "17_preset_gl_ssao", "18_preset_gl_ssao_cacheaware", "19_preset_hbao_plus"])
 def test_port_matches_the_preset_golden_cases(tmp_path, case):
     """The GLSL port, given a preset golden case's files (depth, camera, params, noise, normals), writes an EXR that
     `hbao-ref compare` passes against the case's committed raw_ao at float32 tolerance."""
