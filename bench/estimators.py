@@ -32,7 +32,9 @@ Measured per configuration and scene, over the foreground:
 
 Outputs: ``bench/results/estimators/`` (``--quick``: ``estimators_quick/``): ``bench.json`` (provenance,
 settings, rows) and ``summary.md`` (the table of docs/benchmarks.md). Run time on the 2-core machine,
-measured: about 6 minutes with 3 repeats (FLIP is about 12 CPU s per 1600 x 1200 image, 2 per row).
+estimated from ``--quick`` (a 1/16 crop: 26 s wall on a busy machine): about 3 minutes of ``hbao()``
+per round over both scenes, so 9-10 minutes with 3 repeats, plus 28 FLIP evaluations at about 12 CPU
+seconds each: 12-15 minutes in all (``--repeats 1``: about 8).
 """
 
 from __future__ import annotations
