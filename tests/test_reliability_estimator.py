@@ -24,10 +24,7 @@ from hypothesis import strategies as st
 
 from hbao_ref import Camera, HBAOParams, hbao, reconstruct_normals
 
-try:  # the slow twin: in the package, or beside the tests
-    from hbao_ref.reference.estimator import hbao_loop, reconstructed_normal
-except ImportError:  # pragma: no cover - the layout before the twin moved into the package
-    from reference.estimator import hbao_loop, reconstructed_normal
+from hbao_ref.reference.estimator import hbao_loop, reconstructed_normal  # the slow twin
 
 
 def unit(v):
@@ -226,3 +223,31 @@ def test_tangent_bias_near_90_degrees_is_warning_free_and_valid(dtype, tangent):
             a = hbao(d, cam, p, dtype=dtype)
         assert np.isfinite(a).all() and a.min() >= 0 and a.max() <= 1
         assert math.isfinite(float(a.mean()))
+
+
+# ----------------------------------------------------------------------------- the GLSL port decides ties alike
+
+@pytest.mark.parametrize("sky", [None, 1.3])
+@pytest.mark.parametrize("axis", [0, 1])
+def test_glsl_port_follows_the_tie_rule(sky, axis):
+    """The port's normals stage on the orthographic terraces and sky ties above: the rule's normal."""
+    glsl = pytest.importorskip("hbao_ref.ports.glsl")
+    if not glsl.gl_available():
+        pytest.skip(f"no OpenGL 4.3 EGL context: {glsl.gl_unavailable_reason()}")
+    H, W = 7, 9
+    d = np.full((H, W), 1.0)
+    other = np.inf if sky is not None else 1.25
+    if axis == 1:
+        d[:, 1::2] = other
+    else:
+        d[1::2, :] = other
+    g = sky if sky is not None else other
+    cam = Camera.orthographic(7.0 / 3.0, W, H)
+    p = HBAOParams(radius=2.0, sky_depth=sky, noise="none", directions=4, steps=3)
+    _, stages = glsl.run_glsl_hbao(d.astype(np.float32), cam, p, stages=True)
+    n = np.asarray(stages["normals"], np.float64)
+    want = unit(((1.0 - g) * cam.fx, 0.0, 1.0) if axis == 1 else (0.0, (1.0 - g) * cam.fy, 1.0))
+    for i in range(1, H - 1):
+        for j in range(1, W - 1):
+            if d[i, j] == 1.0:
+                np.testing.assert_allclose(n[i, j], want, rtol=0, atol=1e-6, err_msg=f"pixel {(i, j)}")

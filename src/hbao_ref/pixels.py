@@ -94,6 +94,38 @@ def _scale(vs, m):
     return [tuple(np.ldexp(c, -e) for c in v) for v in vs]
 
 
+def _fetch_depth(depth: np.ndarray, background: np.ndarray, camera: Camera, rows, cols, *, edge_depth=False,
+                 sky_depth=None):
+    """The depth a fetch of texels ``(rows, cols)`` sees, by the rules of :func:`positions_at`; NaN: not usable."""
+    W, H = camera.width, camera.height
+    rows = np.asarray(rows)
+    cols = np.asarray(cols)
+    inside = (rows >= 0) & (rows < H) & (cols >= 0) & (cols < W)
+    if not edge_depth and sky_depth is None:
+        j = np.where(inside, rows * W + cols, 0)
+        ok = inside & ~background[j]
+        return np.where(ok, depth[j], np.nan)
+    if edge_depth:
+        j = np.clip(rows, 0, H - 1) * W + np.clip(cols, 0, W - 1)
+        ok = np.ones(j.shape, dtype=bool)
+    else:
+        j = np.where(inside, rows * W + cols, 0)
+        ok = inside
+    bg = background[j]
+    if sky_depth is None:
+        return np.where(ok & ~bg, depth[j], np.nan)
+    d = np.where(ok, np.where(bg, sky_depth, depth[j]), np.nan)
+    return np.where(np.isfinite(d), d, np.nan)
+
+
+_BIG = np.finfo(np.float64).max
+
+
+def _saturate(v, ok):
+    """Non-finite coordinates of usable entries: +/-inf to +/-DBL_MAX, NaN (``0 * inf``) to 0 (docs/stability.md)."""
+    return tuple(np.where(ok, np.nan_to_num(c, nan=0.0, posinf=_BIG, neginf=-_BIG), np.nan) for c in v)
+
+
 @own_errstate
 def positions_at(depth: np.ndarray, background: np.ndarray, camera: Camera, rows, cols, *, edge_depth=False,
                  sky_depth=None):
@@ -105,28 +137,10 @@ def positions_at(depth: np.ndarray, background: np.ndarray, camera: Camera, rows
     texel outside the image its own centre and the depth of the clamped edge
     texel; ``sky_depth`` gives background texels that depth.
     """
-    W, H = camera.width, camera.height
     rows = np.asarray(rows)
     cols = np.asarray(cols)
-    inside = (rows >= 0) & (rows < H) & (cols >= 0) & (cols < W)
-    if not edge_depth and sky_depth is None:
-        j = np.where(inside, rows * W + cols, 0)
-        ok = inside & ~background[j]
-        d = np.where(ok, depth[j], np.nan)
-    else:
-        if edge_depth:
-            j = np.clip(rows, 0, H - 1) * W + np.clip(cols, 0, W - 1)
-            ok = np.ones(j.shape, dtype=bool)
-        else:
-            j = np.where(inside, rows * W + cols, 0)
-            ok = inside
-        bg = background[j]
-        if sky_depth is None:
-            ok = ok & ~bg
-            d = np.where(ok, depth[j], np.nan)
-        else:
-            d = np.where(ok, np.where(bg, sky_depth, depth[j]), np.nan)
-            ok = ok & np.isfinite(d)
+    d = _fetch_depth(depth, background, camera, rows, cols, edge_depth=edge_depth, sky_depth=sky_depth)
+    ok = np.isfinite(d)
     ax, bx, ay, by = camera.unproject_coefficients()
     # Saturating (docs/stability.md, "Huge depth"): a finite depth near DBL_MAX gives +/-DBL_MAX, not inf.
     with np.errstate(over="ignore", invalid="ignore"):
@@ -134,10 +148,62 @@ def positions_at(depth: np.ndarray, background: np.ndarray, camera: Camera, rows
         Y = -(rows + 0.5 - camera.cy) * (ay * d + by)
     Z = -d
     if not (np.isfinite(X[ok]).all() and np.isfinite(Y[ok]).all()):
-        big = np.finfo(np.float64).max
-        X = np.where(ok, np.nan_to_num(X, nan=0.0, posinf=big, neginf=-big), np.nan)
-        Y = np.where(ok, np.nan_to_num(Y, nan=0.0, posinf=big, neginf=-big), np.nan)
+        X = np.where(ok, np.nan_to_num(X, nan=0.0, posinf=_BIG, neginf=-_BIG), np.nan)
+        Y = np.where(ok, np.nan_to_num(Y, nan=0.0, posinf=_BIG, neginf=-_BIG), np.nan)
     return (X, Y, Z)
+
+
+def _offset_diff(camera: Camera, rows, cols, dP, dr: int, dc: int, g):
+    """``Q - P`` for the texel ``(rows + dr, cols + dc)`` at depth ``g`` and ``P`` at ``(rows, cols)``, depth ``dP``.
+
+    Formed from the integer texel offset and the depth difference (as the march forms ``S - P``),
+    never by subtracting two unprojected positions: with ``X = kx (ax d + bx)``, ``kx = x - cx``,
+
+        X_Q - X_P = dc (ax g + bx) + kx ax (g - dP),   Y likewise (negated),   Z_Q - Z_P = -(g - dP).
+
+    So the two one-sided differences of a pixel whose neighbours have the same depth are exact
+    mirror images wherever their lengths are equal in exact arithmetic (an orthographic view, or the
+    principal point's column and row): their lengths then tie exactly, and the ``min_diff`` rule,
+    not the last ulp, decides. NaN where ``g`` is NaN (the neighbour is not usable).
+    """
+    ax, bx, ay, by = camera.unproject_coefficients()
+    kx = cols + 0.5 - camera.cx
+    ky = rows + 0.5 - camera.cy
+    with np.errstate(over="ignore", invalid="ignore"):
+        dd = g - dP
+        v = (dc * (ax * g + bx) + kx * (ax * dd), -(dr * (ay * g + by) + ky * (ay * dd)), -dd)
+    ok = np.isfinite(dd)
+    if not all(np.isfinite(c[ok]).all() for c in v[:2]):
+        v = _saturate(v, ok)
+    return v
+
+
+def _plane_offset_diff(camera: Camera, rows, cols, dP, dr: int, dc: int, n):
+    """``Q - P`` for the point ``Q`` of the tangent plane (normal ``n`` through ``P``) on the ray of texel
+    ``(rows + dr, cols + dc)``, where the plane faces that ray (``n . ray < 0``); NaN elsewhere.
+
+    With the ray of ``P``'s texel ``ray_P = (kx ax, -ky ay, -1)``, the offset of the rays per unit
+    depth ``o_r = (dc ax, -dr ay, 0)`` and at depth 0 ``o_b = (dc bx, -dr by, 0)``:
+    ``Q - P = o_b + t ray_P + (dP + t) o_r`` with ``t = depth(Q) - dP``, and ``n . (Q - P) = 0`` gives
+    ``t = -(n . o_b + dP n . o_r) / (n . (ray_P + o_r))``, free of cancellation (the SDK's ``tangent_eye_pos``).
+    """
+    ax, bx, ay, by = camera.unproject_coefficients()
+    kx = cols + 0.5 - camera.cx
+    ky = rows + 0.5 - camera.cy
+    ray = (kx * ax, -ky * ay, -np.ones(np.shape(kx)))
+    o_r = (dc * ax, -dr * ay, 0.0)
+    o_b = (dc * bx, -dr * by, 0.0)
+    A = n[0] * (ray[0] + o_r[0]) + n[1] * (ray[1] + o_r[1]) + n[2] * ray[2]
+    ok = A < 0
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        t = np.where(ok, -(n[0] * o_b[0] + n[1] * o_b[1] + dP * (n[0] * o_r[0] + n[1] * o_r[1]))
+                     / np.where(ok, A, -1.0), np.nan)
+        dt = dP + t
+        v = (o_b[0] + t * ray[0] + dt * o_r[0], o_b[1] + t * ray[1] + dt * o_r[1], t * ray[2])
+    ok = ok & np.isfinite(t)
+    if not all(np.isfinite(c[ok]).all() for c in v):
+        v = _saturate(v, ok)
+    return v
 
 
 @own_errstate
@@ -156,18 +222,33 @@ def view_at(P, camera: Camera):
     return (np.where(ok, -Q[0] / safe, 0.0), np.where(ok, -Q[1] / safe, 0.0), np.where(ok, -Q[2] / safe, 1.0))
 
 
-def _min_diff(Q, Qa, Qb):
-    """SDK min_diff: V1 = Qa - Q, V2 = Q - Qb, the shorter (V1 only if strictly shorter); NaN sides unused."""
-    fwd = _sub(Qa, Q)
-    bwd = _sub(Q, Qb)
-    l_f = _dot(fwd, fwd)
-    l_b = _dot(bwd, bwd)
+def _min_diff(fwd, bwd, *, scale=True):
+    """SDK min_diff of the one-sided differences ``V1 = fwd``, ``V2 = bwd``: the shorter, ``V1`` only if
+    strictly shorter (ties go to the second); NaN sides unused.
+
+    With ``scale``, both are first divided by the same power of two where their squares could
+    overflow or underflow (exact, so ties stay ties; the direction of a normal built from them is
+    unchanged). Tangents whose lengths matter (``T = dx dPdu + dy dPdv``) are not rescaled.
+    """
+    m = _absmax(fwd, bwd)
+    f, b = fwd, bwd
+    if scale and _needs_scaling(m):
+        f, b = _scale([fwd, bwd], m)
+    l_f = _dot(f, f)
+    l_b = _dot(b, b)
     ok_f = np.isfinite(l_f)
     ok_b = np.isfinite(l_b)
     use_f = ok_f & (~ok_b | (l_f < np.where(ok_b, l_b, np.inf)))
     ok = ok_f | ok_b
-    out = _where(use_f, fwd, bwd)
+    out = _where(use_f, f, b)
     return tuple(np.where(ok, c, 0.0) for c in out), ok
+
+
+def _axis_diffs(camera, rows, cols, dP, depths, dr, dc):
+    """The forward ``Q[+1] - P`` and backward ``P - Q[-1]`` differences along one axis, from neighbour depths."""
+    fwd = _offset_diff(camera, rows, cols, dP, dr, dc, depths[0])
+    back = _offset_diff(camera, rows, cols, dP, -dr, -dc, depths[1])
+    return fwd, tuple(-c for c in back)
 
 
 #: The four neighbours of the tangent basis, (row, col) offsets: right, left, up, down.
@@ -187,14 +268,11 @@ def reconstructed_normals_at(depth, background, camera: Camera, idx, *, P=None, 
         P = positions_at(depth, background, camera, rows, cols)
     if V is None:
         V = view_at(P, camera)
-    stencil = [P] + [positions_at(depth, background, camera, rows + dr, cols + dc, edge_depth=edge_depth,
-                                  sky_depth=sky_depth) for dr, dc in _NEIGHBOURS]  # P, right, left, up, down
-    m = _absmax(*stencil)
-    if _needs_scaling(m):
-        stencil = _scale(stencil, m)
-    Q, right, left, up, down = stencil
-    tu, ok_u = _min_diff(Q, right, left)
-    tv, ok_v = _min_diff(Q, up, down)
+    dP = -P[2]
+    nb = [_fetch_depth(depth, background, camera, rows + dr, cols + dc, edge_depth=edge_depth, sky_depth=sky_depth)
+          for dr, dc in _NEIGHBOURS]  # right, left, up, down
+    tu, ok_u = _min_diff(*_axis_diffs(camera, rows, cols, dP, nb[0:2], 0, 1))
+    tv, ok_v = _min_diff(*_axis_diffs(camera, rows, cols, dP, nb[2:4], -1, 0))
     n, ok_n = _normalise(_cross(tu, tv))
     both = ok_u & ok_v & ok_n
     if not both.all():
@@ -256,22 +334,8 @@ def normals_at(depth, background, camera: Camera, idx, *, normals=None, P=None, 
     return _face_camera(n, V, P)
 
 
-def _plane_points(camera: Camera, rows, cols, n, P):
-    """Points of the tangent planes (normals ``n`` through ``P``) on the view rays of texels ``(rows, cols)``.
-
-    The SDK's ``tangent_eye_pos``: the ray's point scaled onto the plane where
-    the plane faces the ray (``N . ray < 0``); NaN elsewhere.
-    """
-    ax, bx, ay, by = camera.unproject_coefficients()
-    kx = cols + 0.5 - camera.cx
-    ky = -(rows + 0.5 - camera.cy)
-    base = (kx * bx, ky * by, np.zeros(np.shape(kx)))  # the ray at depth 0
-    ray = (kx * ax, ky * ay, -np.ones(np.shape(kx)))  # per unit depth
-    A = _dot(n, ray)
-    ok = A < 0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        d = np.where(ok, (_dot(n, P) - _dot(n, base)) / np.where(ok, A, -1.0), np.nan)
-    return tuple(b + d * r for b, r in zip(base, ray))
+def _neg(v):
+    return tuple(-c for c in v)
 
 
 def direction_tangents_at(depth, background, camera: Camera, idx, n, P, *, given: bool, edge_depth=False,
@@ -281,28 +345,31 @@ def direction_tangents_at(depth, background, camera: Camera, idx, n, P, *, given
     ``tangent="direction"`` (docs/algorithm.md, step 5): ``T = dx dPdu + dy dPdv``.
     Depth only (``given`` false): ``min_diff`` of the neighbours as
     :func:`positions_at` fetches them; an axis with no usable neighbour takes
-    the tangent-plane points (:func:`_plane_points`) of the normal ``n`` used.
+    the tangent-plane points (:func:`_plane_offset_diff`) of the normal ``n`` used.
     With given normals: every neighbour is its tangent-plane point where the ray
     faces the plane, else its fetched point (the SDK's normal-and-depth path).
-    An axis with neither is 0. Returns two column triples (float64).
+    An axis with neither is 0. Every difference is formed from the texel offset
+    and the depth difference (:func:`_offset_diff`), so exact ties stay exact.
+    Returns two column triples (float64).
     """
     rows, cols = np.divmod(np.asarray(idx), camera.width)
-    planar = [_plane_points(camera, rows + dr, cols + dc, n, P) for dr, dc in _NEIGHBOURS]
+    dP = -P[2]
+    planar = [_plane_offset_diff(camera, rows, cols, dP, dr, dc, n) for dr, dc in _NEIGHBOURS]  # Q - P
     if given and all(np.isfinite(q[2]).all() for q in planar):
         # Every ray faces its plane (the usual case): the fetched points would not be used.
-        nb = planar
-        tu, _ = _min_diff(P, nb[0], nb[1])
-        tv, _ = _min_diff(P, nb[2], nb[3])
+        tu, _ = _min_diff(planar[0], _neg(planar[1]), scale=False)
+        tv, _ = _min_diff(planar[2], _neg(planar[3]), scale=False)
         return tu, tv
-    fetched = [positions_at(depth, background, camera, rows + dr, cols + dc, edge_depth=edge_depth,
-                            sky_depth=sky_depth) for dr, dc in _NEIGHBOURS]
+    fetched = [_offset_diff(camera, rows, cols, dP, dr, dc,
+                            _fetch_depth(depth, background, camera, rows + dr, cols + dc, edge_depth=edge_depth,
+                                         sky_depth=sky_depth)) for dr, dc in _NEIGHBOURS]
     if given:
         nb = [_where(np.isfinite(q[2]), q, f) for q, f in zip(planar, fetched)]
-        tu, _ = _min_diff(P, nb[0], nb[1])
-        tv, _ = _min_diff(P, nb[2], nb[3])
+        tu, _ = _min_diff(nb[0], _neg(nb[1]), scale=False)
+        tv, _ = _min_diff(nb[2], _neg(nb[3]), scale=False)
         return tu, tv
-    tu, ok_u = _min_diff(P, fetched[0], fetched[1])
-    tv, ok_v = _min_diff(P, fetched[2], fetched[3])
-    pu, _ = _min_diff(P, planar[0], planar[1])
-    pv, _ = _min_diff(P, planar[2], planar[3])
+    tu, ok_u = _min_diff(fetched[0], _neg(fetched[1]), scale=False)
+    tv, ok_v = _min_diff(fetched[2], _neg(fetched[3]), scale=False)
+    pu, _ = _min_diff(planar[0], _neg(planar[1]), scale=False)
+    pv, _ = _min_diff(planar[2], _neg(planar[3]), scale=False)
     return _where(ok_u, tu, pu), _where(ok_v, tv, pv)

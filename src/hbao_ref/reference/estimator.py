@@ -94,31 +94,54 @@ def _pos(depth, cam, i, j, background_depth, sky_depth=None):
     return _unproject(cam, i, j, d)
 
 
-def _fetch(depth, cam, i, j, params):
-    """What a neighbour fetch of texel (i, j) sees, by the off-screen and sky rules.
+def _fetch_depth(depth, cam, i, j, params):
+    """The depth a neighbour fetch of texel (i, j) sees, by the off-screen and sky rules (None: not usable).
 
-    Inside the image: the texel's point (background: at sky_depth, or None).
+    Inside the image: the texel's depth (background: sky_depth, or None).
     Outside: None, except with offscreen="edge_depth", where the texel keeps its
     own (off-screen) centre and takes the depth of the clamped edge texel.
     """
     H, W = depth.shape
     bgd, sky = params.background_depth, params.sky_depth
-    if 0 <= i < H and 0 <= j < W:
-        return _pos(depth, cam, i, j, bgd, sky)
-    if params.offscreen != "edge_depth":
-        return None
-    d = float(depth[min(max(i, 0), H - 1), min(max(j, 0), W - 1)])
-    if _is_background(d, bgd):
-        if sky is None:
+    if not (0 <= i < H and 0 <= j < W):
+        if params.offscreen != "edge_depth":
             return None
-        d = sky
-    return _unproject(cam, i, j, d)
+        i, j = min(max(i, 0), H - 1), min(max(j, 0), W - 1)
+    d = float(depth[i, j])
+    if _is_background(d, bgd):
+        return sky  # None without sky_depth
+    return d
 
 
-def _min_diff(P, Pa, Pb):
-    """SDK min_diff: V1 = Pa - P, V2 = P - Pb; the shorter, V1 only if strictly shorter."""
-    v1 = None if Pa is None else _sub(Pa, P)
-    v2 = None if Pb is None else _sub(P, Pb)
+def _fetch(depth, cam, i, j, params):
+    """The point a fetch of texel (i, j) sees (its own centre, at :func:`_fetch_depth`), or None."""
+    d = _fetch_depth(depth, cam, i, j, params)
+    return None if d is None else _unproject(cam, i, j, d)
+
+
+def _diff(cam, i, j, d, di, dj, g):
+    """Q - P for the texel (i + di, j + dj) at depth g and P at (i, j), depth d.
+
+    Written from the unprojection X = (x - cx) d / fx (perspective) or (x - cx) / fx (orthographic),
+    with the integer offset and the depth difference kept apart, so that two neighbours at the same
+    depth on either side give exact mirror images where their lengths are equal:
+    X_Q - X_P = dj g / fx + (x - cx)(g - d) / fx (orthographic: dj / fx), Y likewise with a minus,
+    Z_Q - Z_P = -(g - d).
+    """
+    x, y = j + 0.5, i + 0.5
+    dd = g - d
+    if cam.ortho:
+        return (dj / cam.fx, -(di / cam.fy), -dd)
+    return (dj * g / cam.fx + (x - cam.cx) * dd / cam.fx, -(di * g / cam.fy + (y - cam.cy) * dd / cam.fy), -dd)
+
+
+def _neg(v):
+    return None if v is None else (-v[0], -v[1], -v[2])
+
+
+def _min_diff(v1, v2):
+    """SDK min_diff of V1 = P[+1] - P and V2 = P - P[-1] (None: not usable): the shorter, V1 only if
+    strictly shorter (a tie goes to V2)."""
     if v1 is None:
         return v2
     if v2 is None:
@@ -126,9 +149,17 @@ def _min_diff(P, Pa, Pb):
     return v1 if _dot(v1, v1) < _dot(v2, v2) else v2
 
 
-def _neighbours(depth, cam, i, j, params):
-    """P's right, left, up and down neighbours as the switches see them (None: not usable)."""
-    return [_fetch(depth, cam, i + di, j + dj, params) for di, dj in ((0, 1), (0, -1), (-1, 0), (1, 0))]
+#: right, left, up, down (row, column offsets)
+_OFFSETS = ((0, 1), (0, -1), (-1, 0), (1, 0))
+
+
+def _neighbour_diffs(depth, cam, i, j, d, params):
+    """Q - P for P's right, left, up and down neighbours as the switches see them (None: not usable)."""
+    out = []
+    for di, dj in _OFFSETS:
+        g = _fetch_depth(depth, cam, i + di, j + dj, params)
+        out.append(None if g is None else _diff(cam, i, j, d, di, dj, g))
+    return out
 
 
 def reconstructed_normal(depth, cam, i, j, *, background_depth=math.inf, params=None):
@@ -137,9 +168,9 @@ def reconstructed_normal(depth, cam, i, j, *, background_depth=math.inf, params=
         params = HBAOParams(background_depth=background_depth)
     P = _pos(depth, cam, i, j, params.background_depth)
     V = _view(cam, P)
-    right, left, up, down = _neighbours(depth, cam, i, j, params)
-    tu = _min_diff(P, right, left)
-    tv = _min_diff(P, up, down)
+    right, left, up, down = _neighbour_diffs(depth, cam, i, j, -P[2], params)
+    tu = _min_diff(right, _neg(left))
+    tv = _min_diff(up, _neg(down))
     n = None
     if tu is not None and tv is not None:
         n = _unit(_cross(tu, tv))
@@ -172,45 +203,48 @@ def used_normal(depth, cam, i, j, normals, *, background_depth=math.inf, params=
     return n
 
 
-def _plane_point(cam, i, j, n, P):
-    """The point of the tangent plane (normal n through P) on the view ray of texel (i, j), if the ray faces it.
+def _plane_diff(cam, i, j, d, di, dj, n):
+    """Q - P for the point Q of the tangent plane (normal n through P) on the view ray of texel
+    (i + di, j + dj), if the ray faces the plane (the SDK's ``tangent_eye_pos``); else None.
 
-    The SDK's ``tangent_eye_pos`` (the ray's point scaled onto the plane when N.V < 0,
-    i.e. the plane faces the ray); None when it does not.
+    Q - P is :func:`_diff` with Q's depth g = d + t unknown; it is linear in t:
+    Q - P = _diff(g = d) + t r, r = the ray of texel (i + di, j + dj) per unit depth
+    (_diff(g = d + 1) - _diff(g = d)). The plane n . (Q - P) = 0 gives t = -n . _diff(g = d) / (n . r);
+    the ray faces the plane when n . r < 0.
     """
-    a = _unproject(cam, i, j, 1.0)  # the ray's point at depth 1 ...
-    b = _unproject(cam, i, j, 0.0)  # ... and at depth 0 (the origin, perspective; the texel on Z = 0, ortho)
-    direction = _sub(a, b)  # the ray, per unit depth
-    A = _dot(n, direction)
+    q0 = _diff(cam, i, j, d, di, dj, d)  # Q at P's own depth
+    x, y = j + dj + 0.5, i + di + 0.5
+    r = (0.0, 0.0, -1.0) if cam.ortho else ((x - cam.cx) / cam.fx, -(y - cam.cy) / cam.fy, -1.0)
+    A = _dot(n, r)
     if not A < 0:
         return None
-    d = (_dot(n, P) - _dot(n, b)) / A
-    return (b[0] + d * direction[0], b[1] + d * direction[1], b[2] + d * direction[2])
+    t = -_dot(n, q0) / A
+    return (q0[0] + t * r[0], q0[1] + t * r[1], q0[2] + t * r[2])
 
 
 def direction_tangents(depth, cam, i, j, normals, n, params):
     """dPdu (per texel to the right) and dPdv (per texel up), the SDK's min_diff tangent basis.
 
-    Reconstructed normals: min_diff of the neighbours as :func:`_fetch` sees them;
+    Reconstructed normals: min_diff of the neighbours as :func:`_fetch_depth` sees them;
     an axis with no usable neighbour takes the tangent-plane points of the normal
-    used (:func:`_plane_point`). Given normals: every neighbour is the tangent-plane
+    used (:func:`_plane_diff`). Given normals: every neighbour is the tangent-plane
     point on its ray (the SDK's normal-and-depth path), or its fetched point where
     the ray does not face the plane. Either axis may be None (no tangent).
     """
     P = _pos(depth, cam, i, j, params.background_depth)
-    fetched = _neighbours(depth, cam, i, j, params)
-    offsets = ((0, 1), (0, -1), (-1, 0), (1, 0))
-    planar = [_plane_point(cam, i + di, j + dj, n, P) for di, dj in offsets]
+    d = -P[2]
+    fetched = _neighbour_diffs(depth, cam, i, j, d, params)
+    planar = [_plane_diff(cam, i, j, d, di, dj, n) for di, dj in _OFFSETS]
     if normals is not None:
         nb = [q if q is not None else f for q, f in zip(planar, fetched)]
-        tu, tv = _min_diff(P, nb[0], nb[1]), _min_diff(P, nb[2], nb[3])
+        tu, tv = _min_diff(nb[0], _neg(nb[1])), _min_diff(nb[2], _neg(nb[3]))
     else:
-        tu = _min_diff(P, fetched[0], fetched[1])
-        tv = _min_diff(P, fetched[2], fetched[3])
+        tu = _min_diff(fetched[0], _neg(fetched[1]))
+        tv = _min_diff(fetched[2], _neg(fetched[3]))
         if tu is None:
-            tu = _min_diff(P, planar[0], planar[1])
+            tu = _min_diff(planar[0], _neg(planar[1]))
         if tv is None:
-            tv = _min_diff(P, planar[2], planar[3])
+            tv = _min_diff(planar[2], _neg(planar[3]))
     return tu, tv
 
 
