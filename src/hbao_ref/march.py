@@ -117,7 +117,18 @@ class TileConstants:
             num = np.sqrt(Txy2)
             num *= self.tan_b
             num += Tz
-            return num / np.sqrt(Txy2 + num * num + self.tiny)
+            # num^2 overflows where |T| is huge (a sample far behind, e.g. sky, in float32) and tan b
+            # large (bias near 90 deg): there the ratio is formed from num's scale instead,
+            # sign(num) / sqrt(1 + (|Txy| / num)^2). Everywhere else the bits are those of the plain form.
+            with np.errstate(over="ignore"):
+                den = Txy2 + num * num
+            big = np.isinf(den)
+            den += self.tiny
+            out = num / np.sqrt(den)
+            if big.any():
+                q = np.sqrt(Txy2[big]) / num[big]
+                out[big] = np.sign(num[big]) / np.sqrt(1 + q * q)
+            return out
         sin_t = Tz * inv_T
         if not self.biased:
             return sin_t
