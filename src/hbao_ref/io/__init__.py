@@ -37,7 +37,8 @@ Every public name is re-exported here: ``from hbao_ref.io import read_depth``.
 """
 
 from ._files import BYTES_PER_PIXEL, JSON_MAX_DIGITS, MAX_PIXELS, InputError, read_json  # noqa: F401  (BYTES_PER_PIXEL, MAX_PIXELS: the limits, read as hbao_ref.io.X)
-from ._outputs import NAME_MAX, TMP_PREFIX, OutputTransaction, Terminated, atomic_write, output_transaction, sweep_stale
+from ._outputs import (NAME_MAX, TMP_PREFIX, OutputTransaction, Terminated, atomic_write, host_identity,
+                       output_transaction, sweep_stale)
 from .camera_file import CameraFile, load_camera, save_camera
 from .encodings import (
     BLENDER_BACKGROUND,
@@ -87,6 +88,7 @@ __all__ = [
     "OutputTransaction",
     "Terminated",
     "sweep_stale",
+    "host_identity",
     "TMP_PREFIX",
     "NAME_MAX",
     "JSON_MAX_DIGITS",

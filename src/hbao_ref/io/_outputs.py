@@ -7,14 +7,15 @@ compare reports) goes through :func:`atomic_write`, which writes into the open
 * every target is validated first: no output may resolve to an input or to another output (same
   real path or same inode); a non-regular file (device, FIFO, socket, directory) is never
   replaced; a symlink is written through (its target is replaced, the link stays);
-* every output goes to a temporary ``.hbao-ref-tmp-<pid>-<8 hex>-<name>`` (at most ``NAME_MAX``
+* every output goes to a temporary ``.hbao-ref-tmp-<pid>@<host>-<8 hex>-<name>`` (at most ``NAME_MAX``
   bytes, the name shortened to fit) in its destination's directory, created when the target is
   validated, so an unwritable destination fails before any work;
 * only when every output has been written are they renamed into place, keeping the permission
   bits (and, as root, the owner) of the files they replace; on any failure, on SIGINT and on
   SIGTERM the temporaries are removed and the old outputs stay as they were;
-* SIGKILL cannot be caught: its temporaries are swept (:func:`sweep_stale`) by the next run that
-  writes into the same directory, once their process is gone.
+* SIGKILL cannot be caught: its temporaries are swept (:func:`sweep_stale`) by the next run on
+  the same machine and in the same PID namespace that writes into the same directory, once their
+  process is gone.
 """
 
 from __future__ import annotations
@@ -23,11 +24,13 @@ import contextlib
 import contextvars
 import ctypes
 import errno
+import hashlib
 import os
 import re
 import secrets
 import shutil
 import signal
+import socket
 import stat
 import threading
 from collections.abc import Callable, Iterable
@@ -37,11 +40,33 @@ from pathlib import Path
 from .._compat import keyword_only_options
 from ._files import InputError, file_label, read_json
 
-#: Every temporary file or directory hbao-ref creates starts with this, then ``<pid>-<8 hex>-``.
+#: Every temporary file or directory hbao-ref creates starts with this, then ``<pid>@<host>-<8 hex>-``.
 TMP_PREFIX = ".hbao-ref-tmp-"
 #: The longest file name (bytes) of Linux file systems; temporaries are shortened to fit.
 NAME_MAX = 255
-_TMP_RE = re.compile(r"^\.hbao-ref-tmp-(\d+)-[0-9a-f]{8}-")
+#: A temporary's name: pid, the writer's host identity (:func:`host_identity`), 8 random hex digits.
+#: Names without an identity (``<pid>-<8 hex>-``, written before the identity was part of the name)
+#: are recognised as temporaries but never swept: whose they are cannot be told.
+_TMP_RE = re.compile(r"^\.hbao-ref-tmp-(\d+)(?:@([0-9a-f]{8}))?-[0-9a-f]{8}-")
+_HOST_ID: list[str] = []
+
+
+def host_identity() -> str:
+    """8 hex digits naming this machine and PID namespace: what a temporary's pid is relative to.
+
+    The SHA-256 of the host name and the PID namespace (``/proc/self/ns/pid``, Linux). A pid says
+    whether a process is alive only inside its own PID namespace on its own machine, so
+    :func:`sweep_stale` judges only temporaries that carry this identity (docs/stability.md,
+    "Temporaries"): a directory shared by several machines or containers (docs/batch.md's cluster
+    recipe) never loses another writer's live temporaries. Conventions: docs/conventions.md.
+    """
+    if not _HOST_ID:
+        try:
+            ns = os.readlink("/proc/self/ns/pid")
+        except OSError:
+            ns = ""
+        _HOST_ID.append(hashlib.sha256(f"{socket.gethostname()}\0{ns}".encode()).hexdigest()[:8])
+    return _HOST_ID[0]
 _CURRENT: contextvars.ContextVar = contextvars.ContextVar("hbao_ref_outputs", default=None)
 
 
@@ -55,7 +80,7 @@ class Terminated(SystemExit):
 
 def _tmp_name(name: str, tag: str = "") -> str:
     """A fresh temporary name for ``name``: recognisable, unique, at most NAME_MAX bytes, suffix kept."""
-    prefix = f"{TMP_PREFIX}{os.getpid()}-{secrets.token_hex(4)}-{tag}"
+    prefix = f"{TMP_PREFIX}{os.getpid()}@{host_identity()}-{secrets.token_hex(4)}-{tag}"
     stem, suffix = os.path.splitext(name)
     if len(os.fsencode(suffix)) > 32:
         stem, suffix = name, ""
@@ -77,17 +102,20 @@ def _pid_alive(pid: int) -> bool:
 def sweep_stale(directory) -> list[str]:
     """Remove the temporaries of dead hbao-ref processes (e.g. killed by SIGKILL) from ``directory``.
 
-    Only entries named ``.hbao-ref-tmp-<pid>-<8 hex>-...`` whose ``<pid>`` is not a live process are
-    removed. Called for every directory an output transaction writes into. Returns the names removed.
+    Only entries named ``.hbao-ref-tmp-<pid>@<host>-<8 hex>-...`` whose ``<host>`` is this machine's
+    and PID namespace's (:func:`host_identity`) and whose ``<pid>`` is not a live process are
+    removed; another machine's or namespace's temporaries are left to it. Called for every
+    directory an output transaction writes into. Returns the names removed.
     """
     removed = []
     try:
         names = os.listdir(directory)
     except OSError:
         return removed
+    me = host_identity()
     for n in names:
         m = _TMP_RE.match(n)
-        if not m or int(m.group(1)) == os.getpid() or _pid_alive(int(m.group(1))):
+        if not m or m.group(2) != me or int(m.group(1)) == os.getpid() or _pid_alive(int(m.group(1))):
             continue
         p = os.path.join(directory, n)
         try:
@@ -419,7 +447,7 @@ def _on_sigterm(signum, frame):
 def output_transaction(*, inputs: Iterable = ()):
     """Open the output transaction of one run (or join the one already open in this context).
 
-    Every output written inside goes to a temporary ``.hbao-ref-tmp-<pid>-<hex>-<name>`` next to
+    Every output written inside goes to a temporary ``.hbao-ref-tmp-<pid>@<host>-<hex>-<name>`` next to
     its destination; on leaving the block without an exception they are all renamed into place,
     otherwise all removed. While the outermost transaction is open in the main thread, SIGTERM
     raises :class:`Terminated` (so the temporaries are removed) and is then handed on to the
