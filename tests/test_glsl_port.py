@@ -611,7 +611,8 @@ def test_done_when_edge_clamp_bug_is_shown_at_the_border(tmp_path, sdk_demo):
     assert np.all(np.minimum.reduce([i, j, H - 1 - i, W - 1 - j]) <= rpx + 2), (i, j)
 
 
-@pytest.mark.parametrize("case", ["13_preset_sdk_normal", "14_preset_sdk_quality", "15_preset_dx11"])
+@pytest.mark.parametrize("case", ["13_preset_sdk_normal", "14_preset_sdk_quality", "15_preset_dx11",
+                                  "17_preset_gl_ssao", "18_preset_gl_ssao_cacheaware", "19_preset_hbao_plus"])
 def test_port_matches_the_preset_golden_cases(tmp_path, case):
     """The GLSL port, given a preset golden case's files (depth, camera, params, noise, normals), writes an EXR that
     `hbao-ref compare` passes against the case's committed raw_ao at float32 tolerance."""
@@ -634,6 +635,122 @@ def test_port_matches_the_preset_golden_cases(tmp_path, case):
              "--json", tmp_path / "r.json")
     assert r.returncode == 0, r.stdout
     assert json.loads((tmp_path / "r.json").read_text())["region"] == "foreground"
+
+
+# ----------------------------------------------------------------------------- the N.V estimator (HBAO+ lineage)
+
+_HAS_NDOTV = "estimator" in {f.name for f in __import__("dataclasses").fields(HBAOParams)}
+needs_ndotv = pytest.mark.skipif(not _HAS_NDOTV, reason="HBAOParams has no estimator field yet")
+
+#: The lineage's fields on their own and in the presets' combinations (docs/algorithm.md, N1-N6); each
+#: must change the result, so a port that ignored a uniform would fail.
+NDOTV_SWITCHES = [
+    dict(preset="gl_ssao"),
+    dict(preset="gl_ssao_cacheaware"),
+    dict(preset="hbao_plus"),
+    dict(preset="hbao_plus", small_scale_ao=0.4, large_scale_ao=1.6),
+    dict(preset="hbao_plus", offscreen="clamp"),
+    dict(preset="hbao_plus", offscreen="skip"),
+    dict(preset="gl_ssao", falloff="none"),
+    dict(preset="gl_ssao", march_start="step"),
+    dict(preset="gl_ssao", step_count="floor", march_radius_scale=1.0),
+    dict(preset="gl_ssao_cacheaware", step_count="sdk", max_radius_px=6.0, march_radius_scale=1.0),
+    dict(preset="gl_ssao", power=3.0, contrast=1.4),
+    dict(preset="gl_ssao_cacheaware", sky_depth=None),
+]
+
+
+def _ndotv_params(sw, **extra):
+    sw = dict(sw)
+    name = sw.pop("preset")
+    kw = dict(radius=0.8, sky_depth=4.2)
+    kw.update(sw)
+    kw.update(extra)
+    return HBAOParams.preset(name, **kw)
+
+
+@needs_ndotv
+@pytest.mark.parametrize("switch", NDOTV_SWITCHES, ids=lambda sw: ",".join(f"{k}={v}" for k, v in sw.items()))
+def test_ndotv_port_matches_the_oracle(switch):
+    """Every field of the N.V estimator, a uniform of hbao.comp, equals hbao(dtype=float64) at float32
+    tolerance on small scenes (perspective, orthographic, given normals), and changes the result there."""
+    moved = 0.0
+    for name, d, cam, normals in conventions_scenes():
+        p = _ndotv_params(switch)
+        ref = hbao(d, cam, p, normals=normals)
+        _assert_float32_agreement(f"{switch} {name}", run_glsl_hbao(d, cam, p, normals=normals), ref)
+        if len(switch) > 1:  # a field on top of a preset: it must move the result away from the preset
+            base = hbao(d, cam, _ndotv_params({"preset": switch["preset"]}), normals=normals)
+            moved = max(moved, float(np.max(np.abs(ref - base))))
+    assert len(switch) == 1 or moved > 100 * TOL_DECIDED, (switch, moved)
+
+
+@needs_ndotv
+@pytest.mark.parametrize("preset", ["gl_ssao", "gl_ssao_cacheaware", "hbao_plus"])
+@pytest.mark.parametrize("view", ["perspective", "orthographic"])
+def test_ndotv_port_matches_the_specification_on_the_bunny(preset, view):
+    """The GLSL port against tests/ports/ndotv_spec.py (a NumPy transcription of the specification that
+    shares no code with hbao-ref's estimator), on the bunny with gl_ssao's own noise: measured RMSE
+    3.5e-8 to 5.2e-7 (llvmpipe)."""
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "ports"))
+    import lineage
+    import ndotv_spec
+
+    d, cam, near, far = lineage.bunny_perspective() if view == "perspective" else lineage.bunny_orthographic()
+    noise = lineage.noise_from_cos_sin(lineage.snorm16(lineage.gl_ssao_jitters())[1].reshape(4, 4, 4)[::-1], 8)
+    p = HBAOParams.preset(preset, radius=0.25, sky_depth=far)
+    g = run_glsl_hbao(d, cam, p, noise=noise)
+    ref = ndotv_spec.ndotv_ao(d, cam, radius=0.25, sky_depth=far, noise=noise, preset=preset)
+    rmse, frac, _ = lineage.compare(g, ref, d)
+    assert rmse <= 1e-5 and frac == 0.0, (preset, view, rmse, frac)
+
+
+@needs_ndotv
+@pytest.mark.parametrize("preset", ["gl_ssao", "hbao_plus"])
+def test_ndotv_port_stage_dump_matches_reference_stages(preset):
+    """With the N.V estimator the shader's stages are the reference's (docs/stages.md): radius_px is the
+    march radius R_m, steps its n, wao[k] the undivided weighted sum of direction k."""
+    d, cam = terrain(24, 32, seed=5)
+    p = HBAOParams.preset(preset, radius=0.8)
+    ao, st = run_glsl_hbao(d, cam, p, stages=True)
+    _, ref = hbao(d, cam, p, return_stages=True)
+    fg = np.isfinite(ref["positions"][..., 2])
+    np.testing.assert_allclose(st["radius_px"][fg], ref["radius_px"][fg], rtol=1e-6)
+    np.testing.assert_array_equal(st["steps"][fg], ref["steps"][fg])
+    np.testing.assert_allclose(st["wao"][fg], ref["wao"][fg], atol=TOL_DECIDED)
+    np.testing.assert_allclose(ao, ref["ao"], atol=TOL_DECIDED)
+    assert np.ptp(ref["wao"][fg]) > 0.1
+
+
+@needs_ndotv
+@pytest.mark.parametrize("wrong,first", [(None, None), (dict(ndotv_bias=0.0), "wao"),
+                                         (dict(march_radius_scale=1.0), "radius_px"),
+                                         (dict(march_start="step"), "wao"), ("noise", "rotation")],
+                         ids=["right", "no_bias", "radius_scale", "march_start", "noise_transposed"])
+def test_compare_names_the_first_departing_stage_of_an_ndotv_port(tmp_path, wrong, first):
+    """`hbao-ref compare PORT_STAGES REF_STAGES` names the first stage where an N.V port departs, as for
+    horizon ports: the right port passes; a wrong bias departs first in `wao`, a wrong march radius in
+    `radius_px`, a transposed noise tile in `rotation` (the reference's sin_t, sin_h and a_max carry no
+    horizon and are skipped or missing)."""
+    from hbao_ref.comparison_stages import compare_stages
+    from hbao_ref.stages_io import write_stages
+
+    d, cam = terrain(48, 64, seed=3)
+    p = HBAOParams.preset("gl_ssao_cacheaware", radius=1.6)
+    _, ref = hbao(d, cam, p, return_stages=True)
+    write_stages(tmp_path / "ref", ref, meta={"params": p.to_dict(), "normals": "reconstructed"})
+    noise = None
+    port_params = p
+    if wrong == "noise":
+        noise = np.ascontiguousarray(noise_texture(size=p.noise_size, seed=p.seed).transpose(1, 0, 2))
+    elif wrong is not None:
+        port_params = p.replace(**wrong)
+    _, st = run_glsl_hbao(d, cam, port_params, noise=noise, stages=True)
+    write_stages(tmp_path / "port", st)
+    rep = compare_stages(tmp_path / "port", tmp_path / "ref")
+    assert rep.first_failure == first, (wrong, rep.first_failure, rep.format())
+    r = _cli("compare", tmp_path / "port", tmp_path / "ref")
+    assert r.returncode == (0 if first is None else 1), r.stdout + r.stderr
 
 
 # ----------------------------------------------------------------------------- the blur port
