@@ -25,16 +25,11 @@ SRC = Path(__file__).resolve().parent.parent / "src"
 PKG = SRC / "hbao_ref"
 MAX_LINES = 600
 
-#: (check, module) pairs that fail today and are being fixed: the command line's layers (the batch and
-#: comparison modules import the CLI; the CLI is over 600 lines). Remove an entry when its module passes.
+#: (check, module) pairs that fail today and are being fixed: comparison and comparison_stages import
+#: each other and private names of each other and of io. Remove an entry when its module passes.
 KNOWN: set[tuple[str, str]] = {
-    ("cycle", "hbao_ref"), ("cycle", "hbao_ref._batch_frames"), ("cycle", "hbao_ref._batch_manifest"),
-    ("cycle", "hbao_ref.batch"), ("cycle", "hbao_ref.cli"), ("cycle", "hbao_ref.comparison"),
-    ("cycle", "hbao_ref.comparison_stages"),
-    ("private", "hbao_ref._batch_manifest"), ("private", "hbao_ref.batch"), ("private", "hbao_ref.cli"),
+    ("cycle", "hbao_ref.comparison"), ("cycle", "hbao_ref.comparison_stages"),
     ("private", "hbao_ref.comparison"), ("private", "hbao_ref.comparison_stages"),
-    ("lines", "hbao_ref.cli"),
-    ("cli", "hbao_ref._batch_frames"), ("cli", "hbao_ref.batch"), ("cli", "hbao_ref.comparison"),
 }
 
 

@@ -51,14 +51,22 @@ def test_every_field_survives_json():
         assert AOJob.from_json(job.to_json()) == job, f.name
         assert job.to_json() != base.to_json(), f.name
         cases += 1
+    from hbao_ref.params import NDOTV_FIELDS
+
+    chosen = {"sigma_spatial": 0.7, "max_radius_px": 4.0, "sky_depth": 3.0, "background_depth": 2.0,
+              "ndotv_bias": 0.2, "march_radius_scale": 0.5, "small_scale_ao": 1.0}
     for cls, name in [(HBAOParams, "params"), (BlurParams, "blur")]:
         for f in dataclasses.fields(cls):
             d = getattr(cls(), f.name)
-            v = {"sigma_spatial": 0.7, "max_radius_px": 4.0, "sky_depth": 3.0, "background_depth": 2.0}.get(f.name)
+            v = chosen.get(f.name)
+            choices = _choices(f.name)
             if v is None:
-                v = _other(f.name, d) if not isinstance(d, str) else next(
-                    c for c in _choices(cls, f.name) if c != d)
-            job = base.replace(**{name: cls(**{f.name: v})})
+                v = _other(f.name, d) if choices is None else next(c for c in choices if c != d)
+            # the N.V estimator's fields act only with it (large_scale_ao beside small_scale_ao)
+            ctx = {"estimator": "ndotv"} if f.name in NDOTV_FIELDS else {}
+            if f.name == "large_scale_ao":
+                ctx["small_scale_ao"] = 1.0
+            job = base.replace(**{name: cls(**{**ctx, f.name: v})})
             back = AOJob.from_json(job.to_json())
             assert back == job and getattr(getattr(back, name), f.name) == v, f"{cls.__name__}.{f.name}"
             assert json.loads(job.to_json())[name] == json.loads(getattr(job, name).to_json())
@@ -68,14 +76,14 @@ def test_every_field_survives_json():
     assert AOJob.from_json(base.replace(blur=None).to_json()).blur is None
 
 
-def _choices(cls, name):
-    """The choices of the command-line option that stores into field ``name``."""
+def _choices(name):
+    """The choices of the command-line option that stores into field ``name`` (None: no choices)."""
     import argparse
 
     from hbao_ref.cli import build_parser
 
     sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
-    return next(a.choices for a in sub.choices["ao"]._actions if a.dest == name)
+    return next((a.choices for a in sub.choices["ao"]._actions if a.dest == name), None)
 
 
 def test_bad_jobs_are_refused_naming_the_field():

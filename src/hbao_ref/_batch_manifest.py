@@ -33,7 +33,7 @@ def read_manifest(path: Path) -> dict:
 
 
 def rewrite_manifest(path: Path, entries: dict) -> None:
-    from .io import _atomic_write
+    from .io import atomic_write
 
     text = "".join(json.dumps(e, sort_keys=True) + "\n" for e in entries.values())
 
@@ -45,7 +45,7 @@ def rewrite_manifest(path: Path, entries: dict) -> None:
         if path.exists():
             path.unlink()
         return
-    _atomic_write(path, write, "manifest")
+    atomic_write(path, write, "manifest")
 
 
 def append_manifest(path: Path, entry: dict) -> None:

@@ -36,7 +36,7 @@ import numpy as np
 
 from .camera import Camera
 from .geometry import background_mask
-from .io import (DEPTH_ENCODINGS, NORMAL_ENCODINGS, InputError, _exr_names_quiet, find_normal_channels, load_camera,
+from .io import (DEPTH_ENCODINGS, NORMAL_ENCODINGS, InputError, exr_names_quiet, find_normal_channels, load_camera,
                  output_transaction, parse_spec, read_depth, read_image, read_normals, write_ao_exr, write_png)
 from .io.exr import AmbiguousChannels
 from .params import BlurParams, HBAOParams
@@ -257,7 +257,7 @@ def _normals_in_depth_file(depth_spec: str, encoding):
     """``(spec, encoding)`` of the normals a multilayer depth file holds, from its header alone; the
     spec is None when it holds none (reconstructed). A Blender file's ``<layer>.Normal`` is world-space."""
     path, _ = parse_spec(depth_spec)
-    names = _exr_names_quiet(str(path)) if str(path).lower().endswith(".exr") else None
+    names = exr_names_quiet(str(path)) if str(path).lower().endswith(".exr") else None
     if not names:
         return None, encoding
     try:

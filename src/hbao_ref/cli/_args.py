@@ -15,8 +15,9 @@ import re
 
 from ..io import DEPTH_ENCODINGS, NORMAL_ENCODINGS, read_json
 from ..jobs import AOJob
-from ..params import (ANGLE_BIAS_MODES, BORDERS, DEPTH_MIPS, FALLOFFS, JITTERS, NOISE, OFFSCREEN, PRESETS,
-                      RANGE_REFERENCES, SNAPPINGS, STEP_COUNTS, TANGENTS, UPSAMPLINGS, BlurParams, HBAOParams)
+from ..params import (ANGLE_BIAS_MODES, BORDERS, DEINTERLEAVES, DEPTH_MIPS, ESTIMATORS, FALLOFFS, JITTERS,
+                      MARCH_STARTS, NOISE, OFFSCREEN, PRESETS, RANGE_REFERENCES, SNAPPINGS, STEP_COUNTS, TANGENTS,
+                      UPSAMPLINGS, BlurParams, HBAOParams)
 
 EXIT_OK, EXIT_BEYOND, EXIT_BAD_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
 
@@ -102,6 +103,26 @@ def add_estimator_args(p: argparse.ArgumentParser):
                         f"(default {d.depth_mip})")
     g.add_argument("--mip-footprint", type=float, metavar="F",
                    help=f"scale of --depth-mip's footprint, (0, 4] (default {d.mip_footprint:g})")
+    # the N.V estimator of the HBAO+ lineage (docs/algorithm.md, "The N.V estimator"); all but --estimator
+    # need --estimator ndotv
+    g.add_argument("--estimator", choices=ESTIMATORS,
+                   help=f"the seed's horizon integral, or the HBAO+ lineage's sum of N.V terms (default {d.estimator})")
+    g.add_argument("--ndotv-bias", type=float, metavar="B", help=f"HBAO+'s NDotVBias, [0, 1) (default {d.ndotv_bias:g})")
+    g.add_argument("--power", type=float, metavar="P",
+                   help=f"A ** P, applied last (HBAO+'s PowerExponent), (0, 16] (default {d.power:g})")
+    g.add_argument("--march-radius-scale", type=float, metavar="S",
+                   help=f"the march's projected radius relative to R_px, (0, 1] (gl_ssao 0.5) "
+                        f"(default {d.march_radius_scale:g})")
+    g.add_argument("--march-start", choices=MARCH_STARTS,
+                   help=f"sample m at (m + 1 + s) step, or at 1 + (m + s) step texels (HBAO+) (default {d.march_start})")
+    g.add_argument("--deinterleave", type=integer_arg, choices=DEINTERLEAVES,
+                   help=f"4: each pixel marched on the quarter-resolution grid of its layer (default {d.deinterleave})")
+    g.add_argument("--small-scale-ao", type=float, metavar="W",
+                   help="HBAO+'s SmallScaleAO: the first sample of each direction weighs 2 W, [0, 2] "
+                        "(default: every sample weighs 1)")
+    g.add_argument("--large-scale-ao", type=float, metavar="W",
+                   help=f"HBAO+'s LargeScaleAO, the weight of samples 2..steps, [0, 2]; needs --small-scale-ao "
+                        f"(default {d.large_scale_ao:g})")
 
 
 def add_blur_args(p: argparse.ArgumentParser):

@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from ..comparison_stages import Recompute, compare_files, compare_stages
-from ..io import InputError, _atomic_write, output_transaction, parse_spec
+from ..io import InputError, atomic_write, output_transaction, parse_spec
 from ..stages_io import INDEX_NAME
 from ._args import EXIT_BAD_INPUT
 
@@ -142,7 +142,7 @@ def _write_json(path, obj):
         with open(tmp, "w", encoding="utf-8") as f:
             f.write(text)
 
-    _atomic_write(path, write, "JSON report")
+    atomic_write(path, write, "JSON report")
 
 
 def cmd_compare(args) -> int:
