@@ -25,12 +25,8 @@ SRC = Path(__file__).resolve().parent.parent / "src"
 PKG = SRC / "hbao_ref"
 MAX_LINES = 600
 
-#: (check, module) pairs that fail today and are being fixed: comparison and comparison_stages import
-#: each other and private names of each other and of io. Remove an entry when its module passes.
-KNOWN: set[tuple[str, str]] = {
-    ("cycle", "hbao_ref.comparison"), ("cycle", "hbao_ref.comparison_stages"),
-    ("private", "hbao_ref.comparison"), ("private", "hbao_ref.comparison_stages"),
-}
+#: (check, module) pairs that fail today and are being fixed. Remove an entry when its module passes.
+KNOWN: set[tuple[str, str]] = set()
 
 
 def _module_name(path: Path) -> str:

@@ -1,6 +1,6 @@
 """Comparing against stages: a reference recomputed from inputs, and stage dumps, stage by stage.
 
-Split from :mod:`hbao_ref.comparison` (issue 17); the names are re-exported there.
+The names are re-exported by :mod:`hbao_ref.comparison`.
 
 * :func:`compare_files` compares files, or a file against a reference
   recomputed from inputs and parameters (:class:`Recompute`, e.g. a golden
@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ._compat import keyword_only_options
-from .comparison import EXIT_FAIL, EXIT_PASS, CompareReport, _check_tolerance, _errors, compare
+from ._compare_images import EXIT_FAIL, EXIT_PASS, CompareReport, check_tolerance, compare, pixel_errors
 from .geometry import background_mask
 from .io import InputError, load_image, parse_spec, read_exr, read_json
 from .stages_io import INDEX_NAME, read_stages
@@ -453,8 +453,8 @@ def compare_stages(candidate_dir, reference_dir, *, tolerance: float | None = No
     if not common:
         raise InputError(f"nothing to compare: the dumps share no stage (reference has {', '.join(present)}; "
                          f"candidate has {', '.join(n for n, v in cand.items() if v is not None) or 'none'})")
-    tol_all = None if tolerance is None else _check_tolerance(tolerance, 0)[0]
-    frac_all = None if max_fraction is None else _check_tolerance(0, max_fraction)[1]
+    tol_all = None if tolerance is None else check_tolerance(tolerance, 0)[0]
+    frac_all = None if max_fraction is None else check_tolerance(0, max_fraction)[1]
     names = [n for n in STAGE_ORDER if n in ref] + [n for n in ref if n not in STAGE_ORDER]
     reports, missing, skipped, departing = {}, [], [], {}
     default_rule = StageRule(1e-3, 0.0, None, "foreground", "")
@@ -486,7 +486,7 @@ def compare_stages(candidate_dir, reference_dir, *, tolerance: float | None = No
             rep = replace(rep, sense="value")
         reports[n] = rep
         if not rep.passed:
-            e, _ = _errors(c, r)
+            e, _ = pixel_errors(c, r)
             if counts is not None:
                 e = np.where(counts, e, 0.0)
             departing[n] = (e if e.ndim == 2 else np.max(e, axis=-1)) > tol
