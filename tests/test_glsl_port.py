@@ -396,7 +396,7 @@ def test_comparison_detects_wrong_port(wrong):
 
 # ----------------------------------------------------------------------------- port conventions (issue 13)
 
-from reference.estimator import hbao_loop  # noqa: E402  (the slow loop, every switch)
+from hbao_ref.reference import accessibility  # noqa: E402  (the slow loop, every switch, either estimator)
 
 #: Each switch of HBAOParams on its own and in the SDK's combinations (the presets are tested separately).
 SWITCHES = [
@@ -429,7 +429,7 @@ def conventions_scenes():
 
 def _slow_reference(d, cam, p, normals=None):
     tile = None if p.noise == "none" else noise_texture(size=p.noise_size, seed=p.seed)
-    return hbao_loop(d, cam, p, normals=normals, noise=tile)
+    return accessibility(d, cam, p, normals=normals, noise=tile)
 
 
 def _assert_float32_agreement(name, g, ref):

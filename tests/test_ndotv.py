@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 
 from hbao_ref import Camera, HBAOParams, converged_hbao, hbao, noise_texture
 from hbao_ref.params import NDOTV_FIELDS, PRESETS
-from hbao_ref.reference.estimator import hbao_loop
+from hbao_ref.reference import accessibility
 from hbao_ref.reference.ndotv import converged_pixel, ndotv_loop, ndotv_pixel
 from scenes import plane_depth, random_normals, tilted_normal
 
@@ -112,7 +112,7 @@ def test_fast_equals_slow_loop(name, given_normals, ortho):
     if other is not None:
         # The field matters here: a fast path that ignored it would compute `reset`, which differs.
         q = _params(other, ortho)
-        reset = hbao_loop(d, cam, q, normals=normals, noise=_noise(q))
+        reset = accessibility(d, cam, q, normals=normals, noise=_noise(q))
         assert np.max(np.abs(slow - reset)) > 1e-3, name
 
 

@@ -7,4 +7,15 @@ does the same for ``estimator="ndotv"`` (docs/algorithm.md, "The N.V estimator",
 a port author can read. Conventions: docs/conventions.md.
 """
 
-__all__: list[str] = []
+from .estimator import hbao_loop
+from .ndotv import ndotv_loop
+
+__all__ = ["accessibility"]
+
+
+def accessibility(depth, cam, params, *, normals=None, noise=None):
+    """The slow twin's accessibility image, ``(H, W)`` float64, for either estimator: ``params.estimator``
+    picks :func:`hbao_ref.reference.estimator.hbao_loop` (``"horizon"``) or
+    :func:`hbao_ref.reference.ndotv.ndotv_loop` (``"ndotv"``). Conventions: docs/conventions.md."""
+    loop = ndotv_loop if params.estimator == "ndotv" else hbao_loop
+    return loop(depth, cam, params, normals=normals, noise=noise)

@@ -379,11 +379,12 @@ def placed_texel(depth, params, i, j, m, nsteps, step, s, k, dx, dy):
 
 
 def hbao_pixel(depth, cam, params, i, j, *, normals=None, noise=None):
-    """Accessibility A of pixel (i, j), steps 1-8 of docs/algorithm.md (N1-N6 for estimator="ndotv")."""
-    if params.estimator == "ndotv":
-        from .ndotv import ndotv_pixel
-
-        return ndotv_pixel(depth, cam, params, i, j, normals=normals, noise=noise)
+    """Accessibility A of pixel (i, j), steps 1-8 of docs/algorithm.md: the horizon estimator
+    (``estimator="horizon"``; :func:`hbao_ref.reference.ndotv.ndotv_pixel` is the N.V estimator's,
+    and :func:`hbao_ref.reference.accessibility` picks by ``params.estimator``)."""
+    if params.estimator != "horizon":
+        raise ValueError(f"hbao_pixel is the horizon estimator; estimator={params.estimator!r} is "
+                         "hbao_ref.reference.ndotv's (or call hbao_ref.reference.accessibility)")
     bgd = params.background_depth
     d = float(depth[i, j])
     if _is_background(d, bgd):
