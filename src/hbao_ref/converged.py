@@ -24,7 +24,7 @@ from ._validate import float_dtype
 from .camera import Camera
 from .march import TileConstants, accessibility
 from .parallel import resolve_workers
-from .params import HBAOParams
+from .params import HBAOParams, check_params
 from .prepare import prepare_params
 from .tiles import check_pixels, descending, progress_bar, run_tiles, tile_pixels, tile_plan, tile_positions
 
@@ -46,10 +46,7 @@ CONVERGED_IGNORES = ("directions", "steps", "noise", "noise_size", "seed", "snap
 def _converged_params(params, old) -> HBAOParams:
     given = {k: v for k, v in old.items() if v is not _UNSET}
     if not given:
-        params = HBAOParams() if params is None else params
-        if not isinstance(params, HBAOParams):
-            raise ValueError(f"params must be an HBAOParams, got {type(params).__name__}")
-        return params
+        return check_params(params)
     if params is not None:
         raise ValueError(f"converged_hbao: pass the settings in params, not also as keywords "
                          f"({', '.join(sorted(given))})")

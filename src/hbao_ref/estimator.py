@@ -63,7 +63,7 @@ from .geometry import check_depth
 from .march import TileConstants, accessibility, round_half_away
 from .noise import resolve_noise, tile_noise
 from .parallel import resolve_workers, shared_ones, use_processes
-from .params import HBAOParams
+from .params import HBAOParams, check_params
 from .prepare import (COORD_BOUND, MAX_RADIUS_PX, Prepared, check_camera, check_normals, prepare, prepare_options,
                       prepare_unchecked, sample_counts)
 from .stages import STAGES
@@ -136,9 +136,7 @@ def hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=Non
     >>> bool(ao[8, 7] < 1.0 == ao[8, 0])  # the far side is occluded next to the step, not far from it
     True
     """
-    params = HBAOParams() if params is None else params
-    if not isinstance(params, HBAOParams):
-        raise ValueError(f"params must be an HBAOParams, got {type(params).__name__}")
+    params = check_params(params)
     # The checks, once, at the entry (the depth is copied here and only here); then the unchecked body.
     dt = float_dtype(dtype).type
     noise_tile = resolve_noise(params, noise)

@@ -22,7 +22,7 @@ import numpy as np
 
 from . import _validate as _v
 
-__all__ = ["HBAOParams", "BlurParams", "PRESETS"]
+__all__ = ["HBAOParams", "BlurParams", "PRESETS", "check_params"]
 
 FALLOFFS = ("quadratic", "none")
 OFFSCREEN = ("clamp", "skip", "edge_depth")
@@ -444,3 +444,12 @@ class BlurParams(_JSONMixin):
     @property
     def effective_sigma_spatial(self) -> float:
         return (self.radius_px + 1) / 2.0 if self.sigma_spatial is None else self.sigma_spatial
+
+
+def check_params(params) -> HBAOParams:
+    """The estimator's settings at an entry: ``HBAOParams()`` for None, else ``params``, which must be an
+    :class:`HBAOParams` (a ``ValueError`` names the parameter). Conventions: docs/conventions.md."""
+    params = HBAOParams() if params is None else params
+    if not isinstance(params, HBAOParams):
+        raise ValueError(f"params must be an HBAOParams, got {type(params).__name__}")
+    return params

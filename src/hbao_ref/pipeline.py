@@ -22,7 +22,7 @@ from .estimator import hbao_unchecked
 from .geometry import check_depth, reconstruct_normals_unchecked
 from .noise import resolve_noise
 from .parallel import resolve_workers
-from .params import BlurParams, HBAOParams
+from .params import BlurParams, HBAOParams, check_params
 from .prepare import check_camera, check_normals
 from .resolution import downsample_depth_unchecked, half_camera
 
@@ -135,9 +135,7 @@ def render(depth, camera: Camera, params: HBAOParams | None = None, *, normals=N
     >>> sorted(stages)[:3]
     ['a_max', 'ao', 'blurred_ao']
     """
-    params = HBAOParams() if params is None else params
-    if not isinstance(params, HBAOParams):
-        raise ValueError(f"params must be an HBAOParams, got {type(params).__name__}")
+    params = check_params(params)
     if blur is not None and not isinstance(blur, BlurParams):
         raise ValueError(f"blur must be a BlurParams or None, got {type(blur).__name__}")
     if resolution not in RESOLUTIONS:
