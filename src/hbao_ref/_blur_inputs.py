@@ -59,15 +59,16 @@ def depth_image(name, x, work, background_depth):
     """
     a = real_image(name, x, 2, allow_bool=False)
     big = float(np.finfo(work).max)  # a Python float: comparing 1e300 with a float32 scalar casts it
-    if a.dtype.kind == "f" and np.finfo(a.dtype).max > big:
+    # fmax/fmin skip NaN: two reductions tell whether any depth is beyond the working dtype's range
+    if a.dtype.kind == "f" and np.finfo(a.dtype).max > big and (np.fmax.reduce(a, axis=None) > big
+                                                                 or np.fmin.reduce(a, axis=None) < -big):
         over = np.abs(a) > big  # NaN compares False
-        if over.any():
-            a = np.where(over, np.copysign(np.inf, a), a)
-    z = a.astype(work)
+        a = np.where(over, np.copysign(np.inf, a), a)
+    z = a.astype(work)  # the one copy of the depth
     valid = np.isfinite(z) & (z > 0)
     if background_depth <= big:
         valid &= z < np.float64(background_depth)  # compared in float64: exact for either dtype
-    z = np.where(valid, z, work.type(0))
+    np.copyto(z, work.type(0), where=~valid)
     return z, valid
 
 
@@ -82,8 +83,9 @@ def ao_image(name, x, valid, work):
     if bad.any():
         i, j = np.argwhere(bad)[0]
         raise ValueError(f"{name} must be finite where depth is valid; {name}[{i}, {j}] = {a[i, j]!r}")
-    a = np.where(valid, np.clip(np.where(valid, a, 0), 0, 1), 0)
-    return a.astype(work)
+    a = np.where(valid, a, 0)  # the one copy of the AO (two with a dtype conversion)
+    np.clip(a, 0, 1, out=a)
+    return a.astype(work, copy=False)
 
 
 

@@ -243,11 +243,29 @@ def bilateral_upsample_blur(ao_half, depth_half, depth_full, params: BlurParams 
     if not vf.any():
         return np.ones((h, w), dtype=work)
 
+    # offsets to half-res samples are at most r + 1.5 px per axis
+    geo = geometry(p, normals_full, camera, vf, work, name="normals_full", n_offset=2 * p.radius_px + 4)
+    nh = None
+    if p.upsample != "nearest_depth" and geo is not None and geo.power > 0:
+        if normals_half is None:
+            raise ValueError(f"normals_half is needed by BlurParams(normal_power={p.normal_power!r}): pass "
+                             "normals_half=(ceil(H/2), ceil(W/2), 3) eye-space normals (downsample_depth gives them)")
+        nh = normals_image("normals_half", normals_half, vh, work)
+    return _upsample(ah, zh, vh, zf, vf, p, work, geo, nh, camera)
+
+
+def _upsample(ah, zh, vh, zf, vf, p, work, geo=None, nh=None, camera=None):
+    """The body of :func:`bilateral_upsample_blur` on checked arrays: half-resolution AO ``ah`` (0 at
+    background), depth ``zh`` and mask ``vh``, full-resolution depth ``zf`` (0 at background) and
+    mask ``vf`` (with at least one pixel), all in the working dtype ``work``; ``geo`` the
+    :class:`hbao_ref._blur_geometry.Geometry` of the full-resolution centres, ``nh`` the
+    half-resolution normals (normal term), ``camera`` the full-resolution camera. Trusts its input.
+    """
+    h, w = zf.shape
+    hh, wh = ah.shape
     r, sigma = p.radius_px, p.effective_sigma_spatial
     bh = vh.astype(work)
     zmax = max(float(zf.max()), float(zh.max()))
-    # offsets to half-res samples are at most r + 1.5 px per axis
-    geo = geometry(p, normals_full, camera, vf, work, name="normals_full", n_offset=2 * r + 4)
     if p.upsample == "nearest_depth":  # upsample first, then the full-resolution blur
         up = _nearest_depth(ah, vh, zh, zf, vf, p, work)
         if r == 0:
@@ -257,12 +275,6 @@ def bilateral_upsample_blur(ao_half, depth_half, depth_full, params: BlurParams 
         full_geo = None if geo is None else Geometry(geo.n, camera, vf.shape, vf, work, geo.power, geo.plane,
                                                      2 * r + 2)
         return cross_bilateral(np.where(vf, up, 0).astype(work), zf, vf, p, work, full_geo)
-    nh = None
-    if geo is not None and geo.power > 0:
-        if normals_half is None:
-            raise ValueError(f"normals_half is needed by BlurParams(normal_power={p.normal_power!r}): pass "
-                             "normals_half=(ceil(H/2), ceil(W/2), 3) eye-space normals (downsample_depth gives them)")
-        nh = normals_image("normals_half", normals_half, vh, work)
     rng = None if math.isinf(p.sigma_range) else Range(zf, vf, p.sigma_range, p.range_mode, work, zmax,
                                                         None if geo is None else geo.slack)
     # >= every |offset| of _tap_range, or of _half_taps where the footprint is wider than the image
