@@ -529,6 +529,21 @@ def test_float64_depth_beyond_float32_range_is_background_in_float32():
     assert cross_bilateral_blur(ao, depth, dtype=np.float32)[1, 1] == 1.0
 
 
+def test_depth_just_beyond_float32_range_is_background_in_float32_beside_nan():
+    # 3.4028235e38 * (1 + 1e-9) rounds to float32's max, not to inf: the range check, not the cast,
+    # makes it background; a NaN elsewhere must not hide it (NaN compares False in a plain max).
+    big = float(np.finfo(np.float32).max)
+    for v in (big * (1 + 1e-9), -big * (1 + 1e-9)):
+        ao = np.full((3, 4), 0.5)
+        depth = np.full((3, 4), 2.0)
+        depth[0, 3] = np.nan
+        depth[1, 1] = v
+        out = cross_bilateral_blur(ao, depth, dtype=np.float32)
+        assert out[1, 1] == 1.0 and out[0, 3] == 1.0 and out[2, 2] == np.float32(0.5)
+    depth[1, 1] = big  # float32's max itself is a valid depth
+    assert cross_bilateral_blur(ao, depth, dtype=np.float32)[1, 1] == np.float32(0.5)
+
+
 def test_deprecated_keyword_options_warn_and_equal_params():
     """The pre-0.2 keyword form still works for one release, with a DeprecationWarning (issue 17)."""
     ao, depth = _random_scene((15, 12), seed=30)
