@@ -82,9 +82,9 @@ def test_fast_equals_slow_loop(name, given, ortho):
 @pytest.mark.parametrize("name", ["direction_step", "edge_depth", "sdk_counts_cut", "all_sdk"] + list(PRESETS))
 def test_fast_equals_slow_loop_noise_none_and_one_tile_per_pixel(name, monkeypatch):
     """No noise (rotation 0: axis-aligned steps, exact .5 ties of round) and tiny tiles (tile edges everywhere)."""
-    import hbao_ref.estimator as est
+    import hbao_ref.tiles as tiles
 
-    monkeypatch.setattr(est, "TILE", 7)
+    monkeypatch.setattr(tiles, "TILE", 7)
     d, cam = _scene(False)
     p = _params(name, False).replace(noise="none")
     fast = hbao(d, cam, p)
@@ -310,8 +310,8 @@ def test_presets_set_what_docs_porting_md_says():
 
 
 def test_unknown_preset_names_the_known_ones():
-    with pytest.raises(ValueError, match="preset.*sdk_normal.*got 'hbao_plus'"):
-        HBAOParams.preset("hbao_plus")
+    with pytest.raises(ValueError, match="preset.*sdk_normal.*got 'xegtao'"):
+        HBAOParams.preset("xegtao")
     with pytest.raises(ValueError, match="tangent"):
         HBAOParams.preset("dx11", tangent="diagonal")
 
@@ -446,7 +446,7 @@ def test_cli_switch_flags_and_preset(tmp_path):
 
 @pytest.mark.parametrize("flags,words", [(["--contrast", "-1"], ["contrast"]), (["--sky-depth", "0"], ["sky_depth"]),
                                          (["--tangent", "diagonal"], ["--tangent"]),
-                                         (["--preset", "hbao_plus"], ["--preset"]),
+                                         (["--preset", "xegtao"], ["--preset"]),
                                          (["--preset", "dx11", "--params", "p.json"], ["--preset", "--params"])])
 def test_cli_bad_switch_values_exit_2(tmp_path, capsys, flags, words):
     from pathlib import Path
