@@ -2,9 +2,10 @@
 
 :func:`sigma_range_from_sharpness` and :func:`sigma_spatial_from_blur_falloff` map the ``exp2``
 weights of HBAO+, scanberg/hbao and nvpro-samples/gl_ssao onto :class:`~hbao_ref.BlurParams`'
-natural Gaussians (``docs/blur.md``, "Mapping from the ports"); :func:`half_resolution_shape` is
-the shape of the half-resolution grid of :func:`hbao_ref.bilateral_upsample_blur`. All three are
-re-exported by :mod:`hbao_ref.blur`. Conventions: ``docs/conventions.md``.
+natural Gaussians (``docs/blur.md``, "Mapping from the ports"); :func:`gl_ssao_blur` and
+:func:`hbao_plus_blur` are the ``BlurParams`` of those two ports' blurs; :func:`half_resolution_shape`
+is the shape of the half-resolution grid of :func:`hbao_ref.bilateral_upsample_blur`. The
+conversions and the shape are re-exported by :mod:`hbao_ref.blur`. Conventions: ``docs/conventions.md``.
 """
 
 from __future__ import annotations
@@ -12,9 +13,12 @@ from __future__ import annotations
 import math
 
 from ._errstate import own_errstate
+from ._validate import choice as _choice
 from ._validate import number as _number
+from .params import BlurParams
 
-__all__ = ["sigma_range_from_sharpness", "sigma_spatial_from_blur_falloff", "half_resolution_shape"]
+__all__ = ["sigma_range_from_sharpness", "sigma_spatial_from_blur_falloff", "half_resolution_shape", "gl_ssao_blur",
+           "hbao_plus_blur"]
 
 
 @own_errstate
@@ -121,3 +125,107 @@ def half_resolution_shape(shape) -> tuple[int, int]:
         raise ValueError(f"shape must be positive, got {shape!r}")
     return ((h + 1) // 2, (w + 1) // 2)
 
+
+def _port_sharpness(sharpness, meters_to_view_space) -> float:
+    s = _number("sharpness", sharpness, lo=0.0)
+    m = _number("meters_to_view_space", meters_to_view_space, lo=0.0, lo_open=True)
+    return s / m
+
+
+def gl_ssao_blur(*, sharpness=40.0, meters_to_view_space=1.0) -> BlurParams:
+    """The :class:`~hbao_ref.BlurParams` of nvpro-samples/gl_ssao's blur (``hbao_blur.frag.glsl``).
+
+    gl_ssao (at 2f33fb0) blurs the AO in X, then in Y, at full resolution, each pass over the taps
+    ``r = 1..3`` on both sides of the centre (``KERNEL_RADIUS = 3``) with the centre's weight 1::
+
+        w = exp2(-r^2 BlurFalloff - ((d_q - d_p) g_Sharpness)^2),  BlurFalloff = 1 / (2 (KERNEL_RADIUS / 2)^2)
+
+    ``d`` the linear view depth (stored beside the AO, so the Y pass reads the same depths), the
+    X pass normalised before the Y pass, the textures clamped to the edge; the host uploads
+    ``g_Sharpness = blurSharpness / meters2viewspace`` with ``blurSharpness = 40`` and
+    ``meters2viewspace = 1`` (``ssao.cpp``, ``Tweak`` and ``drawHbaoBlur``). That is, exactly:
+    ``radius_px=3``, ``sigma_spatial = sigma_spatial_from_blur_falloff(1 / 4.5)`` (1.8017 px),
+    ``sigma_range = sigma_range_from_sharpness(g_Sharpness)`` read as ``range_mode="absolute"``,
+    ``border="nearest"``, ``separable=True``. gl_ssao has no background: with hbao-ref's, a
+    background pixel outputs 1 and weighs 0 as a tap (``docs/conventions.md``); a port that puts
+    the sky at the far plane gives its taps weights of about 0 there. What is not modelled: the
+    half-float (``GL_RG16F``) AO and depth texture.
+
+    Parameters
+    ----------
+    sharpness : float
+        ``blurSharpness`` (>= 0; 0 turns the range term off), per view-space unit.
+    meters_to_view_space : float
+        ``meters2viewspace`` (> 0).
+
+    Examples
+    --------
+    >>> from hbao_ref.blur_units import gl_ssao_blur
+    >>> b = gl_ssao_blur()
+    >>> b.radius_px, round(b.sigma_spatial, 4), b.range_mode, round(b.sigma_range, 5)
+    (3, 1.8017, 'absolute', 0.02123)
+
+    Conventions: ``docs/conventions.md``; sources and tests: ``docs/blur.md``, "The blurs of gl_ssao
+    and HBAO+".
+    """
+    s = _port_sharpness(sharpness, meters_to_view_space)
+    return BlurParams(radius_px=3, sigma_spatial=sigma_spatial_from_blur_falloff(1.0 / (2.0 * 1.5 * 1.5)),
+                      sigma_range=sigma_range_from_sharpness(s), range_mode="absolute", border="nearest",
+                      separable=True)
+
+
+def hbao_plus_blur(*, sharpness, radius=2, meters_to_view_space=1.0, depth_slope="none") -> BlurParams:
+    """The :class:`~hbao_ref.BlurParams` of HBAO+'s blur (NVIDIAGameWorks/HBAOPlus, ``Blur_Common.hlsl``).
+
+    HBAO+ blurs in X, then in Y, over the taps ``R = 1..KERNEL_RADIUS`` on both sides
+    (``KERNEL_RADIUS`` 2 or 4, ``GFSDK_SSAO_BLUR_RADIUS_2/4``), the centre weighing 1::
+
+        w = exp2(-R^2 BlurFalloff - ((z_q - z_p) Sharpness)^2),  BlurFalloff = 1 / (2 ((KERNEL_RADIUS + 1) / 2)^2)
+
+    (``CrossBilateralWeight``) with ``Sharpness = max(Params.Sharpness, 0) / MetersToViewSpaceUnits``
+    (``ConstantBuffers.cpp``, ``SetBlurConstants``) and point samples clamped to the edge. That is
+    ``radius_px = radius``, ``sigma_spatial = sigma_spatial_from_blur_falloff(BlurFalloff)``,
+    ``sigma_range = sigma_range_from_sharpness(Sharpness)``, ``range_mode="absolute"``,
+    ``border="nearest"``. What is not modelled, and how far it is from this:
+
+    * the depth slope (``USE_DEPTH_SLOPE``, always on): each side's taps are compared with the
+      centre's depth extrapolated linearly from the first tap of that side. ``depth_slope="plane"``
+      gives ``range_reference="plane"`` instead, the same idea made exact from the normal and the
+      camera (``docs/blur.md``, "Geometry terms"; it needs ``normals=`` and ``camera=``);
+      ``"none"`` (default) compares with the centre's depth;
+    * for ``radius=4``, the adaptive sampling (``USE_ADAPTIVE_SAMPLING``): the taps beyond
+      ``R = 2`` are one bilinear sample at 3.5 px weighted as ``R = 3``; here they are the point
+      taps 3 and 4;
+    * the sharpness profile (``SharpnessProfile``: the sharpness ramped from
+      ``ForegroundSharpnessScale`` times it at ``ForegroundViewDepth`` to it at
+      ``BackgroundViewDepth``, ``GetSharpness``): the profile off, as in HBAO+'s defaults.
+
+    Parameters
+    ----------
+    sharpness : float
+        ``GFSDK_SSAO_BlurParameters::Sharpness`` (>= 0; 0 turns the range term off).
+    radius : {2, 4}
+        ``KERNEL_RADIUS``.
+    meters_to_view_space : float
+        ``MetersToViewSpaceUnits`` (> 0).
+    depth_slope : {"none", "plane"}
+        See above.
+
+    Examples
+    --------
+    >>> from hbao_ref.blur_units import hbao_plus_blur
+    >>> b = hbao_plus_blur(sharpness=16.0)
+    >>> b.radius_px, round(b.sigma_spatial, 4), b.range_mode, b.range_reference
+    (2, 1.8017, 'absolute', 'depth')
+
+    Conventions: ``docs/conventions.md``; sources and tests: ``docs/blur.md``, "The blurs of gl_ssao
+    and HBAO+".
+    """
+    s = _port_sharpness(sharpness, meters_to_view_space)
+    if radius not in (2, 4) or isinstance(radius, bool):
+        raise ValueError(f"radius must be 2 or 4 (HBAO+'s GFSDK_SSAO_BLUR_RADIUS_2/4), got {radius!r}")
+    slope = _choice("depth_slope", depth_slope, ("none", "plane"))
+    sigma_b = (radius + 1) / 2.0
+    return BlurParams(radius_px=int(radius), sigma_spatial=sigma_spatial_from_blur_falloff(1.0 / (2.0 * sigma_b * sigma_b)),
+                      sigma_range=sigma_range_from_sharpness(s), range_mode="absolute", border="nearest",
+                      separable=True, range_reference="plane" if slope == "plane" else "depth")
