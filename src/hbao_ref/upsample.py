@@ -30,7 +30,8 @@ from ._errstate import own_errstate
 from ._blur_full import cross_bilateral
 from ._blur_geometry import Geometry, geometry
 from ._blur_inputs import ao_image, depth_image, normals_image, options, working_dtype
-from ._blur_kernel import Range, accumulate, axis_taps, finish, ln_spatial, needed, pad_arrays, pad_normals, pass_1d
+from ._blur_kernel import (Range, accumulate, axis_taps, finish, ln_spatial, need_box, needed, pad_arrays, pad_normals,
+                           pass_1d)
 from .blur_units import half_resolution_shape
 from .params import BlurParams
 
@@ -325,16 +326,21 @@ def _nearest_depth(ah, vh, zh, zf, vf, p, work):
     h, w = zf.shape
     hh, wh = ah.shape
     (qy, wy), (qx, wx) = _bilinear_axis(h, hh, p.border), _bilinear_axis(w, wh, p.border)
-    z64 = zf.astype(np.float64)
+    # computed on the rectangle that holds the foreground (elementwise: the same bits), 1 around it
+    r0, r1, c0, c1 = (0, h, 0, w) if needed(vf) is None else need_box(vf, 0, h)
+    qy, wy = [q[r0:r1] for q in qy], [q[r0:r1] for q in wy]
+    qx, wx = [q[c0:c1] for q in qx], [q[c0:c1] for q in wx]
+    z64 = zf[r0:r1, c0:c1].astype(np.float64)
+    shape = z64.shape
     if math.isinf(p.sigma_range):
         tol = np.inf
     else:
         tol = p.sigma_range * z64 if p.range_mode == "relative" else p.sigma_range
-    num = np.zeros((h, w))
-    den = np.zeros((h, w))
-    all_ok = np.ones((h, w), dtype=bool)
-    best_dz = np.full((h, w), np.inf)
-    best_ao = np.ones((h, w))
+    num = np.zeros(shape)
+    den = np.zeros(shape)
+    all_ok = np.ones(shape, dtype=bool)
+    best_dz = np.full(shape, np.inf)
+    best_ao = np.ones(shape)
     for a in (0, 1):
         for b in (0, 1):
             ii, jj = qy[a][:, None], qx[b][None, :]
@@ -351,7 +357,9 @@ def _nearest_depth(ah, vh, zh, zf, vf, p, work):
             best_dz = np.where(better, dz, best_dz)
             best_ao = np.where(better, aq, best_ao)
     out = np.where(all_ok & (den > 0), num / np.where(den > 0, den, 1.0), best_ao)
-    return np.where(vf, np.clip(out, 0, 1), 1.0).astype(work)
+    full = np.ones((h, w), dtype=work)
+    full[r0:r1, c0:c1] = np.where(vf[r0:r1, c0:c1], np.clip(out, 0, 1), 1.0).astype(work)
+    return full
 
 
 def _half_taps(parity, r, n_half, border, sigma):
