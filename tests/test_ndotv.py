@@ -472,3 +472,21 @@ def test_render_runs_the_ndotv_estimator(resolution):
         assert np.array_equal(a, fast(d, cam, p))
     b = render(d, cam, p, blur=BlurParams(), resolution=resolution)
     assert a.shape == b.shape == d.shape and np.all(np.isfinite(b)) and np.min(b) < 0.9
+
+
+@pytest.mark.parametrize("offscreen", ["clamp", "skip", "edge_depth"])
+@pytest.mark.parametrize("name", LINEAGE)
+def test_extreme_radii_compute_without_a_warning(name, offscreen):
+    """The parameter contract (docs/stability.md) under "ndotv": radii from 5e-324 to 1.7e308, both dtypes."""
+    from hbao_ref.scenes import load_scene
+
+    d, _, n = load_scene("bunny")
+    d, n = d[::10, ::10].copy(), n[::10, ::10].copy()
+    cam = Camera.perspective(55, d.shape[1], d.shape[0])
+    for R in (5e-324, 1e-200, 0.5, 1e20, 1e300, 1.7e308):
+        for sky in (None, 1e30):
+            p = HBAOParams.preset(name, radius=R, offscreen=offscreen, sky_depth=sky)
+            for dt in (np.float32, np.float64):
+                with np.errstate(all="raise"):
+                    a = fast(d, cam, p, normals=n, dtype=dt)
+                assert np.all(np.isfinite(a)) and np.all((a >= 0) & (a <= 1)), (R, sky, dt)

@@ -40,7 +40,7 @@ from ._validate import float_dtype
 from .noise import resolve_noise, tile_noise
 from .parallel import resolve_workers, run_parallel
 from .params import HBAOParams
-from .prepare import prepare
+from .prepare import COORD_BOUND, prepare
 from .stages import STAGES
 from .tiles import check_pixels
 
@@ -190,6 +190,12 @@ def _ndotv_prepared(prep, params: HBAOParams, noise_tile, dt, sel=None, stages=N
                 dcol, drow = (c_s - cols).astype(dt), (r_s - rows).astype(dt)
                 Dx = dcol * (ax_ * g + bx_) - kx * Dz
                 Dy = -drow * (ay_ * g + by_) + ky * Dz
+                if edge:
+                    # An off-screen texel keeps its own centre, up to R_px (1e15 px) away: |D'x| up to 1e34,
+                    # whose square overflows float32. Beyond COORD_BOUND the sample is far outside the
+                    # radius (W = 0), so bounding it there changes no term.
+                    np.clip(Dx, -COORD_BOUND, COORD_BOUND, out=Dx)
+                    np.clip(Dy, -COORD_BOUND, COORD_BOUND, out=Dy)
                 vv = Dx * Dx + Dy * Dy + Dz * Dz
                 ndv = (nx * Dx + ny * Dy + nz * Dz) / np.sqrt(vv + tiny)
                 a = np.clip(ndv - bias, 0, 1)
