@@ -61,7 +61,7 @@ from .camera import Camera
 from .converged import CONVERGED_EDGE_LIMIT_PX, CONVERGED_IGNORES, converged_hbao
 from .geometry import check_depth
 from .march import TileConstants, accessibility, round_half_away
-from .ndotv import hbao_ndotv
+from .ndotv import hbao_ndotv_unchecked
 from .noise import resolve_noise, tile_noise
 from .parallel import resolve_workers, shared_ones, use_processes
 from .params import HBAOParams
@@ -98,7 +98,7 @@ def hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=Non
         Estimator parameters (defaults: ``HBAOParams()``), the port-convention
         switches included (``HBAOParams.preset``; docs/porting.md, section 6).
         ``estimator="ndotv"`` runs the HBAO+ lineage's N.V estimator instead
-        (:func:`hbao_ref.ndotv.hbao_ndotv`; docs/algorithm.md, "The N.V
+        (:mod:`hbao_ref.ndotv`; docs/algorithm.md, "The N.V
         estimator"), with the same arguments and results (``progress`` unused).
     normals : (H, W, 3) array_like, optional
         Unit eye-space normals facing the camera; cleaned by the rule in
@@ -143,9 +143,6 @@ def hbao(depth, camera: Camera, params: HBAOParams | None = None, *, normals=Non
     params = HBAOParams() if params is None else params
     if not isinstance(params, HBAOParams):
         raise ValueError(f"params must be an HBAOParams, got {type(params).__name__}")
-    if params.estimator == "ndotv":  # the HBAO+ lineage's N.V estimator (docs/algorithm.md, "The N.V estimator")
-        return hbao_ndotv(depth, camera, params, normals=normals, noise=noise, dtype=dtype, pixels=pixels,
-                          workers=workers, return_stages=return_stages)
     # The checks, once, at the entry (the depth is copied here and only here); then the unchecked body.
     dt = float_dtype(dtype).type
     noise_tile = resolve_noise(params, noise)
@@ -173,6 +170,9 @@ def hbao_unchecked(d: np.ndarray, camera: Camera, params: HBAOParams, *, normals
     (:func:`hbao_ref.tiles.check_pixels`) or None; ``workers``: :func:`hbao_ref.parallel.resolve_workers`'
     count. Returns what :func:`hbao` returns. Conventions: docs/conventions.md.
     """
+    if params.estimator == "ndotv":  # the HBAO+ lineage's N.V estimator (docs/algorithm.md, "The N.V estimator")
+        return hbao_ndotv_unchecked(d, camera, params, normals=normals, noise=noise, dtype=dtype, pixels=pixels,
+                                    workers=workers, return_stages=return_stages)
     prep = prepare_unchecked(d, camera, normals, dtype=dtype, **prepare_options(params))
     if return_stages:
         stages = _new_stages(prep, params, noise, dtype)

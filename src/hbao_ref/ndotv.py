@@ -40,11 +40,12 @@ from ._validate import float_dtype
 from .noise import resolve_noise, tile_noise
 from .parallel import resolve_workers, run_parallel
 from .params import HBAOParams
-from .prepare import COORD_BOUND, prepare
+from .geometry import check_depth
+from .prepare import COORD_BOUND, check_camera, check_normals, prepare, prepare_options, prepare_unchecked
 from .stages import STAGES
 from .tiles import check_pixels
 
-__all__ = ["hbao_ndotv", "converged_ndotv", "march_radius_px", "sample_plan", "STAGE_MEANINGS", "CONVERGED_LIMIT_PX",
+__all__ = ["hbao_ndotv", "hbao_ndotv_unchecked", "converged_ndotv", "march_radius_px", "sample_plan", "STAGE_MEANINGS", "CONVERGED_LIMIT_PX",
            "CONVERGED_NDOTV_IGNORES"]
 
 #: What the stage dumps hold under ``estimator="ndotv"`` (the names and shapes of the horizon's; docs/algorithm.md).
@@ -257,23 +258,34 @@ def hbao_ndotv(depth, camera, params: HBAOParams, *, normals=None, noise=None, d
 
     Conventions: docs/conventions.md; the estimator: docs/algorithm.md, "The N.V estimator".
     """
-    if params.estimator != "ndotv":
-        raise ValueError(f"estimator must be 'ndotv' here, got {params.estimator!r}")
+    if not isinstance(params, HBAOParams) or params.estimator != "ndotv":
+        raise ValueError(f"params must be an HBAOParams with estimator='ndotv', got {params!r}")
     dt = float_dtype(dtype).type
     noise_tile = resolve_noise(params, noise)
-    prep = prepare(depth, camera, radius=params.radius, normals=normals,
-                        background_depth=params.background_depth, max_radius_px=None, dtype=dt,
-                        edge_depth=params.offscreen == "edge_depth", sky_depth=params.sky_depth)
-    workers = resolve_workers(workers)
-    if return_stages:
-        if pixels is not None:
-            raise ValueError("return_stages needs the whole image: pass pixels=None")
-        st = _new_stages(prep, params, dt)
-        ao = _ndotv_prepared(prep, params, noise_tile, dt, stages=st, workers=workers).reshape(camera.shape)
-        return ao, _finish_stages(st, ao, camera.shape, params.directions, list(STAGES))
+    check_camera(camera)
+    d = check_depth(depth, camera=camera)
+    given = check_normals(normals, d.shape)
+    if return_stages and pixels is not None:
+        raise ValueError("return_stages needs the whole image: pass pixels=None")
     sel = None if pixels is None else check_pixels(pixels, camera.shape)
-    out = _ndotv_prepared(prep, params, noise_tile, dt, sel, workers=workers)
-    return out.reshape(camera.shape) if sel is None else out
+    return hbao_ndotv_unchecked(d, camera, params, normals=given, noise=noise_tile, dtype=dt, pixels=sel,
+                                workers=resolve_workers(workers), return_stages=return_stages)
+
+
+def hbao_ndotv_unchecked(d, camera, params: HBAOParams, *, normals, noise, dtype, pixels, workers: int,
+                         return_stages: bool):
+    """:func:`hbao_ndotv` without the checks (its inputs as :func:`hbao_ref.estimator.hbao_unchecked` takes them).
+
+    Conventions: docs/conventions.md.
+    """
+    # N2 clamps the scaled radius: prepare must leave R_px unclamped.
+    prep = prepare_unchecked(d, camera, normals, dtype=dtype, **{**prepare_options(params), "max_radius_px": None})
+    if return_stages:
+        st = _new_stages(prep, params, dtype)
+        ao = _ndotv_prepared(prep, params, noise, dtype, stages=st, workers=workers).reshape(camera.shape)
+        return ao, _finish_stages(st, ao, camera.shape, params.directions, list(STAGES))
+    out = _ndotv_prepared(prep, params, noise, dtype, pixels, workers=workers)
+    return out.reshape(camera.shape) if pixels is None else out
 
 
 #: Upper bound of the converged march radius (pixels): every texel out to R_m is visited, also past the
