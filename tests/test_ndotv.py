@@ -490,3 +490,26 @@ def test_extreme_radii_compute_without_a_warning(name, offscreen):
                 with np.errstate(all="raise"):
                     a = fast(d, cam, p, normals=n, dtype=dt)
                 assert np.all(np.isfinite(a)) and np.all((a >= 0) & (a <= 1)), (R, sky, dt)
+
+
+@pytest.mark.parametrize("W", [12, 10])
+def test_layer_edge_by_hand(W):
+    """deinterleave=4, +x from the last column of its layer: "clamp" fetches the pixel itself (V = 0, term 0);
+    "edge_depth" the off-screen texel 4 px right at the layer edge's depth: n.V/|V| = sin(a) for a normal
+    tilted by a toward +x, falloff 1 - (4 / FX)^2 / R^2; "skip" 0."""
+    a, R = math.radians(20.0), 0.8
+    d, cam, _ = _ortho_step_scene(0.0, W=W)
+    n = np.zeros((5, W, 3))
+    n[..., 0], n[..., 2] = math.sin(a), math.cos(a)
+    j = W - 1 if W % 4 == 0 else W - 3  # W = 10: column 7 is the last of residue 3 (3, 7), 11 is off the image
+    base = dict(estimator="ndotv", radius=R, directions=1, steps=1, step_count="fixed", march_start="pixel",
+                noise="none", deinterleave=4)
+    term = (math.sin(a)) * (1 - (4 / FX) ** 2 / R**2)
+    want = {"clamp": 1.0, "skip": 1.0, "edge_depth": 1 - 2 * term}
+    for off, A in want.items():
+        p = HBAOParams(**base, offscreen=off)
+        assert ndotv_pixel(d, cam, p, 2, j, normals=n) == pytest.approx(A, abs=1e-12), off
+        assert fast(d, cam, p, normals=n)[2, j] == pytest.approx(A, abs=1e-12), off
+    # one column further in, the sample 4 px right is inside the image and on the plane: n.V = sin(a) too
+    p = HBAOParams(**base, offscreen="clamp")
+    assert fast(d, cam, p, normals=n)[2, j - 4] == pytest.approx(1 - 2 * term, abs=1e-12)
