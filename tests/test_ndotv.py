@@ -513,3 +513,14 @@ def test_layer_edge_by_hand(W):
     # one column further in, the sample 4 px right is inside the image and on the plane: n.V = sin(a) too
     p = HBAOParams(**base, offscreen="clamp")
     assert fast(d, cam, p, normals=n)[2, j - 4] == pytest.approx(1 - 2 * term, abs=1e-12)
+
+
+@pytest.mark.parametrize("name", LINEAGE)
+def test_scale_invariance(name):
+    """Depth, radius and sky depth scaled by k: the same accessibility (every term is a ratio), k = 1e-3 ... 1e6."""
+    d, cam = _scene(False)
+    p = HBAOParams.preset(name, radius=2.2, sky_depth=3.9)
+    a = fast(d, cam, p)
+    for k in (1e-3, 7.0, 1e6):
+        b = fast(d * k, cam, p.replace(radius=2.2 * k, sky_depth=3.9 * k))
+        assert np.max(np.abs(a - b)) < 1e-9, k
