@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 
 from hbao_ref import Camera, HBAOParams, converged_hbao, hbao, noise_texture
 from hbao_ref.params import NDOTV_FIELDS, PRESETS
-from hbao_ref.reference.estimator import hbao_loop
+from reference.estimator import hbao_loop  # the slow loop of both estimators
 from hbao_ref.reference.ndotv import converged_pixel, ndotv_loop, ndotv_pixel
 from scenes import plane_depth, random_normals, tilted_normal
 

@@ -39,14 +39,14 @@ from ._placement import jitter_shift
 from ._validate import float_dtype
 from .noise import resolve_noise, tile_noise
 from .parallel import resolve_workers, run_parallel
-from .params import HBAOParams
 from .geometry import check_depth
+from .params import HBAOParams
 from .prepare import COORD_BOUND, check_camera, check_normals, prepare, prepare_options, prepare_unchecked
 from .stages import STAGES
 from .tiles import check_pixels
 
-__all__ = ["hbao_ndotv", "hbao_ndotv_unchecked", "converged_ndotv", "march_radius_px", "sample_plan", "STAGE_MEANINGS", "CONVERGED_LIMIT_PX",
-           "CONVERGED_NDOTV_IGNORES"]
+__all__ = ["hbao_ndotv", "hbao_ndotv_unchecked", "converged_ndotv", "march_radius_px", "sample_plan", "STAGE_MEANINGS",
+           "CONVERGED_LIMIT_PX", "CONVERGED_NDOTV_IGNORES"]
 
 #: What the stage dumps hold under ``estimator="ndotv"`` (the names and shapes of the horizon's; docs/algorithm.md).
 STAGE_MEANINGS = {
@@ -165,7 +165,7 @@ def _ndotv_prepared(prep, params: HBAOParams, noise_tile, dt, sel=None, stages=N
         pos, idx, ns, rows, cols = pos[keep], idx[keep], ns[keep], rows[keep], cols[keep]
         rot, j64 = rot64[keep].astype(dt), jit64[keep]
         step = step64[keep].astype(dt)
-        P, _, nrm = prep.geometry_at(idx)
+        _, _, nrm = prep.geometry_at(idx)
         nx, ny, nz = (c.astype(dt) for c in nrm)
         dp = depth_r[idx]
         kx = ((cols + 0.5 - cam.cx) * ax).astype(dt)

@@ -379,11 +379,8 @@ def placed_texel(depth, params, i, j, m, nsteps, step, s, k, dx, dy):
 
 
 def hbao_pixel(depth, cam, params, i, j, *, normals=None, noise=None):
-    """Accessibility A of pixel (i, j), steps 1-8 of docs/algorithm.md (N1-N6 for estimator="ndotv")."""
-    if params.estimator == "ndotv":
-        from .ndotv import ndotv_pixel
-
-        return ndotv_pixel(depth, cam, params, i, j, normals=normals, noise=noise)
+    """Accessibility A of pixel (i, j), steps 1-8 of docs/algorithm.md (``estimator="ndotv"``:
+    :func:`hbao_ref.reference.ndotv.ndotv_pixel`)."""
     bgd = params.background_depth
     d = float(depth[i, j])
     if _is_background(d, bgd):
