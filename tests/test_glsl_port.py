@@ -639,9 +639,6 @@ def test_port_matches_the_preset_golden_cases(tmp_path, case):
 
 # ----------------------------------------------------------------------------- the N.V estimator (HBAO+ lineage)
 
-_HAS_NDOTV = "estimator" in {f.name for f in __import__("dataclasses").fields(HBAOParams)}
-needs_ndotv = pytest.mark.skipif(not _HAS_NDOTV, reason="HBAOParams has no estimator field yet")
-
 #: The lineage's fields on their own and in the presets' combinations (docs/algorithm.md, N1-N6); each
 #: must change the result, so a port that ignored a uniform would fail.
 NDOTV_SWITCHES = [
@@ -669,7 +666,6 @@ def _ndotv_params(sw, **extra):
     return HBAOParams.preset(name, **kw)
 
 
-@needs_ndotv
 @pytest.mark.parametrize("switch", NDOTV_SWITCHES, ids=lambda sw: ",".join(f"{k}={v}" for k, v in sw.items()))
 def test_ndotv_port_matches_the_oracle(switch):
     """Every field of the N.V estimator, a uniform of hbao.comp, equals hbao(dtype=float64) at float32
@@ -685,7 +681,6 @@ def test_ndotv_port_matches_the_oracle(switch):
     assert len(switch) == 1 or moved > 100 * TOL_DECIDED, (switch, moved)
 
 
-@needs_ndotv
 @pytest.mark.parametrize("preset", ["gl_ssao", "gl_ssao_cacheaware", "hbao_plus"])
 @pytest.mark.parametrize("view", ["perspective", "orthographic"])
 def test_ndotv_port_matches_the_specification_on_the_bunny(preset, view):
@@ -705,7 +700,6 @@ def test_ndotv_port_matches_the_specification_on_the_bunny(preset, view):
     assert rmse <= 1e-5 and frac == 0.0, (preset, view, rmse, frac)
 
 
-@needs_ndotv
 @pytest.mark.parametrize("preset", ["gl_ssao", "hbao_plus"])
 def test_ndotv_port_stage_dump_matches_reference_stages(preset):
     """With the N.V estimator the shader's stages are the reference's (docs/stages.md): radius_px is the
@@ -722,7 +716,6 @@ def test_ndotv_port_stage_dump_matches_reference_stages(preset):
     assert np.ptp(ref["wao"][fg]) > 0.1
 
 
-@needs_ndotv
 @pytest.mark.parametrize("wrong,first", [(None, None), (dict(ndotv_bias=0.0), "wao"),
                                          (dict(march_radius_scale=1.0), "radius_px"),
                                          (dict(march_start="step"), "wao"), ("noise", "rotation")],

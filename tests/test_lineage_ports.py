@@ -12,7 +12,7 @@ pixels off by more than 1e-2. Negative controls: the same ports compiled with a 
 Two references:
 
 * ``HBAOParams.preset("gl_ssao" | "gl_ssao_cacheaware" | "hbao_plus", radius=..., sky_depth=...)``
-  through ``hbao_ref.hbao`` in float64 (skipped while the oracle has no such preset);
+  through ``hbao_ref.hbao`` in float64;
 * ``tests/ports/ndotv_spec.py``, a plain NumPy transcription of the estimator's specification that
   shares nothing with hbao-ref's estimator (it also checks the runner's host code).
 
@@ -67,10 +67,7 @@ def _passes(ao, ref, depth):
 
 def _preset_reference(port, scene, noise):
     from hbao_ref import HBAOParams, hbao
-    from hbao_ref.params import PRESETS
 
-    if port not in PRESETS:
-        pytest.skip(f"HBAOParams has no preset {port!r} yet")
     depth, cam, _, far = scene
     params = HBAOParams.preset(port, radius=RADIUS, sky_depth=far)
     return hbao(depth, cam, params, noise=noise, dtype=np.float64)
@@ -111,10 +108,7 @@ def test_broken_copy_fails(scenes, port, bug):
     ref = ndotv_spec.ndotv_ao(scene[0], scene[1], radius=RADIUS, sky_depth=scene[3], noise=noise, preset=port)
     ok, got = _passes(ao, ref, scene[0])
     assert not ok, f"{port} with {bug} passed: RMSE {got[0]:.3g}"
-    try:
-        ref = _preset_reference(port, scene, noise)
-    except pytest.skip.Exception:
-        return
+    ref = _preset_reference(port, scene, noise)
     assert not _passes(ao, ref, scene[0])[0], f"{port} with {bug} passed against the preset"
 
 
