@@ -24,6 +24,7 @@ texel), cache-aware 5.7e-5, HBAO+ 2.2e-5; every broken copy >= 3.1e-2.
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 
@@ -122,3 +123,31 @@ def test_noise_layouts_are_the_hosts():
         assert np.all((jit[:, 2] >= 0) & (jit[:, 2] < 1))
     s, dec = lineage.snorm16(np.array([[1.0, -1.0, 0.5, 0.0]]))
     assert s.tolist() == [[32767, -32768, 16384, 0]] and dec[0, 2] == 16384 / 32767
+
+
+def _gl_ssao_blur_params(sharpness=40.0, blur_sigma=1.5):
+    from hbao_ref import BlurParams
+    from hbao_ref.blur import sigma_range_from_sharpness, sigma_spatial_from_blur_falloff
+
+    return BlurParams(radius_px=3, sigma_spatial=sigma_spatial_from_blur_falloff(1.0 / (2.0 * blur_sigma ** 2)),
+                      sigma_range=sigma_range_from_sharpness(sharpness), range_mode="absolute", border="nearest",
+                      separable=True)
+
+
+@pytest.mark.parametrize("wrong", [None, dict(sharpness=20.0), dict(blur_sigma=1.5 * math.sqrt(math.log(2)))],
+                         ids=["right", "sharpness_20", "natural_gaussian"])
+def test_gl_ssao_blur_is_blurparams(scenes, wrong):
+    """gl_ssao's blur (hbao_blur.frag.glsl: radius 3, exp2 Gaussians of sigma 1.5, absolute depth difference
+    times a sharpness of 40, X then Y) run on llvmpipe over its own AO is BlurParams(radius_px=3,
+    sigma_spatial=sigma_spatial_from_blur_falloff(1 / (2 1.5^2)), sigma_range=sigma_range_from_sharpness(40),
+    range_mode="absolute", border="nearest") (measured RMSE 3.5e-8); a mapping with another sharpness or the
+    natural Gaussian of sigma 1.5 fails the same rule."""
+    from hbao_ref.blur import cross_bilateral_blur
+
+    depth, cam, near, far = scenes["perspective"]
+    ao, _ = lineage.run_gl_ssao(depth, cam, radius=RADIUS, near=near, far=far)
+    port = lineage.gl_ssao_blur(ao, depth, far=far)
+    ref = cross_bilateral_blur(ao, depth, _gl_ssao_blur_params(**(wrong or {})))
+    ok, got = _passes(port, ref, depth)
+    assert ok == (wrong is None), (wrong, got)
+    assert lineage.compare(port, ao, depth)[0] > 10 * RMSE_MAX  # the blur moves the image

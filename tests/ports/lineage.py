@@ -249,6 +249,41 @@ def _reinterleave(ctx, ao_layers, W, H, power, res):
     return _read(out, 1, "f4")[..., 0]
 
 
+def gl_ssao_blur(ao, depth, *, far, sharpness=40.0, fmt="f4"):
+    """gl_ssao's blur (``gl_ssao_blur.frag``, hbao_blur.frag.glsl) of an AO image (row 0 at the top) over
+    its linear depth: the X pass into an (AO, z) target of ``fmt`` (the host's RG16F is ``"f2"``),
+    then the Y pass. The host's sharpness is ``blurSharpness / meters2viewspace`` (ssao.cpp 161 and
+    799: 40). Background pixels carry the far plane's depth, as the host's linearised depth does."""
+    ctx = _context()
+    H, W = depth.shape
+    z = np.where(np.isfinite(depth) & (depth > 0), depth, far)
+    src = np.ascontiguousarray(np.stack([ao, z], -1)[::-1].astype(np.float32))
+    res = []
+    try:
+        import moderngl
+
+        t0 = ctx.texture((W, H), 2, src.astype(np.float16 if fmt == "f2" else np.float32).tobytes(), dtype=fmt)
+        t1 = _tex(ctx, (W, H), 2, fmt)
+        t2 = _tex(ctx, (W, H), 2, "f4")
+        for t in (t0, t1):
+            t.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            t.repeat_x = t.repeat_y = False
+        f1, f2 = ctx.framebuffer([t1]), ctx.framebuffer([t2])
+        res += [t0, t1, t2, f1, f2]
+        prog = _program("gl_ssao_blur.frag")
+        _set(prog, "u_sharpness", float(sharpness))
+        _set(prog, "u_inv_res_dir", (1.0 / W, 0.0))
+        t0.use(0)
+        _draw(ctx, prog, f1, (0, 0, W, H))
+        _set(prog, "u_inv_res_dir", (0.0, 1.0 / H))
+        t1.use(0)
+        _draw(ctx, prog, f2, (0, 0, W, H))
+        return _read(t2, 2, "f4")[..., 0][::-1].astype(np.float64)
+    finally:
+        for r in res:
+            r.release()
+
+
 # ----------------------------------------------------------------------------- HBAO+
 def run_hbao_plus(depth, camera, *, radius, far, bias=0.1, power=2.0, small_scale_ao=1.0, large_scale_ao=1.0,
                   formats=None, bugs=(), jitter_seed=2008):
@@ -393,6 +428,9 @@ def format_costs(radius=0.25):
             else:
                 fl, _ = run_gl_ssao(d, cam, radius=radius, near=near, far=far, random_texture="float")
                 rows.append((port, view, "RGBA16_SNORM noise (vs RGBA32F noise)", *compare(base, fl, d)))
+                blurred = gl_ssao_blur(base, d, far=far)
+                rows.append((port, view, "RG16F (AO, z) into and between the blur passes (blurred image)",
+                             *compare(gl_ssao_blur(base, d, far=far, fmt="f2"), blurred, d)))
             variants.append(("all host formats", dict(formats=HOST_FORMATS["gl_ssao"])))
             for label, kw in variants:
                 a, _ = run_gl_ssao(d, cam, radius=radius, near=near, far=far, deinterleaved=dein, **kw)
