@@ -151,3 +151,23 @@ def test_gl_ssao_blur_is_blurparams(scenes, wrong):
     ok, got = _passes(port, ref, depth)
     assert ok == (wrong is None), (wrong, got)
     assert lineage.compare(port, ao, depth)[0] > 10 * RMSE_MAX  # the blur moves the image
+
+
+def test_hbao_plus_blur_without_its_slope_and_linear_tap_is_blurparams(scenes):
+    """HBAO+'s blur (Blur_Common.hlsl, radius 4) with its depth-slope term and its bilinear tap switched off
+    (VARIANT_NO_DEPTH_SLOPE, VARIANT_POINT_TAPS) is BlurParams(radius_px=4, sigma_spatial_from_blur_falloff(
+    1 / (2 2.5^2)), sigma_range_from_sharpness(16), absolute, nearest) (measured 7.3e-8 RMSE); each of the two
+    moves the image beyond the rule (measured 2.8e-3 and 2.2e-3): what BlurParams does not model
+    (docs/porting.md, section 8)."""
+    from hbao_ref import BlurParams
+    from hbao_ref.blur import cross_bilateral_blur, sigma_range_from_sharpness, sigma_spatial_from_blur_falloff
+
+    depth, cam, near, far = scenes["perspective"]
+    ao, _ = lineage.run_hbao_plus(depth, cam, radius=RADIUS, far=far, power=1.0)
+    bp = BlurParams(radius_px=4, sigma_spatial=sigma_spatial_from_blur_falloff(1.0 / (2.0 * 2.5 ** 2)),
+                    sigma_range=sigma_range_from_sharpness(16.0), range_mode="absolute", border="nearest")
+    plain = lineage.hbao_plus_blur(ao, depth, far=far, variants=("VARIANT_NO_DEPTH_SLOPE", "VARIANT_POINT_TAPS"))
+    ok, got = _passes(plain, cross_bilateral_blur(ao, depth, bp), depth)
+    assert ok, got
+    for one in ("VARIANT_NO_DEPTH_SLOPE", "VARIANT_POINT_TAPS"):
+        assert not _passes(lineage.hbao_plus_blur(ao, depth, far=far, variants=(one,)), plain, depth)[0], one

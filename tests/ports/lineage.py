@@ -353,6 +353,38 @@ def run_hbao_plus(depth, camera, *, radius, far, bias=0.1, power=2.0, small_scal
             r.release()
 
 
+def hbao_plus_blur(ao, depth, *, far, sharpness=16.0, power=1.0, fmt="f4", variants=()):
+    """HBAO+'s blur (``hbao_plus_blur.frag``) of an AO image over its view depth: the reinterleaved
+    (AO, z) pairs (the host's R16G16_FLOAT is ``fmt="f2"``), BlurX into ``fmt``, then BlurY with
+    ``pow(saturate(AO), power)`` (HBAO+ applies its PowExponent there when the blur is on). The
+    host's sharpness is ``Sharpness / MetersToViewSpaceUnits`` (ConstantBuffers.cpp 34-35; default 16).
+    ``variants``: ``"VARIANT_NO_DEPTH_SLOPE"``, ``"VARIANT_POINT_TAPS"`` (hbao_plus_blur.frag)."""
+    ctx = _context()
+    H, W = depth.shape
+    z = np.where(np.isfinite(depth) & (depth > 0), depth, far)
+    src = np.ascontiguousarray(np.stack([ao, z], -1).astype(np.float16 if fmt == "f2" else np.float32))
+    res = []
+    try:
+        t0 = _tex(ctx, (W, H), 2, fmt, src.tobytes())
+        t1 = _tex(ctx, (W, H), 2, fmt)
+        t2 = _tex(ctx, (W, H), 2, "f4")
+        f1, f2 = ctx.framebuffer([t1]), ctx.framebuffer([t2])
+        res += [t0, t1, t2, f1, f2]
+        prog = _program("hbao_plus_blur.frag", variants)
+        _set(prog, "u_sharpness", float(sharpness))
+        _set(prog, "u_pow_exponent", float(power))
+        _set(prog, "u_pass", 0)
+        t0.use(0)
+        _draw(ctx, prog, f1, (0, 0, W, H))
+        _set(prog, "u_pass", 1)
+        t1.use(0)
+        _draw(ctx, prog, f2, (0, 0, W, H))
+        return _read(t2, 2, "f4")[..., 0].astype(np.float64)
+    finally:
+        for r in res:
+            r.release()
+
+
 # ----------------------------------------------------------------------------- scenes
 def bunny_perspective():
     """``(depth, camera, near, far)`` of data/bunny (320x240, background non-finite)."""
