@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 
 from hbao_ref import Camera, HBAOParams, converged_hbao, hbao, noise_texture
 from hbao_ref.params import NDOTV_FIELDS, PRESETS
+from hbao_ref.reference.estimator import hbao_loop
 from hbao_ref.reference.ndotv import converged_pixel, ndotv_loop, ndotv_pixel
 from scenes import plane_depth, random_normals, tilted_normal
 
@@ -49,7 +50,7 @@ BASE = dict(estimator="ndotv", directions=5, steps=3)
 
 #: name -> (the case's fields on top of BASE, the fields it is compared against to show it matters).
 CASES = {
-    "base": ({}, None),
+    "base": ({}, dict(estimator="horizon")),  # the estimator field itself
     "ndotv_bias": (dict(ndotv_bias=0.3), {}),
     "power": (dict(power=2.5), {}),
     "march_radius_scale": (dict(march_radius_scale=0.5), {}),
@@ -110,7 +111,8 @@ def test_fast_equals_slow_loop(name, given_normals, ortho):
     other = None if name in LINEAGE else CASES[name][1]
     if other is not None:
         # The field matters here: a fast path that ignored it would compute `reset`, which differs.
-        reset = ndotv_loop(d, cam, _params(other, ortho), normals=normals, noise=_noise(_params(other, ortho)))
+        q = _params(other, ortho)
+        reset = hbao_loop(d, cam, q, normals=normals, noise=_noise(q))
         assert np.max(np.abs(slow - reset)) > 1e-3, name
 
 
@@ -456,3 +458,17 @@ def test_converged_radius_limit_names_max_radius_px():
     d, cam = _scene(False)
     with pytest.raises(ValueError, match="^max_radius_px"):
         conv(d, cam, HBAOParams.preset("hbao_plus", radius=1e6), directions=4)
+
+
+@pytest.mark.parametrize("resolution", ["full", "half"])
+def test_render_runs_the_ndotv_estimator(resolution):
+    """render() hands the preset to hbao(): at full resolution without a blur it is hbao() itself."""
+    from hbao_ref import BlurParams, render
+
+    d, cam = _scene(False)
+    p = HBAOParams.preset("hbao_plus", radius=2.2, sky_depth=3.9)
+    a = render(d, cam, p, blur=None, resolution=resolution)
+    if resolution == "full":
+        assert np.array_equal(a, fast(d, cam, p))
+    b = render(d, cam, p, blur=BlurParams(), resolution=resolution)
+    assert a.shape == b.shape == d.shape and np.all(np.isfinite(b)) and np.min(b) < 0.9
