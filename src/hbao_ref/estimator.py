@@ -173,6 +173,9 @@ def hbao_unchecked(d: np.ndarray, camera: Camera, params: HBAOParams, *, normals
     (:func:`hbao_ref.tiles.check_pixels`) or None; ``workers``: :func:`hbao_ref.parallel.resolve_workers`'
     count. Returns what :func:`hbao` returns. Conventions: docs/conventions.md.
     """
+    if params.estimator == "ndotv":  # render() enters here: the N.V estimator as hbao() dispatches it
+        return hbao_ndotv(d, camera, params, normals=normals, noise=noise, dtype=dtype, pixels=pixels,
+                          workers=workers, return_stages=return_stages)
     prep = prepare_unchecked(d, camera, normals, dtype=dtype, **prepare_options(params))
     if return_stages:
         stages = _new_stages(prep, params, noise, dtype)
