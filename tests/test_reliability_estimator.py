@@ -142,7 +142,9 @@ def terrace_scenes(draw):
     else:
         cam = Camera.perspective(draw(st.sampled_from([40.0, 60.0, 75.0, 90.0])), W, H)
     params = HBAOParams(
-        radius=draw(st.sampled_from([1.0, 2.0, 3.0])) * (1.0 if not ortho else 1.5),
+        # Not a round number: |S - P| = R exactly would be a tie of the r < 1 test (falloff "none"),
+        # another decision than min_diff's, which the two also take by rounding.
+        radius=draw(st.sampled_from([1.0, 2.0, 3.0])) * (1.0137 if not ortho else 1.5137),
         directions=draw(st.integers(1, 4)), steps=draw(st.integers(1, 3)),
         angle_bias_deg=draw(st.sampled_from([0.0, 10.0, 30.0])),
         falloff=draw(st.sampled_from(["quadratic", "none"])),
@@ -154,7 +156,7 @@ def terrace_scenes(draw):
     return d, cam, params
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(terrace_scenes())
 def test_fast_path_equals_twin_on_repeated_depths(scene):
     from hbao_ref import noise_texture

@@ -288,7 +288,7 @@ def _face_camera(n, V, P):
     flip = _dot(n, V) < 0
     sign = np.where(flip, -1.0, 1.0)
     bg = ~np.isfinite(P[2])
-    return tuple(np.where(bg, np.nan, c * sign) for c in n)
+    return tuple(np.where(bg, np.nan, c * sign + 0.0) for c in n)  # + 0.0: no -0 components
 
 
 @own_errstate
