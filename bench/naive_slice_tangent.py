@@ -18,7 +18,7 @@ orig = rl.sample_term
 def naive_factory():
     state = {}
     def term(P, n, V, S, R, bias, mode="angle"):
-        D = rl._sub(S, P); d2 = rl._dot(D, D)
+        D = rl.sub(S, P); d2 = rl.dot(D, D)
         if d2 == 0: return None
         r = math.sqrt(d2)/R
         if not r < 1: return None

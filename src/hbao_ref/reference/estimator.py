@@ -1,7 +1,8 @@
 """A slow, obviously correct per-pixel transcription of docs/algorithm.md, steps 1-8, with every switch.
 
 The specification a port author can read: written from the algorithm text,
-not from the fast path (it imports nothing of hbao_ref but ``HBAOParams``):
+not from the fast path (it imports nothing of hbao_ref but :mod:`hbao_ref.reference.pixel`, steps
+1-2 of one pixel, and ``HBAOParams``):
 plain Python floats and the math module, one pixel, one direction, one sample
 at a time. :func:`hbao_pixel` is the estimator at one pixel, steps 1-8, each
 marked with its step; :func:`hbao_loop` runs it over an image. The vectorised
@@ -39,178 +40,56 @@ import math
 
 import numpy as np
 
-from ..params import HBAOParams
+from .ndotv import ndotv_pixel
+from .pixel import (OFFSETS, PHI, diff, dot, fetch, is_background, min_diff, neg, neighbour_diffs, pos,
+                    reconstructed_normal, sub, unproject, used_normal, view)
 
 __all__ = ["hbao_pixel", "hbao_loop", "reconstructed_normal", "used_normal", "direction_tangents", "projected_radius",
            "step_plan", "biased_horizon", "sample_term", "placed_texel", "PHI"]
 
 
-def _is_background(d, background_depth):
-    return not math.isfinite(d) or d <= 0 or d >= background_depth
+def _plane_diff(cam, i, j, d, di, dj, n):
+    """Q - P for the point Q of the tangent plane (normal n through P) on the view ray of texel
+    (i + di, j + dj), if the ray faces the plane (the SDK's ``tangent_eye_pos``); else None.
 
-
-def _unproject(cam, i, j, d):
-    x, y = j + 0.5, i + 0.5
-    if cam.ortho:
-        return ((x - cam.cx) / cam.fx, -(y - cam.cy) / cam.fy, -d)
-    return ((x - cam.cx) * d / cam.fx, -(y - cam.cy) * d / cam.fy, -d)
-
-
-def _sub(a, b):
-    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
-
-
-def _dot(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _cross(a, b):
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-def _unit(v):
-    length = math.sqrt(_dot(v, v))
-    if not math.isfinite(length) or length == 0:
-        return None
-    return (v[0] / length, v[1] / length, v[2] / length)
-
-
-def _view(cam, P):
-    if cam.ortho:
-        return (0.0, 0.0, 1.0)
-    return _unit((-P[0], -P[1], -P[2]))
-
-
-def _pos(depth, cam, i, j, background_depth, sky_depth=None):
-    """The point of texel (i, j): None outside the image, or at a background texel (unless sky_depth)."""
-    H, W = depth.shape
-    if not (0 <= i < H and 0 <= j < W):
-        return None
-    d = float(depth[i, j])
-    if _is_background(d, background_depth):
-        if sky_depth is None:
-            return None
-        d = sky_depth
-    return _unproject(cam, i, j, d)
-
-
-def _fetch(depth, cam, i, j, params):
-    """What a neighbour fetch of texel (i, j) sees, by the off-screen and sky rules.
-
-    Inside the image: the texel's point (background: at sky_depth, or None).
-    Outside: None, except with offscreen="edge_depth", where the texel keeps its
-    own (off-screen) centre and takes the depth of the clamped edge texel.
+    Q - P is :func:`diff` with Q's depth g = d + t unknown; it is linear in t:
+    Q - P = diff(g = d) + t r, r = the ray of texel (i + di, j + dj) per unit depth
+    (diff(g = d + 1) - diff(g = d)). The plane n . (Q - P) = 0 gives t = -n . diff(g = d) / (n . r);
+    the ray faces the plane when n . r < 0.
     """
-    H, W = depth.shape
-    bgd, sky = params.background_depth, params.sky_depth
-    if 0 <= i < H and 0 <= j < W:
-        return _pos(depth, cam, i, j, bgd, sky)
-    if params.offscreen != "edge_depth":
-        return None
-    d = float(depth[min(max(i, 0), H - 1), min(max(j, 0), W - 1)])
-    if _is_background(d, bgd):
-        if sky is None:
-            return None
-        d = sky
-    return _unproject(cam, i, j, d)
-
-
-def _min_diff(P, Pa, Pb):
-    """SDK min_diff: V1 = Pa - P, V2 = P - Pb; the shorter, V1 only if strictly shorter."""
-    v1 = None if Pa is None else _sub(Pa, P)
-    v2 = None if Pb is None else _sub(P, Pb)
-    if v1 is None:
-        return v2
-    if v2 is None:
-        return v1
-    return v1 if _dot(v1, v1) < _dot(v2, v2) else v2
-
-
-def _neighbours(depth, cam, i, j, params):
-    """P's right, left, up and down neighbours as the switches see them (None: not usable)."""
-    return [_fetch(depth, cam, i + di, j + dj, params) for di, dj in ((0, 1), (0, -1), (-1, 0), (1, 0))]
-
-
-def reconstructed_normal(depth, cam, i, j, *, background_depth=math.inf, params=None):
-    """Step 2 without given normals: the ``min_diff`` face normal of pixel (i, j), facing the camera."""
-    if params is None:  # the default switches: neighbours outside the image or in the background unused
-        params = HBAOParams(background_depth=background_depth)
-    P = _pos(depth, cam, i, j, params.background_depth)
-    V = _view(cam, P)
-    right, left, up, down = _neighbours(depth, cam, i, j, params)
-    tu = _min_diff(P, right, left)
-    tv = _min_diff(P, up, down)
-    n = None
-    if tu is not None and tv is not None:
-        n = _unit(_cross(tu, tv))
-    if n is None:
-        t = tu if tu is not None else tv
-        t = None if t is None else _unit(t)
-        if t is not None:
-            vt = _dot(V, t)
-            n = _unit((V[0] - vt * t[0], V[1] - vt * t[1], V[2] - vt * t[2]))
-    if n is None:
-        n = V
-    if _dot(n, V) < 0:
-        n = (-n[0], -n[1], -n[2])
-    return n
-
-
-def used_normal(depth, cam, i, j, normals, *, background_depth=math.inf, params=None):
-    """Step 2: the given normal cleaned by the rule of docs/conventions.md, or the reconstructed one."""
-    if normals is None:
-        return reconstructed_normal(depth, cam, i, j, background_depth=background_depth, params=params)
-    g = tuple(float(v) for v in normals[i, j])
-    length = math.sqrt(sum(v * v for v in g)) if all(math.isfinite(v) for v in g) else math.nan
-    if not math.isfinite(length) or length < 1e-6:
-        return reconstructed_normal(depth, cam, i, j, background_depth=background_depth, params=params)
-    n = (g[0] / length, g[1] / length, g[2] / length)
-    bgd = background_depth if params is None else params.background_depth
-    P = _pos(depth, cam, i, j, bgd)
-    if _dot(n, _view(cam, P)) < 0:
-        n = (-n[0], -n[1], -n[2])
-    return n
-
-
-def _plane_point(cam, i, j, n, P):
-    """The point of the tangent plane (normal n through P) on the view ray of texel (i, j), if the ray faces it.
-
-    The SDK's ``tangent_eye_pos`` (the ray's point scaled onto the plane when N.V < 0,
-    i.e. the plane faces the ray); None when it does not.
-    """
-    a = _unproject(cam, i, j, 1.0)  # the ray's point at depth 1 ...
-    b = _unproject(cam, i, j, 0.0)  # ... and at depth 0 (the origin, perspective; the texel on Z = 0, ortho)
-    direction = _sub(a, b)  # the ray, per unit depth
-    A = _dot(n, direction)
+    q0 = diff(cam, i, j, d, di, dj, d)  # Q at P's own depth
+    x, y = j + dj + 0.5, i + di + 0.5
+    r = (0.0, 0.0, -1.0) if cam.ortho else ((x - cam.cx) / cam.fx, -(y - cam.cy) / cam.fy, -1.0)
+    A = dot(n, r)
     if not A < 0:
         return None
-    d = (_dot(n, P) - _dot(n, b)) / A
-    return (b[0] + d * direction[0], b[1] + d * direction[1], b[2] + d * direction[2])
+    t = -dot(n, q0) / A
+    return (q0[0] + t * r[0], q0[1] + t * r[1], q0[2] + t * r[2])
 
 
 def direction_tangents(depth, cam, i, j, normals, n, params):
     """dPdu (per texel to the right) and dPdv (per texel up), the SDK's min_diff tangent basis.
 
-    Reconstructed normals: min_diff of the neighbours as :func:`_fetch` sees them;
+    Reconstructed normals: min_diff of the neighbours as :func:`fetch_depth` sees them;
     an axis with no usable neighbour takes the tangent-plane points of the normal
-    used (:func:`_plane_point`). Given normals: every neighbour is the tangent-plane
+    used (:func:`_plane_diff`). Given normals: every neighbour is the tangent-plane
     point on its ray (the SDK's normal-and-depth path), or its fetched point where
     the ray does not face the plane. Either axis may be None (no tangent).
     """
-    P = _pos(depth, cam, i, j, params.background_depth)
-    fetched = _neighbours(depth, cam, i, j, params)
-    offsets = ((0, 1), (0, -1), (-1, 0), (1, 0))
-    planar = [_plane_point(cam, i + di, j + dj, n, P) for di, dj in offsets]
+    P = pos(depth, cam, i, j, params.background_depth)
+    d = -P[2]
+    fetched = neighbour_diffs(depth, cam, i, j, d, params)
+    planar = [_plane_diff(cam, i, j, d, di, dj, n) for di, dj in OFFSETS]
     if normals is not None:
         nb = [q if q is not None else f for q, f in zip(planar, fetched)]
-        tu, tv = _min_diff(P, nb[0], nb[1]), _min_diff(P, nb[2], nb[3])
+        tu, tv = min_diff(nb[0], neg(nb[1])), min_diff(nb[2], neg(nb[3]))
     else:
-        tu = _min_diff(P, fetched[0], fetched[1])
-        tv = _min_diff(P, fetched[2], fetched[3])
+        tu = min_diff(fetched[0], neg(fetched[1]))
+        tv = min_diff(fetched[2], neg(fetched[3]))
         if tu is None:
-            tu = _min_diff(P, planar[0], planar[1])
+            tu = min_diff(planar[0], neg(planar[1]))
         if tv is None:
-            tv = _min_diff(P, planar[2], planar[3])
+            tv = min_diff(planar[2], neg(planar[3]))
     return tu, tv
 
 
@@ -271,17 +150,17 @@ def sample_term(P, n, V, S, R, bias_rad, *, mode="angle"):
     plane cuts the sample's slice, the plane through P spanned by the view
     vector V and D = S - P: T = (n.V) D - (n.D) V. ``mode`` is angle_bias_mode.
     """
-    D = _sub(S, P)
-    d2 = _dot(D, D)
+    D = sub(S, P)
+    d2 = dot(D, D)
     if d2 == 0:
         return None
     r = math.sqrt(d2) / R
     if not r < 1:
         return None
     sin_phi = D[2] / math.sqrt(d2)
-    nV, nD = _dot(n, V), _dot(n, D)
+    nV, nD = dot(n, V), dot(n, D)
     T = (nV * D[0] - nD * V[0], nV * D[1] - nD * V[1], nV * D[2] - nD * V[2])
-    if _dot(T, T) == 0:
+    if dot(T, T) == 0:
         return None
     return sin_phi - biased_horizon(T[2], math.hypot(T[0], T[1]), bias_rad, mode)[1], r
 
@@ -299,10 +178,9 @@ def _sample_texel(depth, cam, params, row, col):
             return None
         if params.offscreen == "clamp":
             row, col = min(max(row, 0), H - 1), min(max(col, 0), W - 1)
-    return _fetch(depth, cam, row, col, params)
+    return fetch(depth, cam, row, col, params)
 
 
-PHI = 0.6180339887498948482  # the R1 sequence's step (XeGTAO.hlsli)
 
 
 def _jitter(params, s, k, m):
@@ -323,7 +201,7 @@ def _nearest_in_footprint(depth, params, row, col, half):
     for r in range(max(0, row - h), min(H, row + h + 1)):
         for c in range(max(0, col - h), min(W, col + h + 1)):
             d = float(depth[r, c])
-            if _is_background(d, params.background_depth):
+            if is_background(d, params.background_depth):
                 d = math.inf if sky is None else sky
             key = (d / params.radius, r * W + c)
             if best is None or key < best:
@@ -345,14 +223,16 @@ def placed_texel(depth, params, i, j, m, nsteps, step, s, k, dx, dy):
 
 
 def hbao_pixel(depth, cam, params, i, j, *, normals=None, noise=None):
-    """Accessibility A of pixel (i, j), steps 1-8 of docs/algorithm.md."""
+    """Accessibility A of pixel (i, j), steps 1-8 of docs/algorithm.md (N1-N6 for estimator="ndotv")."""
+    if params.estimator == "ndotv":
+        return ndotv_pixel(depth, cam, params, i, j, normals=normals, noise=noise)
     bgd = params.background_depth
     d = float(depth[i, j])
-    if _is_background(d, bgd):
+    if is_background(d, bgd):
         return 1.0
-    P = _unproject(cam, i, j, d)  # step 1
+    P = unproject(cam, i, j, d)  # step 1
     n = used_normal(depth, cam, i, j, normals, background_depth=bgd, params=params)  # step 2
-    V = _view(cam, P)
+    V = view(cam, P)
     max_r = params.max_radius_px if params.step_count == "floor" else None  # "sdk" cuts the steps instead
     R_px = projected_radius(cam, params.radius, d, max_radius_px=max_r)  # step 3
     if noise is None:
@@ -423,8 +303,8 @@ def _direction_sdk(depth, cam, params, i, j, P, tu, tv, nsteps, step, s, dx, dy,
         S = _sample_texel(depth, cam, params, row, col)
         if S is None:
             continue
-        D = _sub(S, P)
-        d2 = _dot(D, D)
+        D = sub(S, P)
+        d2 = dot(D, D)
         if d2 == 0 or not d2 < params.radius ** 2:
             continue
         Dxy = math.hypot(D[0], D[1])
