@@ -37,11 +37,11 @@ import numpy as np
 from ._errstate import own_errstate
 from ._placement import jitter_shift
 from ._validate import float_dtype
-from .geometry import check_depth
 from .noise import resolve_noise, tile_noise
 from .parallel import resolve_workers, run_parallel
+from .geometry import check_depth
 from .params import HBAOParams
-from .prepare import check_camera, check_normals, prepare, prepare_unchecked
+from .prepare import COORD_BOUND, check_camera, check_normals, prepare, prepare_options, prepare_unchecked
 from .stages import STAGES
 from .tiles import check_pixels
 
@@ -165,7 +165,7 @@ def _ndotv_prepared(prep, params: HBAOParams, noise_tile, dt, sel=None, stages=N
         pos, idx, ns, rows, cols = pos[keep], idx[keep], ns[keep], rows[keep], cols[keep]
         rot, j64 = rot64[keep].astype(dt), jit64[keep]
         step = step64[keep].astype(dt)
-        P, _, nrm = prep.geometry_at(idx)
+        _, _, nrm = prep.geometry_at(idx)
         nx, ny, nz = (c.astype(dt) for c in nrm)
         dp = depth_r[idx]
         kx = ((cols + 0.5 - cam.cx) * ax).astype(dt)
@@ -191,6 +191,12 @@ def _ndotv_prepared(prep, params: HBAOParams, noise_tile, dt, sel=None, stages=N
                 dcol, drow = (c_s - cols).astype(dt), (r_s - rows).astype(dt)
                 Dx = dcol * (ax_ * g + bx_) - kx * Dz
                 Dy = -drow * (ay_ * g + by_) + ky * Dz
+                if edge:
+                    # An off-screen texel keeps its own centre, up to R_px (1e15 px) away: |D'x| up to 1e34,
+                    # whose square overflows float32. Beyond COORD_BOUND the sample is far outside the
+                    # radius (W = 0), so bounding it there changes no term.
+                    np.clip(Dx, -COORD_BOUND, COORD_BOUND, out=Dx)
+                    np.clip(Dy, -COORD_BOUND, COORD_BOUND, out=Dy)
                 vv = Dx * Dx + Dy * Dy + Dz * Dz
                 ndv = (nx * Dx + ny * Dy + nz * Dz) / np.sqrt(vv + tiny)
                 a = np.clip(ndv - bias, 0, 1)
@@ -252,31 +258,28 @@ def hbao_ndotv(depth, camera, params: HBAOParams, *, normals=None, noise=None, d
 
     Conventions: docs/conventions.md; the estimator: docs/algorithm.md, "The N.V estimator".
     """
-    if params.estimator != "ndotv":
-        raise ValueError(f"estimator must be 'ndotv' here, got {params.estimator!r}")
+    if not isinstance(params, HBAOParams) or params.estimator != "ndotv":
+        raise ValueError(f"params must be an HBAOParams with estimator='ndotv', got {params!r}")
     dt = float_dtype(dtype).type
     noise_tile = resolve_noise(params, noise)
     check_camera(camera)
     d = check_depth(depth, camera=camera)
     given = check_normals(normals, d.shape)
-    workers = resolve_workers(workers)
     if return_stages and pixels is not None:
         raise ValueError("return_stages needs the whole image: pass pixels=None")
     sel = None if pixels is None else check_pixels(pixels, camera.shape)
     return hbao_ndotv_unchecked(d, camera, params, normals=given, noise=noise_tile, dtype=dt, pixels=sel,
-                                workers=workers, return_stages=return_stages)
+                                workers=resolve_workers(workers), return_stages=return_stages)
 
 
-@own_errstate
-def hbao_ndotv_unchecked(d: np.ndarray, camera, params: HBAOParams, *, normals, noise, dtype, pixels, workers: int,
+def hbao_ndotv_unchecked(d, camera, params: HBAOParams, *, normals, noise, dtype, pixels, workers: int,
                          return_stages: bool):
-    """:func:`hbao_ndotv` without the checks, trusting what :func:`hbao_ref.estimator.hbao_unchecked` trusts.
+    """:func:`hbao_ndotv` without the checks (its inputs as :func:`hbao_ref.estimator.hbao_unchecked` takes them).
 
     Conventions: docs/conventions.md.
     """
-    prep = prepare_unchecked(d, camera, normals, radius=params.radius, background_depth=params.background_depth,
-                             max_radius_px=None, dtype=dtype, edge_depth=params.offscreen == "edge_depth",
-                             sky_depth=params.sky_depth)
+    # N2 clamps the scaled radius: prepare must leave R_px unclamped.
+    prep = prepare_unchecked(d, camera, normals, dtype=dtype, **{**prepare_options(params), "max_radius_px": None})
     if return_stages:
         st = _new_stages(prep, params, dtype)
         ao = _ndotv_prepared(prep, params, noise, dtype, stages=st, workers=workers).reshape(camera.shape)

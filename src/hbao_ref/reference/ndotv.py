@@ -4,7 +4,7 @@ Written from the algorithm text, not from the vectorised code: plain Python
 floats and the math module, one pixel, one direction, one sample at a time.
 The normal (given and cleaned, or reconstructed with ``min_diff`` under the
 fetch rules) is the horizon estimator's slow loop's
-(:func:`hbao_ref.reference.pixel.used_normal`, step 2); what is new here:
+(:func:`hbao_ref.reference.estimator.used_normal`, step 2); what is new here:
 
 - N1: term(S) = clamp(n.V/|V| - ndotv_bias, 0, 1) W, W = clamp(1 - |V|^2/R^2, 0, 1)
   ("none": 1 inside R, else 0), 0 at V = 0 and at a background texel;
@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-from .pixel import PHI, used_normal
+from .estimator import PHI, used_normal
 
 __all__ = ["ndotv_pixel", "ndotv_loop", "converged_pixel", "march_radius", "plan", "sample_point", "term", "weight"]
 
