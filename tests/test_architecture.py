@@ -7,7 +7,8 @@ of every module of ``src/hbao_ref`` finds
 (b) private names (``_x``) imported from another module, or read off another module (``mod._x``);
     a private *module* (``from . import _validate``) may be imported: it exports plain names;
 (c) modules over 600 lines;
-(d) modules other than the command line (``hbao_ref.cli`` and its package) that import ``hbao_ref.cli``.
+(d) modules other than the command line (``hbao_ref.cli`` and its package) that import ``hbao_ref.cli``;
+(e) modules of the package that the layers contract or docs/architecture.md does not place.
 
 Known offenders, owned by work in progress elsewhere in the tree, are listed in ``KNOWN`` and marked
 ``xfail(strict=True)``: when a module is fixed, its test passes, the strict xfail fails, and the entry
@@ -17,6 +18,7 @@ must go.
 from __future__ import annotations
 
 import ast
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -212,3 +214,25 @@ def test_only_the_command_line_imports_the_command_line(module):
         return
     bad = sorted(m for m in ANALYSIS[module][0] if _is_cli(m))
     assert not bad, f"{module} imports the command line ({bad}); the library is below it (docs/architecture.md)"
+
+
+def _contract_layers() -> set[str]:
+    """The module names of the ``layers`` contract in pyproject.toml (optional ones included)."""
+    conf = tomllib.loads((SRC.parent / "pyproject.toml").read_text(encoding="utf-8"))
+    contracts = conf["tool"]["importlinter"]["contracts"]
+    layers = next(c["layers"] for c in contracts if c["type"] == "layers")
+    return {part.strip().strip("()") for line in layers for part in line.replace(":", "|").split("|")}
+
+
+TOP = sorted({m.split(".")[1] for m in MODULES if m != "hbao_ref"})
+
+
+def test_every_module_has_a_layer():
+    missing = sorted(set(TOP) - _contract_layers())
+    assert not missing, f"modules in no layer of pyproject.toml's layers contract: {missing} (docs/architecture.md)"
+
+
+def test_the_document_places_every_module():
+    text = (SRC.parent / "docs" / "architecture.md").read_text(encoding="utf-8")
+    missing = [m for m in TOP if f"`{m}`" not in text]
+    assert not missing, f"docs/architecture.md does not name {missing}"

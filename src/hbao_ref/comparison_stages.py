@@ -29,6 +29,7 @@ from ._compat import keyword_only_options
 from ._compare_images import EXIT_FAIL, EXIT_PASS, CompareReport, check_tolerance, compare, pixel_errors
 from .geometry import background_mask
 from .io import InputError, load_image, parse_spec, read_exr, read_json
+from .stages import AO_STAGES, PER_PIXEL, STAGE_ORDER  # the order of the algorithm: the stage registry
 from .stages_io import INDEX_NAME, read_stages
 
 __all__ = [
@@ -41,10 +42,6 @@ __all__ = [
     "compare_files",
     "compare_stages",
 ]
-
-#: Order of the stages in the algorithm (docs/stages.md): compare_stages reports the first that fails.
-STAGE_ORDER = ("depth_half", "normals_half", "positions", "normals", "radius_px", "steps", "rotation", "jitter",
-               "sin_t", "sin_h", "a_max", "wao", "ao", "raw_ao", "blurred_ao")
 
 # =============================================================================================
 # Recomputing the reference
@@ -309,8 +306,7 @@ STAGE_RULES: dict[str, StageRule] = {
 
 #: Stages whose value at a pixel feeds only that pixel's AO: their departure is named only where the AO
 #: departs at the same pixel. (positions, depth_half and normals_half also feed the neighbours' samples.)
-_PER_PIXEL = ("normals", "radius_px", "steps", "rotation", "jitter", "sin_t", "sin_h", "a_max", "wao", "ao",
-              "raw_ao")
+_PER_PIXEL = PER_PIXEL
 
 
 def stage_rules_markdown() -> str:
@@ -482,7 +478,7 @@ def compare_stages(candidate_dir, reference_dir, *, tolerance: float | None = No
                           reference_name=f"{os.fspath(reference_dir)}/{n}")
         except InputError as e:
             raise InputError(f"stage {n!r}: {e}") from None
-        if n not in ("ao", "raw_ao", "blurred_ao"):
+        if n not in AO_STAGES:
             rep = replace(rep, sense="value")
         reports[n] = rep
         if not rep.passed:
