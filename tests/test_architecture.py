@@ -236,3 +236,14 @@ def test_the_document_places_every_module():
     text = (SRC.parent / "docs" / "architecture.md").read_text(encoding="utf-8")
     missing = [m for m in TOP if f"`{m}`" not in text]
     assert not missing, f"docs/architecture.md does not name {missing}"
+
+
+def test_moved_public_names_stay_importable_with_a_warning():
+    import hbao_ref.estimator as est
+    import hbao_ref.tiles as tiles
+
+    for name in ("TILE", "TILE_BYTES", "TILE_BYTES_PROCESSES", "BLOCK_W"):
+        with pytest.warns(DeprecationWarning, match=f"hbao_ref.tiles.{name}"):
+            assert getattr(est, name) == getattr(tiles, name)
+    with pytest.raises(AttributeError):
+        est.NOT_A_NAME  # noqa: B018

@@ -10,7 +10,7 @@ import importlib
 import inspect
 import warnings
 
-__all__ = ["keyword_only_options", "moved_to_cli", "MOVED_TO_CLI"]
+__all__ = ["keyword_only_options", "moved_to_cli", "MOVED_TO_CLI", "moved_names"]
 
 #: Functions of the command line that lived in library modules in 0.1: module -> names, now in
 #: ``hbao_ref.cli`` (the top layer, which no library module imports).
@@ -60,3 +60,21 @@ def keyword_only_options(fn):
         return fn(*args, **kwargs)
 
     return wrapper
+
+
+def moved_names(module: str, moved: dict[str, str]):
+    """A module ``__getattr__`` for public names that moved to another library module in 0.2.
+
+    Reading ``module.<name>`` for a name of ``moved`` (name -> its new module) warns with a
+    ``DeprecationWarning`` that names the new place and returns the value there; any other
+    missing name raises ``AttributeError`` as usual.
+    """
+
+    def __getattr__(name):
+        target = moved.get(name)
+        if target is None:
+            raise AttributeError(f"module {module!r} has no attribute {name!r}")
+        warnings.warn(f"{module}.{name} is deprecated: use {target}.{name}", DeprecationWarning, stacklevel=2)
+        return getattr(importlib.import_module(target), name)
+
+    return __getattr__

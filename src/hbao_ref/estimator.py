@@ -54,6 +54,7 @@ import math
 
 import numpy as np
 
+from ._compat import moved_names
 from ._errstate import own_errstate
 from ._placement import Placement, mip_levels
 from ._validate import float_dtype
@@ -74,6 +75,10 @@ __all__ = ["hbao", "hbao_unchecked", "converged_hbao", "prepare", "Prepared"]
 #: Also importable from here, as before the estimator was split into modules: the set-up's constants,
 #: the converged estimator's, and the stage table.
 REEXPORTED = (COORD_BOUND, MAX_RADIUS_PX, CONVERGED_EDGE_LIMIT_PX, CONVERGED_IGNORES, STAGES)
+
+#: The tile sizes moved to hbao_ref.tiles; reading them here still works, with a DeprecationWarning.
+__getattr__ = moved_names(__name__, {n: "hbao_ref.tiles" for n in ("TILE", "TILE_BYTES", "TILE_BYTES_PROCESSES",
+                                                                     "BLOCK_W")})
 
 #: Skip pixels with nothing to march and compact the tile as step counts run out (the default).
 #: False marches every foreground pixel with masks instead: the same result, bit for bit, slower;
