@@ -331,7 +331,7 @@ def _unit_or_zero(n: np.ndarray) -> np.ndarray:
 
 def _normals_array(values) -> np.ndarray:
     """``values`` as a float64 copy of shape ``(..., 3)``: the one check of stored normals in io (the
-    core's, of eye-space normals given to ``hbao``, is ``hbao_ref.estimator._check_normals``)."""
+    core's, of eye-space normals given to ``hbao``, is ``hbao_ref.prepare.check_normals``)."""
     a = real_array(values, "normals", allow_bool=True)
     if a.ndim < 1 or a.shape[-1] != 3:
         raise InputError(f"normals must have shape (..., 3), got {a.shape}")
