@@ -666,8 +666,7 @@ def test_every_field_batch_equals_ao_and_a_change_recomputes(kind, name, blender
     assert f"{n} frames: {n} written, 0 skipped" in text, f"{kind}.{name}: a changed field must recompute: {text}"
     _assert_batch_is_ao(out, want, f"{kind}.{name} {argv}")
     # the value acts: `ao` with it differs from `ao` without it (else the comparison above could not fail)
-    if want == ao_bytes(base):
-        pytest.xfail(f"{kind}.{name}: {argv} gives the same AO as {base}: hbao_ref.render ignores it")
+    assert want != ao_bytes(base), f"{kind}.{name}: {argv} gives the same AO as {base} on these frames"
 
 
 def _options(argv):
