@@ -138,7 +138,8 @@ def _gl_ssao_blur_params(sharpness=40.0, blur_sigma=1.5):
                          ids=["right", "sharpness_20", "natural_gaussian"])
 def test_gl_ssao_blur_is_blurparams(scenes, wrong):
     """gl_ssao's blur (hbao_blur.frag.glsl: radius 3, exp2 Gaussians of sigma 1.5, absolute depth difference
-    times a sharpness of 40, X then Y) run on llvmpipe over its own AO is BlurParams(radius_px=3,
+    times a sharpness of 40, X then Y) run on llvmpipe over its own AO is hbao_ref.blur_units.gl_ssao_blur(),
+    i.e. BlurParams(radius_px=3,
     sigma_spatial=sigma_spatial_from_blur_falloff(1 / (2 1.5^2)), sigma_range=sigma_range_from_sharpness(40),
     range_mode="absolute", border="nearest") (measured RMSE 3.5e-8); a mapping with another sharpness or the
     natural Gaussian of sigma 1.5 fails the same rule."""
@@ -146,8 +147,11 @@ def test_gl_ssao_blur_is_blurparams(scenes, wrong):
 
     depth, cam, near, far = scenes["perspective"]
     ao, _ = lineage.run_gl_ssao(depth, cam, radius=RADIUS, near=near, far=far)
+    from hbao_ref.blur_units import gl_ssao_blur
+
     port = lineage.gl_ssao_blur(ao, depth, far=far)
-    ref = cross_bilateral_blur(ao, depth, _gl_ssao_blur_params(**(wrong or {})))
+    bp = gl_ssao_blur() if wrong is None else _gl_ssao_blur_params(**wrong)
+    ref = cross_bilateral_blur(ao, depth, bp)
     ok, got = _passes(port, ref, depth)
     assert ok == (wrong is None), (wrong, got)
     assert lineage.compare(port, ao, depth)[0] > 10 * RMSE_MAX  # the blur moves the image
@@ -168,6 +172,10 @@ def test_hbao_plus_blur_without_its_slope_and_linear_tap_is_blurparams(scenes):
                     sigma_range=sigma_range_from_sharpness(16.0), range_mode="absolute", border="nearest")
     plain = lineage.hbao_plus_blur(ao, depth, far=far, variants=("VARIANT_NO_DEPTH_SLOPE", "VARIANT_POINT_TAPS"))
     ok, got = _passes(plain, cross_bilateral_blur(ao, depth, bp), depth)
+    assert ok, got
+    from hbao_ref.blur_units import hbao_plus_blur
+
+    ok, got = _passes(plain, cross_bilateral_blur(ao, depth, hbao_plus_blur(sharpness=16.0, radius=4)), depth)
     assert ok, got
     for one in ("VARIANT_NO_DEPTH_SLOPE", "VARIANT_POINT_TAPS"):
         assert not _passes(lineage.hbao_plus_blur(ao, depth, far=far, variants=(one,)), plain, depth)[0], one
