@@ -1,0 +1,523 @@
+"""The converged march with conservative skipping (docs/algorithm.md, "Skipping what cannot rise").
+
+:func:`march_tile` computes, for one tile of pixels, the same per-direction
+sums ``WAO`` as the plain converged march of :mod:`hbao_ref.converged`, bit
+for bit, but evaluates only the samples that may raise the horizon. The steps
+of a direction are cut into blocks of :data:`BLOCK` steps; before a block, a
+bound on the attenuation ``a = sin(phi) - sin(t + bias)`` over every texel of
+the block is formed from
+
+- the block's nearest depth, read from a min-depth pyramid (:func:`min_pyramid`):
+  ``sin(phi) <= (d'_P - g_min) / rho``, ``rho`` a lower bound of ``|D'|`` from the
+  block's nearest pixel distance (every texel lies on its own pixel ray);
+- the slice tangent's elevation along the direction, widened by how far the
+  snapped texels' directions may turn it (a Lipschitz bound in the angle).
+
+A pixel whose bound stays below its current horizon ``a_max`` (by a margin that
+covers rounding) cannot take a rise in that block, and a sample that does not
+rise changes neither ``a_max`` nor ``WAO`` (both gain an exact zero): skipping
+it leaves every bit as it was. The pixels whose bound does reach ``a_max``
+march the block with the plain sample update (:meth:`_TileConstants.sample`),
+on a compacted copy of their constants; elementwise IEEE arithmetic does not
+depend on which other pixels share an array, so their values are the plain
+march's. The plain march stays in :mod:`hbao_ref.converged` as the slow twin
+(``converged_hbao(..., skip=False)``); tests/test_converged_skip.py holds the
+two equal on the bundled scenes. Conventions: docs/conventions.md.
+
+Settings without a bound here (``offscreen="edge_depth"``, ``angle_bias_mode="tangent"``
+with the slice tangent) use the plain march (:func:`supported`).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+
+from .march import _TileConstants
+from .params import HBAOParams
+
+__all__: list[str] = []
+
+#: Steps per block (a power of two: the pyramid level is log2(BLOCK)); measured in docs/performance.md.
+BLOCK = 16
+#: Blocks per doubling of the step (geometric blocks) and the longest block.
+PER_OCTAVE = 2
+LONGEST = 16
+#: Pixels with more candidate samples than this in a direction march it plainly.
+MAX_ROUNDS = 16
+#: Steps evaluated before the first block (the snapped texels of the first steps turn the slice most).
+FIRST = 4
+#: Bounds within this much of ``a_max`` (float64; float32: MARGIN32) are treated as reaching it: the
+#: bound is exact arithmetic, the sample's value carries rounding.
+MARGIN64 = 1e-9
+MARGIN32 = 1e-3
+#: Pixels whose tangent's angle may turn faster than this per radian of direction, or that face the
+#: view more grazingly than MIN_FACING, are never skipped (their bounds would be loose or ill-conditioned).
+MAX_TURN = 1e4
+MIN_FACING = 1e-3
+
+STATS = None
+DEBUG = None
+_PER_PIXEL = ("idx", "col", "row", "dp", "kx", "ky", "nx", "ny", "nz", "vx", "vy", "vz", "c")
+
+
+def supported(params: HBAOParams, camera) -> bool:
+    """Whether :func:`march_tile` has a bound for these settings (else the plain march runs)."""
+    if params.offscreen == "edge_depth":
+        return False
+    if params.tangent != "direction" and params.angle_bias_mode == "tangent":
+        return False
+    ax, bx, ay, by = camera.unproject_coefficients()
+    return (bx == 0 and by == 0) or (ax == 0 and ay == 0)
+
+
+def min_pyramid(depth_r: np.ndarray, shape, level: int) -> np.ndarray:
+    """The minimum of ``depth_r`` over aligned ``2^level`` x ``2^level`` cells (edge cells clipped)."""
+    H, W = shape
+    g = depth_r.reshape(H, W)
+    for _ in range(level):
+        h, w = g.shape
+        if h % 2:
+            g = np.concatenate([g, g[-1:]], axis=0)
+        if w % 2:
+            g = np.concatenate([g, g[:, -1:]], axis=1)
+        g = np.minimum(np.minimum(g[0::2, 0::2], g[0::2, 1::2]), np.minimum(g[1::2, 0::2], g[1::2, 1::2]))
+    return np.ascontiguousarray(g)
+
+
+def _subset(tc: _TileConstants, sub: np.ndarray) -> _TileConstants:
+    """A copy of ``tc`` holding only the pixels ``sub`` (in that order), with its own work arrays."""
+    out = copy.copy(tc)
+    for name in _PER_PIXEL:
+        v = getattr(tc, name, None)
+        if v is not None:
+            setattr(out, name, v[sub])
+    if tc.direction:
+        out.tu = tuple(v[sub] for v in tc.tu)
+        out.tv = tuple(v[sub] for v in tc.tv)
+    out._scratch = None
+    return out
+
+
+class _Bounds:
+    """Per-pixel constants of the bound (float64): lateral scale, slice-tangent terms."""
+
+    def __init__(self, prep, tc: _TileConstants, params: HBAOParams):
+        cam = prep.camera
+        ax, bx, ay, by = cam.unproject_coefficients()
+        dp = tc.dp.astype(np.float64)
+        if cam.ortho:
+            # D'xy = (dcol bx', -drow by') exactly (bx' = bx / R).
+            ex, ey = bx / prep.radius, by / prep.radius
+        else:
+            # D' = g' q_S - d'_P q_P on the pixels' rays q = (ax (x - cx), -ay (y - cy), -1).
+            ex, ey = ax, ay
+        self.ex, self.ey, self.ortho = ex, ey, cam.ortho
+        # |q_P.xy|, q_P = P' / d'_P the pixel's ray (perspective)
+        self.kx, self.ky = tc.kx.astype(np.float64), tc.ky.astype(np.float64)
+        self.direction = tc.direction
+        if tc.direction:
+            return
+        n = [v.astype(np.float64) for v in (tc.nx, tc.ny, tc.nz)]
+        V = [v.astype(np.float64) for v in (tc.vx, tc.vy, tc.vz)]
+        c = tc.c.astype(np.float64)
+        # The slice of a texel offset at angle psi (x right, y up) holds V and E = (ex cos psi, ey sin psi, 0);
+        # its tangent is T(psi) = c E - (n.E) V = cos psi A + sin psi B.
+        A = [c * ex * (k == 0) - n[0] * ex * V[k] for k in range(3)]
+        B = [c * ey * (k == 1) - n[1] * ey * V[k] for k in range(3)]
+        self.A, self.B = A, B
+        aa = sum(a * a for a in A)
+        bb = sum(b * b for b in B)
+        ab = sum(a * b for a, b in zip(A, B))
+        tr, det = aa + bb, aa * bb - ab * ab
+        disc = np.sqrt(np.maximum(tr * tr - 4 * det, 0))
+        lo = np.maximum((tr - disc) / 2, 0)
+        hi = (tr + disc) / 2
+        with np.errstate(divide="ignore", invalid="ignore"):
+            turn = np.sqrt(hi / lo)  # |dT^/dpsi| <= sigma_max / sigma_min of [A B]
+        self.turn = np.where((lo > 0) & (c >= MIN_FACING) & (turn <= MAX_TURN), turn, np.inf)
+        self.b = math.radians(params.angle_bias_deg)
+
+    def slice_floor(self, pix, dcol, drow, fixed=None):
+        """sin(t + bias) of the slices of texel offsets ``(dcol, drow)`` (y down) at pixels ``pix``,
+        in exact arithmetic; -1 where the tangent is ill-conditioned (no bound). ``fixed``: the
+        direction tangent's value (``tangent="direction"``), returned as is."""
+        if fixed is not None:
+            return fixed
+        T = [dcol * a[pix] - drow * b[pix] for a, b in zip(self.A, self.B)]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            Txy = np.sqrt(T[0] * T[0] + T[1] * T[1])
+            inv = 1 / np.sqrt(Txy * Txy + T[2] * T[2])
+            sin_t = T[2] * inv
+            low = sin_t * math.cos(self.b) + Txy * inv * math.sin(self.b)
+        # sin t > cos b: t + bias >= 90 deg, where the sample does not count (1 is above any sin(phi))
+        low = np.where(sin_t > math.cos(self.b), 1.0, low)
+        good = np.isfinite(low) & np.isfinite(self.turn[pix])
+        return np.where(good, low, -1.0)
+
+    def tangent_floor(self, c: float, s: float):
+        """``tau(theta) = t + bias`` of the slice along the direction ``(c, s)`` (y down), radians."""
+        cth, sth = c, -s
+        T = [cth * a + sth * b for a, b in zip(self.A, self.B)]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            sin_t = T[2] / np.sqrt(T[0] * T[0] + T[1] * T[1] + T[2] * T[2])
+        tau = np.arcsin(np.clip(sin_t, -1, 1)) + self.b
+        return np.where(np.isfinite(tau), tau, -math.pi / 2)
+
+
+def _blocks(first, m_max):
+    """The blocks ``(m0, m1, L)`` of steps ``first..m_max``: lengths ``L`` powers of two near m0 / PER_OCTAVE."""
+    out = []
+    m0 = first
+    while m0 <= m_max:
+        L = 1
+        while 2 * L <= min(m0 / PER_OCTAVE, LONGEST):
+            L *= 2
+        out.append((m0, min(m0 + L, m_max + 1), L))
+        m0 += L
+    return out
+
+
+def _window_mins(base, ocol, orow, longest):
+    """``{L: M_L}`` over the padded box ``base`` (depths, clamped to the image) for one direction.
+
+    ``M_L[q]`` is at most the depth of every texel ``q + o[m0 + j] - o[m0]``, ``j < L``, for every
+    block start ``m0``: ``M_1`` is the depth itself and ``M_2L[q] = min(M_L[q], M_L[q + d])`` over
+    every difference ``d = o[m + L] - o[m]`` of the direction's offsets (one or two values), so that
+    ``M_L`` bounds a superset of each block's texels; one or two passes over the box per doubling.
+    Entries within ``2 * longest`` of the box's edge are not bounds (never read: see ``pad``).
+    """
+    h, w = base.shape
+    out = {1: base}
+    M = base
+    L = 1
+    while L < longest:
+        deltas = sorted(set(zip((orow[L:] - orow[:-L]).tolist(), (ocol[L:] - ocol[:-L]).tolist())))
+        N2 = M.copy()
+        for dr, dc in deltas:
+            ys, ye = max(0, -dr), min(h, h - dr)
+            xs, xe = max(0, -dc), min(w, w - dc)
+            np.minimum(N2[ys:ye, xs:xe], M[ys + dr:ye + dr, xs + dc:xe + dc], out=N2[ys:ye, xs:xe])
+        L *= 2
+        M = N2
+        out[L] = M
+    return out
+
+
+def march_tile(prep, tc: _TileConstants, r: np.ndarray, N: int, dt, params: HBAOParams, m_limit,
+               stats=None) -> np.ndarray:
+    """``sum_k WAO_k`` of the tile's pixels (sorted by radius, descending), as the plain march computes it.
+
+    ``m_limit(c, s, unit)``: the plain march's last step of a direction.
+    """
+    cam = prep.camera
+    H, W = cam.shape
+    margin = MARGIN64 if np.dtype(dt) == np.float64 else MARGIN32
+    bd = _Bounds(prep, tc, params)
+    size = tc.idx.size
+    row = tc.idx // W
+    col = tc.idx % W
+    dp = tc.dp.astype(np.float64)
+    # Per-pixel terms of the sin(phi) bound (see _phi_bound).
+    dp2 = dp * dp
+    qxy = np.hypot(bd.kx, bd.ky)
+    kxp, kxm = np.maximum(bd.kx, 0) * bd.ex, np.maximum(-bd.kx, 0) * bd.ex
+    kyp, kym = np.maximum(bd.ky, 0) * bd.ey, np.maximum(-bd.ky, 0) * bd.ey
+    # The tile's depths, padded by the reach of its longest march (clamped to the image), once for all directions.
+    reach = int(math.floor(r[0])) + 2 if r.size else 2
+    pad = 2 * LONGEST + 2
+    ya, yb = int(row.min()) - reach - pad, int(row.max()) + reach + pad + 1
+    xa, xb = int(col.min()) - reach - pad, int(col.max()) + reach + pad + 1
+    depth2d = prep.depth_r.reshape(H, W)
+    base = depth2d[np.clip(np.arange(ya, yb), 0, H - 1)[:, None], np.clip(np.arange(xa, xb), 0, W - 1)[None, :]]
+    base = base.astype(np.float64)
+    # Per direction, the rows/columns of base around the tile swept by its offsets (see below).
+    reach_y0, reach_y1 = int(row.min()) - ya - pad, int(row.max()) - ya + pad + 1
+    reach_x0, reach_x1 = int(col.min()) - xa - pad, int(col.max()) - xa + pad + 1
+    total = np.zeros(size, dt)
+    for k in range(N):
+        theta = 2 * math.pi * k / N
+        c, s = math.cos(theta), -math.sin(theta)
+        unit = 1.0 / max(abs(c), abs(s))
+        m_max = m_limit(c, s, unit)
+        counts = np.searchsorted(-r, -(np.arange(1, m_max + 1) * unit), side="right")
+        horizon = None
+        if tc.direction:
+            horizon = tc.horizon(np.full(size, dt(c), dtype=dt), np.full(size, dt(s), dtype=dt))
+            # The SDK's rule compares with sin h0 itself; undefined tangents never count (treated as 1).
+            low0 = np.where(horizon[1], horizon[0].astype(np.float64), 1.0)
+            turn = np.zeros(size)
+        else:
+            low0 = np.sin(bd.tangent_floor(c, s))
+            turn = bd.turn
+        a_max = np.zeros(size, dt)
+        wao = np.zeros(size, dt)
+
+        def plain(m0, m1, sub=None):
+            """Steps m0..m1-1 with the plain sample update, for all pixels or the subset ``sub``."""
+            if sub is None:
+                t, am, wa, cnt = tc, a_max, wao, counts
+            else:
+                t = _subset(tc, sub)
+                am, wa = a_max[sub], wao[sub]
+                cnt = np.searchsorted(-r[sub], -(np.arange(1, m_max + 1) * unit), side="right")
+            hz = None
+            if horizon is not None:
+                hz = horizon if sub is None else (horizon[0][sub], horizon[1][sub])
+            for m in range(m0, m1):
+                n = int(cnt[m - 1])
+                if n == 0:
+                    break
+                d = dt(m * unit)
+                t.sample(n, np.full(n, d * dt(c), dtype=dt), np.full(n, d * dt(s), dtype=dt), am[:n], wa[:n],
+                         horizon=hz)
+            if sub is not None:
+                a_max[sub] = am
+                wao[sub] = wa
+
+        first = min(FIRST, m_max + 1)
+        plain(1, first)
+        if first > m_max or counts[first - 1] == 0:
+            total += wao
+            continue
+        # The texel offsets of every step (the same for every pixel): what sample() snaps to.
+        ms = np.arange(1, m_max + 1)
+        dist = (ms * unit).astype(dt)
+        ocol = np.floor(dist * dt(c) + dt(0.5)).astype(np.int64)
+        orow = np.floor(dist * dt(s) + dt(0.5)).astype(np.int64)
+        w2 = (bd.ex * ocol) ** 2 + (bd.ey * orow) ** 2  # |w|^2 of each step (see _phi_bound)
+        # How far each offset's angle (x right, y up) turns from the direction's (plus rounding room).
+        dev = np.abs(np.angle(np.exp(1j * (np.arctan2(-orow, ocol) - theta)))) + 1e-9
+        # The last step at which a pixel's texels are still in the image (offsets are monotone per axis);
+        # a block beyond it is marched plainly (clamped or skipped texels have no bound here).
+        last = np.full(size, m_max)
+        for o, pos, extent in ((ocol, col, W), (orow, row, H)):
+            if o[-1] > 0:
+                last = np.minimum(last, np.searchsorted(o, extent - 1 - pos, side="right"))
+            elif o[-1] < 0:
+                last = np.minimum(last, np.searchsorted(-o, pos, side="right"))
+        blocks = _blocks(first, m_max)
+        # The windows are needed at the block starts p + o[m0] only: the tile swept along the direction.
+        longest = max(L for _, _, L in blocks)
+        y0 = int(min(0, orow.min())) + reach_y0
+        y1 = int(max(0, orow.max())) + reach_y1
+        x0 = int(min(0, ocol.min())) + reach_x0
+        x1 = int(max(0, ocol.max())) + reach_x1
+        wins = _window_mins(base[y0:y1, x0:x1], ocol, orow, longest)
+        dbw = x1 - x0
+        dorigin = (row - ya - y0) * dbw + (col - xa - x0)
+        # Candidates: the samples that may rise, judged against the horizon after the first steps (it only
+        # grows, so a later horizon would leave fewer). Each block is judged first by a bound from its
+        # nearest depth, then the samples of the blocks that pass by their own sin(phi).
+        floor_a = a_max.astype(np.float64) - margin
+        cand_pix, cand_step = [], []
+        for m0, m1, L in blocks:
+            n = int(counts[m0 - 1])
+            if n == 0:
+                break
+            j = slice(m0 - 1, m1 - 1)
+            gflat = wins[L].reshape(-1)
+            dz = dp[:n] - gflat[dorigin[:n] + (int(orow[m0 - 1]) * dbw + int(ocol[m0 - 1]))]
+            up = _phi_bound(dz, dp[:n], dp2[:n], qxy[:n], float(w2[j].min()), float(w2[j].max()), bd.ortho)
+            # sin(t + bias) >= sin(tau) - turn * angle (sin is 1-Lipschitz; tau within turn * angle)
+            up -= low0[:n]
+            up += turn[:n] * float(dev[j].max())
+            need = up > floor_a[:n]
+            need |= last[:n] < m1 - 1
+            sub = np.flatnonzero(need)
+            if stats is not None:
+                stats[0] += n * (m1 - m0)
+                stats[1] += sub.size * (m1 - m0)
+            if sub.size == 0:
+                continue
+            # The block's samples of these pixels, up to sin(phi), by the sample's own arithmetic.
+            steps = np.arange(m0, m1)[:, None]
+            rs, ls = r[sub][None, :], last[sub][None, :]
+            cs, rws = col[sub][None, :], row[sub][None, :]
+            cc = np.clip(cs + ocol[j, None], 0, W - 1)
+            rr = np.clip(rws + orow[j, None], 0, H - 1)
+            g = prep.depth_r[rr * W + cc]
+            dcol = (cc - cs).astype(dt)
+            drow = (rr - rws).astype(dt)
+            Dz = tc.dp[sub][None, :] - g
+            if cam.ortho:
+                Dx = dcol * tc.bx
+                Dy = drow * -tc.by
+            else:
+                Dx = dcol * (g * tc.ax)
+                Dx -= tc.kx[sub][None, :] * Dz
+                Dy = drow * (g * -tc.ay)
+                Dy += tc.ky[sub][None, :] * Dz
+            r2 = Dx * Dx
+            r2 += Dy * Dy
+            r2 += Dz * Dz
+            # A sample may rise only where it counts (r2 < 1) and sin(phi) - low > a_max; outside the
+            # image (clamped texels, where the tangent bound does not hold) every sample is a candidate.
+            sin_phi = Dz / np.sqrt(r2 + tc.tiny)
+            ok = sin_phi - (low0[sub][None, :] - turn[sub][None, :] * dev[j, None]) > floor_a[sub][None, :]
+            out_ = ls < steps
+            if out_.any():
+                # Clamped texels turn the slice arbitrarily: there, sin(t + bias) of the texel's own slice.
+                oi = np.nonzero(out_)
+                low_o = bd.slice_floor(sub[oi[1]], dcol[oi].astype(np.float64), drow[oi].astype(np.float64),
+                                       low0[sub[oi[1]]] if tc.direction else None)
+                ok[oi] = sin_phi[oi] - low_o > floor_a[sub[oi[1]]]
+            ok &= r2 < 1
+            ok &= steps * unit <= rs
+            si, pi = np.nonzero(ok)
+            cand_pix.append(sub[pi])
+            cand_step.append(si + m0)
+        if cand_pix:
+            pix = np.concatenate(cand_pix)
+            stp = np.concatenate(cand_step)
+            if stats is not None:
+                stats[2] += pix.size
+            # Each pixel's candidates in step order, in rounds: round i takes every pixel's i-th candidate.
+            order = np.lexsort((stp, pix))
+            pix, stp = pix[order], stp[order]
+            starts = np.flatnonzero(np.r_[True, pix[1:] != pix[:-1]])
+            rank = np.arange(pix.size) - np.repeat(starts, np.diff(np.r_[starts, pix.size]))
+            by_rank = np.argsort(rank, kind="stable")
+            bounds = np.searchsorted(rank[by_rank], np.arange(rank.max() + 2))
+            # Pixels with many candidates march the rest of the direction plainly (fewer, fuller rounds).
+            many = np.zeros(size, bool)
+            heavy = pix[starts[np.diff(np.r_[starts, pix.size]) > MAX_ROUNDS]]
+            many[heavy] = True
+            rounds = min(int(rank.max()) + 1, MAX_ROUNDS)
+            for i in range(rounds):
+                sel_ = by_rank[bounds[i]:bounds[i + 1]]
+                sel_ = sel_[~many[pix[sel_]]]
+                p_, m_ = pix[sel_], stp[sel_]
+                t = _subset(tc, p_)
+                am, wa = a_max[p_], wao[p_]
+                d = (m_ * unit).astype(dt)
+                hz = None if horizon is None else (horizon[0][p_], horizon[1][p_])
+                t.sample(p_.size, d * dt(c), d * dt(s), am, wa, horizon=hz)
+                a_max[p_] = am
+                wao[p_] = wa
+            if heavy.size:
+                if DEBUG is not None:
+                    hs = np.sort(heavy)
+                    before = a_max[hs].copy()
+                    DEBUG.append((k, hs.size, size, np.median(bd.turn[hs]) if not tc.direction else 0,
+                                  np.median(np.diff(np.r_[starts, pix.size])[np.isin(pix[starts], hs)])))
+                plain(first, m_max + 1, np.sort(heavy))
+        total += wao
+    return total
+
+
+def _phi_bound(dz, dp, dp2, qxy, w2min, w2max, ortho):
+    """An upper bound of ``sin(phi)`` over the valid samples (``|D'| < 1``) of a block whose largest ``D'z`` is ``dz``.
+
+    Perspective: a texel at offset ``w = (ax dcol, -ay drow, 0)`` lies on the ray ``q_S = q_P + w``
+    and ``D' = g' w - D'z q_P`` exactly (``g' = d'_P - D'z`` its depth), so ``D'.z = D'z`` and
+    ``|D'.xy| >= lat = g' |w| - |D'z| |q_P.xy|``. For ``D'z > 0``, ``sin(phi) = D'z / |D'| <=
+    D'z / sqrt(D'z^2 + lat^2)``, increasing in ``D'z`` (``lat`` falls as ``D'z`` grows): at the
+    block's largest ``D'z`` and smallest ``|w|``. For ``D'z < 0``, ``sin(phi) = D'z / |D'|`` with
+    ``|D'| <= min(1, g' |w| + |D'z| |q_P.xy| + |D'z|)`` (a sample counts only inside the radius),
+    increasing in ``D'z``: at the largest ``D'z`` and ``|w|``. Orthographic: ``D'.xy = w'`` exactly.
+    """
+    with np.errstate(invalid="ignore", divide="ignore"):
+        wmin, wmax = math.sqrt(w2min), math.sqrt(w2max)
+        adz = np.abs(dz)
+        if ortho:
+            lat = np.full(dz.shape, wmin)
+            far = wmax + adz
+        else:
+            g = dp - dz
+            lat = g * wmin
+            lat -= adz * qxy
+            np.maximum(lat, 0, out=lat)
+            far = g * wmax
+            far += adz * (qxy + 1)
+        pos = dz / np.sqrt(dz * dz + lat * lat)
+        neg = dz / np.minimum(far, 1.0)
+        return np.where(dz > 0, pos, np.where(dz < 0, neg, 0.0))
+
+
+def converged_prepared(prep, p: HBAOParams, dt, sel, workers: int, *, skip: bool = True, progress=False):
+    """The converged sums for the flat pixels ``sel`` (None: all), flat output (``converged_hbao``'s body).
+
+    ``skip=False`` runs the plain march (the slow twin). Tiles run in forked worker processes
+    where :func:`hbao_ref.parallel.use_processes` allows it, else in threads.
+    """
+    from .estimator import _descending, _run_tiles, _tile_pixels, _tile_plan, _tile_positions
+    from .parallel import shared_ones, use_processes
+
+    cam = prep.camera
+    H, W = cam.shape
+    rpx = prep.radius_px.reshape(-1)
+    size = H * W if sel is None else sel.size
+    N = p.directions
+    processes = use_processes(workers, size)
+    out = shared_ones(size, dt) if processes else np.ones(size, dtype=dt)
+    contrast = None if p.contrast == 1.0 else dt(p.contrast)
+    plan = _tile_plan((H, W), sel, _tile_pixels(dt, processes), workers)
+    skip = skip and supported(p, cam)
+
+    def tile(item):
+        pos, idx = _tile_positions(item, W, sel)
+        # Sort by radius (descending): along any direction, the pixels still marching are a prefix.
+        r = rpx[idx]
+        keep = np.flatnonzero(r >= 1)
+        keep = keep[_descending(r[keep], math.inf)]
+        if keep.size == 0:
+            return
+        pos, idx, r = pos[keep], idx[keep], r[keep]
+        tc = _TileConstants(prep, idx, dt, p)
+
+        def m_limit(c, s, unit):
+            m_max = int(math.floor(r[0] / unit)) if r.size else 0
+            # Past the distance at which every coordinate that moves has left the image, each sample
+            # is the same clamped texel (offscreen="clamp") or is ignored ("skip"), so it changes
+            # nothing: stop there. (A coordinate that moves less than 1/4 texel over the whole
+            # radius never leaves its texel.) Without this a radius larger than the image marches
+            # R_px samples per direction, up to MAX_RADIUS_PX = 1e15. With "edge_depth" the samples
+            # keep moving off the image (their own centres), so the march goes on to R_px.
+            if not tc.edge:
+                reach = 0.0
+                for v, extent in ((c, W), (s, H)):
+                    if r.size and abs(v) * r[0] >= 0.25:
+                        reach = max(reach, extent / abs(v))
+                m_max = min(m_max, int(math.floor(reach / unit)) + 1)
+            return m_max
+
+        if skip:
+            total = march_tile(prep, tc, r, N, dt, p, m_limit, STATS)
+        else:
+            total = _plain_tile(tc, r, N, dt, m_limit)
+        if contrast is None:
+            out[pos] = np.clip(1 - total / dt(N), 0, 1)
+        else:
+            out[pos] = np.clip(1 - contrast * (total / dt(N)), 0, 1)
+
+    _run_tiles(tile, plan, workers, progress, processes=processes)
+    return out.copy() if processes else out
+
+
+def _plain_tile(tc, r, N, dt, m_limit):
+    """The plain converged march of one tile: every step of every direction (the slow twin)."""
+    size = tc.idx.size
+    total = np.zeros(size, dt)
+    for k in range(N):
+        theta = 2 * math.pi * k / N
+        c, s = math.cos(theta), -math.sin(theta)
+        unit = 1.0 / max(abs(c), abs(s))  # pixels per step: one texel along the major axis
+        m_max = m_limit(c, s, unit)
+        counts = np.searchsorted(-r, -(np.arange(1, m_max + 1) * unit), side="right")
+        horizon = None
+        if tc.direction:
+            horizon = tc.horizon(np.full(size, dt(c), dtype=dt), np.full(size, dt(s), dtype=dt))
+        a_max = np.zeros(size, dt)
+        wao = np.zeros(size, dt)
+        for m in range(1, m_max + 1):
+            n = int(counts[m - 1])
+            if n == 0:
+                break
+            dist = dt(m * unit)
+            tc.sample(n, np.full(n, dist * dt(c), dtype=dt), np.full(n, dist * dt(s), dtype=dt), a_max[:n],
+                      wao[:n], horizon=horizon)
+        total += wao
+    return total
