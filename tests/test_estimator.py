@@ -349,7 +349,7 @@ def test_result_independent_of_workers_and_tiles(monkeypatch):
     depth, cam = random_scene(rng, H=40, W=50)
     p = HBAOParams(radius=1.5)
     ref = hbao(depth, cam, p, workers=1)
-    monkeypatch.setattr(hbao_ref.estimator, "TILE", 97)
+    monkeypatch.setattr(hbao_ref.tiles, "TILE", 97)
     for w in (1, 2, 3):
         assert hbao(depth, cam, p, workers=w).tobytes() == ref.tobytes()
     with pytest.raises(ValueError, match="workers"):
@@ -404,7 +404,7 @@ def test_float32_addresses_every_texel_of_a_large_image():
     cols = rng.integers(0, W, 40)
     pix = np.stack([rows, cols], axis=1)
     a32 = hbao(depth, cam, p, pixels=pix, dtype=np.float32).astype(np.float64)
-    truth = np.array([hbao_pixel(depth, cam, p, i, j, None, None) for i, j in pix])
+    truth = np.array([hbao_pixel(depth, cam, p, i, j, normals=None, noise=None) for i, j in pix])
     diff = np.abs(a32 - truth)
     assert np.mean(diff < 1e-4) > 0.9, diff
     assert np.max(diff) < 0.2
