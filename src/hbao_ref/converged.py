@@ -24,12 +24,18 @@ from ._validate import float_dtype
 from .camera import Camera
 from .march import TileConstants, accessibility
 from .ndotv import converged_ndotv
-from .parallel import resolve_workers
+from . import converged_march
+from .parallel import resolve_workers, shared_ones, use_processes
 from .params import HBAOParams
 from .prepare import prepare_params
-from .tiles import check_pixels, descending, progress_bar, run_tiles, tile_pixels, tile_plan, tile_positions
+from .tiles import check_pixels, descending, run_tiles, tile_pixels, tile_plan, tile_positions
 
 __all__ = ["converged_hbao", "CONVERGED_IGNORES", "CONVERGED_EDGE_LIMIT_PX"]
+
+#: Skip the samples that cannot raise the horizon (:mod:`hbao_ref.converged_march`, the default).
+#: False marches every sample (:func:`plain_march`): the same result, bit for bit, about 2-3x slower;
+#: tests/test_converged_skip.py holds the two equal.
+SKIP = True
 
 _UNSET = object()
 #: The keywords converged_hbao took before it took an HBAOParams (deprecated; removed in the next release),
@@ -156,8 +162,13 @@ def converged_hbao(depth, camera: Camera, params: HBAOParams | None = None, *, d
         raise ValueError(f"converged_hbao with offscreen='edge_depth' marches every texel out to R_px, here up to "
                          f"{rpx.max():.3g} px; set max_radius_px <= {CONVERGED_EDGE_LIMIT_PX:g}")
     workers = resolve_workers(workers)
-    plan = tile_plan((H, W), sel, tile_pixels(dt), workers=workers)
-    bar = progress_bar(progress, N * len(plan), "converged_hbao", unit="dir")
+    # Worker processes (forked; they write the output in shared memory) or threads, as hbao's.
+    processes = use_processes(workers, H * W if sel is None else sel.size)
+    if processes:
+        out = shared_ones(out.size, dt)
+    plan = tile_plan((H, W), sel, tile_pixels(dt, processes=processes), workers=workers)
+    # Skip the samples that cannot rise (hbao_ref.converged_march), where a bound exists for the settings.
+    skip = SKIP and converged_march.supported(p, camera)
 
     def tile(item):
         pos, idx = tile_positions(item, W, sel)
@@ -166,17 +177,12 @@ def converged_hbao(depth, camera: Camera, params: HBAOParams | None = None, *, d
         keep = np.flatnonzero(r >= 1)
         keep = keep[descending(r[keep], math.inf)]
         if keep.size == 0:
-            if bar is not None:
-                bar.update(N)
             return
         pos, idx, r = pos[keep], idx[keep], r[keep]
         tc = TileConstants(prep, idx, dt, p)  # steps 1, 2 and 5's per-pixel terms, as hbao's
-        total = np.zeros(idx.size, dt)
-        for k in range(N):
-            # Step 4, converged: direction k at 2 pi k / N, no rotation; one sample per texel of the major axis.
-            theta = 2 * math.pi * k / N
-            c, s = math.cos(theta), -math.sin(theta)
-            unit = 1.0 / max(abs(c), abs(s))  # pixels per step: one texel along the major axis
+
+        def m_limit(c, s, unit):
+            """The last step of direction ``(c, s)`` (``unit`` pixels per step)."""
             m_max = int(math.floor(r[0] / unit)) if r.size else 0
             # Past the distance at which every coordinate that moves has left the image, each sample
             # is the same clamped texel (offscreen="clamp") or is ignored ("skip"), so it changes
@@ -190,29 +196,45 @@ def converged_hbao(depth, camera: Camera, params: HBAOParams | None = None, *, d
                     if r.size and abs(v) * r[0] >= 0.25:
                         reach = max(reach, size / abs(v))
                 m_max = min(m_max, int(math.floor(reach / unit)) + 1)
-            counts = np.searchsorted(-r, -(np.arange(1, m_max + 1) * unit), side="right")
-            horizon = None
-            if tc.direction:  # step 5″ (tangent="direction"): one tangent per direction
-                horizon = tc.horizon(np.full(idx.size, dt(c), dtype=dt), np.full(idx.size, dt(s), dtype=dt))
-            # Step 6 (seed "Per-sample attenuation"), with steps 5 and 7 in TileConstants.sample, as hbao's.
-            a_max = np.zeros(idx.size, dt)
-            wao = np.zeros(idx.size, dt)
-            for m in range(1, m_max + 1):
-                n = int(counts[m - 1])
-                if n == 0:
-                    break
-                dist = dt(m * unit)
-                ox = np.full(n, dist * dt(c), dtype=dt)
-                tc.sample(n, ox, np.full(n, dist * dt(s), dtype=dt), a_max[:n], wao[:n], horizon=horizon)
-            total += wao
-            if bar is not None:
-                bar.update(1)
+            return m_max
+
+        march = converged_march.march_tile if skip else plain_march
+        total = march(prep, tc, r, N, dt, p, m_limit)
         # Step 8, as hbao's: A = clip(1 - mean_k WAO_k, 0, 1).
         out[pos] = accessibility(total, N, p.contrast, dt)
 
-    try:
-        run_tiles(tile, plan, workers)
-    finally:
-        if bar is not None:
-            bar.close()
+    run_tiles(tile, plan, workers, progress=progress, processes=processes)
+    if processes:
+        out = out.copy()  # a plain array, not a view of the shared mapping
     return out.reshape(H, W) if pixels is None else out
+
+
+def plain_march(prep, tc: TileConstants, r, N: int, dt, p: HBAOParams, m_limit):
+    """``sum_k WAO_k`` of one tile (pixels sorted by radius, descending): every step of every direction.
+
+    The plain converged march, the slow twin of :func:`hbao_ref.converged_march.march_tile`.
+    """
+    size = tc.idx.size
+    total = np.zeros(size, dt)
+    for k in range(N):
+        # Step 4, converged: direction k at 2 pi k / N, no rotation; one sample per texel of the major axis.
+        theta = 2 * math.pi * k / N
+        c, s = math.cos(theta), -math.sin(theta)
+        unit = 1.0 / max(abs(c), abs(s))  # pixels per step: one texel along the major axis
+        m_max = m_limit(c, s, unit)
+        counts = np.searchsorted(-r, -(np.arange(1, m_max + 1) * unit), side="right")
+        horizon = None
+        if tc.direction:  # step 5″ (tangent="direction"): one tangent per direction
+            horizon = tc.horizon(np.full(size, dt(c), dtype=dt), np.full(size, dt(s), dtype=dt))
+        # Step 6 (seed "Per-sample attenuation"), with steps 5 and 7 in TileConstants.sample, as hbao's.
+        a_max = np.zeros(size, dt)
+        wao = np.zeros(size, dt)
+        for m in range(1, m_max + 1):
+            n = int(counts[m - 1])
+            if n == 0:
+                break
+            dist = dt(m * unit)
+            ox = np.full(n, dist * dt(c), dtype=dt)
+            tc.sample(n, ox, np.full(n, dist * dt(s), dtype=dt), a_max[:n], wao[:n], horizon=horizon)
+        total += wao
+    return total

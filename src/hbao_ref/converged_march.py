@@ -1,31 +1,36 @@
-"""The converged march with conservative skipping (docs/algorithm.md, "Skipping what cannot rise").
+"""The converged march with conservative skipping (docs/algorithm.md, "Skipping samples that cannot rise").
 
-:func:`march_tile` computes, for one tile of pixels, the same per-direction
-sums ``WAO`` as the plain converged march of :mod:`hbao_ref.converged`, bit
-for bit, but evaluates only the samples that may raise the horizon. The steps
-of a direction are cut into blocks of :data:`BLOCK` steps; before a block, a
-bound on the attenuation ``a = sin(phi) - sin(t + bias)`` over every texel of
-the block is formed from
+:func:`march_tile` returns, for one tile of pixels, the same sums ``sum_k WAO_k``
+as the plain converged march (:func:`hbao_ref.converged.plain_march`), bit for
+bit, evaluating the sample update only where a sample may raise the horizon.
+A sample that does not rise changes neither ``a_max`` nor ``WAO`` (both gain an
+exact zero), so leaving it out changes no bit. Per direction:
 
-- the block's nearest depth, read from a min-depth pyramid (:func:`min_pyramid`):
-  ``sin(phi) <= (d'_P - g_min) / rho``, ``rho`` a lower bound of ``|D'|`` from the
-  block's nearest pixel distance (every texel lies on its own pixel ray);
-- the slice tangent's elevation along the direction, widened by how far the
-  snapped texels' directions may turn it (a Lipschitz bound in the angle).
+1. step 1 (:data:`FIRST` - 1 steps) runs plainly for every pixel;
+2. the remaining steps are cut into blocks of 1, 2, 4, ... steps
+   (:data:`PER_OCTAVE` blocks per doubling of the step, at most :data:`LONGEST`);
+   a block's nearest depth, read from window minima of the depth along the
+   direction (:func:`_window_mins`), bounds ``sin(phi)`` over its texels
+   (:func:`_phi_bound`), and the slice tangent's elevation along the direction,
+   widened by how far the snapped texels turn the slice (a Lipschitz bound in
+   the angle, :class:`_Bounds`), bounds ``sin(t + bias)`` from below: a pixel
+   whose ``sin(phi)`` bound minus that floor stays below its horizon skips the
+   block;
+3. in the blocks that remain, each sample's ``sin(phi)`` is computed with the
+   sample's own arithmetic and compared with the same floor (at clamped
+   texels, with the exact floor of the texel's own slice);
+4. the samples left (about 1 % of all on the bundled scenes) take the plain
+   sample update (:meth:`TileConstants.sample`), each pixel's in step order,
+   on compacted copies of the pixels' constants: elementwise IEEE arithmetic
+   does not depend on which other pixels share an array.
 
-A pixel whose bound stays below its current horizon ``a_max`` (by a margin that
-covers rounding) cannot take a rise in that block, and a sample that does not
-rise changes neither ``a_max`` nor ``WAO`` (both gain an exact zero): skipping
-it leaves every bit as it was. The pixels whose bound does reach ``a_max``
-march the block with the plain sample update (:meth:`_TileConstants.sample`),
-on a compacted copy of their constants; elementwise IEEE arithmetic does not
-depend on which other pixels share an array, so their values are the plain
-march's. The plain march stays in :mod:`hbao_ref.converged` as the slow twin
-(``converged_hbao(..., skip=False)``); tests/test_converged_skip.py holds the
-two equal on the bundled scenes. Conventions: docs/conventions.md.
-
-Settings without a bound here (``offscreen="edge_depth"``, ``angle_bias_mode="tangent"``
-with the slice tangent) use the plain march (:func:`supported`).
+The horizon used to judge is the one after step 1 (it only grows, so a later one
+would skip more), less a margin (:data:`MARGIN64`) that covers the rounding of
+the sample's values against the bounds' exact arithmetic. tests/test_converged_skip.py
+holds the result equal to the plain march on the bundled scenes. Settings without
+a bound here (``offscreen="edge_depth"``; ``angle_bias_mode="tangent"`` with the
+slice tangent; a camera with both ``ax`` and ``bx``) run the plain march (:func:`supported`).
+Conventions: docs/conventions.md.
 """
 
 from __future__ import annotations
@@ -35,20 +40,16 @@ import math
 
 import numpy as np
 
-from .march import _TileConstants
+from .march import TileConstants
 from .params import HBAOParams
 
 __all__: list[str] = []
 
-#: Steps per block (a power of two: the pyramid level is log2(BLOCK)); measured in docs/performance.md.
-BLOCK = 16
 #: Blocks per doubling of the step (geometric blocks) and the longest block.
 PER_OCTAVE = 2
 LONGEST = 16
-#: Pixels with more candidate samples than this in a direction march it plainly.
-MAX_ROUNDS = 16
-#: Steps evaluated before the first block (the snapped texels of the first steps turn the slice most).
-FIRST = 4
+#: Steps below this run plainly (the snapped texels of the first step turn the slice most).
+FIRST = 2
 #: Bounds within this much of ``a_max`` (float64; float32: MARGIN32) are treated as reaching it: the
 #: bound is exact arithmetic, the sample's value carries rounding.
 MARGIN64 = 1e-9
@@ -58,8 +59,6 @@ MARGIN32 = 1e-3
 MAX_TURN = 1e4
 MIN_FACING = 1e-3
 
-STATS = None
-DEBUG = None
 _PER_PIXEL = ("idx", "col", "row", "dp", "kx", "ky", "nx", "ny", "nz", "vx", "vy", "vz", "c")
 
 
@@ -73,21 +72,7 @@ def supported(params: HBAOParams, camera) -> bool:
     return (bx == 0 and by == 0) or (ax == 0 and ay == 0)
 
 
-def min_pyramid(depth_r: np.ndarray, shape, level: int) -> np.ndarray:
-    """The minimum of ``depth_r`` over aligned ``2^level`` x ``2^level`` cells (edge cells clipped)."""
-    H, W = shape
-    g = depth_r.reshape(H, W)
-    for _ in range(level):
-        h, w = g.shape
-        if h % 2:
-            g = np.concatenate([g, g[-1:]], axis=0)
-        if w % 2:
-            g = np.concatenate([g, g[:, -1:]], axis=1)
-        g = np.minimum(np.minimum(g[0::2, 0::2], g[0::2, 1::2]), np.minimum(g[1::2, 0::2], g[1::2, 1::2]))
-    return np.ascontiguousarray(g)
-
-
-def _subset(tc: _TileConstants, sub: np.ndarray) -> _TileConstants:
+def _subset(tc: TileConstants, sub: np.ndarray) -> TileConstants:
     """A copy of ``tc`` holding only the pixels ``sub`` (in that order), with its own work arrays."""
     out = copy.copy(tc)
     for name in _PER_PIXEL:
@@ -104,7 +89,7 @@ def _subset(tc: _TileConstants, sub: np.ndarray) -> _TileConstants:
 class _Bounds:
     """Per-pixel constants of the bound (float64): lateral scale, slice-tangent terms."""
 
-    def __init__(self, prep, tc: _TileConstants, params: HBAOParams):
+    def __init__(self, prep, tc: TileConstants, params: HBAOParams):
         cam = prep.camera
         ax, bx, ay, by = cam.unproject_coefficients()
         dp = tc.dp.astype(np.float64)
@@ -206,7 +191,7 @@ def _window_mins(base, ocol, orow, longest):
     return out
 
 
-def march_tile(prep, tc: _TileConstants, r: np.ndarray, N: int, dt, params: HBAOParams, m_limit,
+def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOParams, m_limit,
                stats=None) -> np.ndarray:
     """``sum_k WAO_k`` of the tile's pixels (sorted by radius, descending), as the plain march computes it.
 
@@ -369,8 +354,8 @@ def march_tile(prep, tc: _TileConstants, r: np.ndarray, N: int, dt, params: HBAO
             si, pi = np.nonzero(ok)
             cand_pix.append(sub[pi])
             cand_step.append(si + m0)
-        if cand_pix:
-            pix = np.concatenate(cand_pix)
+        pix = np.concatenate(cand_pix) if cand_pix else np.zeros(0, np.int64)
+        if pix.size:
             stp = np.concatenate(cand_step)
             if stats is not None:
                 stats[2] += pix.size
@@ -381,14 +366,8 @@ def march_tile(prep, tc: _TileConstants, r: np.ndarray, N: int, dt, params: HBAO
             rank = np.arange(pix.size) - np.repeat(starts, np.diff(np.r_[starts, pix.size]))
             by_rank = np.argsort(rank, kind="stable")
             bounds = np.searchsorted(rank[by_rank], np.arange(rank.max() + 2))
-            # Pixels with many candidates march the rest of the direction plainly (fewer, fuller rounds).
-            many = np.zeros(size, bool)
-            heavy = pix[starts[np.diff(np.r_[starts, pix.size]) > MAX_ROUNDS]]
-            many[heavy] = True
-            rounds = min(int(rank.max()) + 1, MAX_ROUNDS)
-            for i in range(rounds):
+            for i in range(int(rank.max()) + 1):
                 sel_ = by_rank[bounds[i]:bounds[i + 1]]
-                sel_ = sel_[~many[pix[sel_]]]
                 p_, m_ = pix[sel_], stp[sel_]
                 t = _subset(tc, p_)
                 am, wa = a_max[p_], wao[p_]
@@ -397,13 +376,6 @@ def march_tile(prep, tc: _TileConstants, r: np.ndarray, N: int, dt, params: HBAO
                 t.sample(p_.size, d * dt(c), d * dt(s), am, wa, horizon=hz)
                 a_max[p_] = am
                 wao[p_] = wa
-            if heavy.size:
-                if DEBUG is not None:
-                    hs = np.sort(heavy)
-                    before = a_max[hs].copy()
-                    DEBUG.append((k, hs.size, size, np.median(bd.turn[hs]) if not tc.direction else 0,
-                                  np.median(np.diff(np.r_[starts, pix.size])[np.isin(pix[starts], hs)])))
-                plain(first, m_max + 1, np.sort(heavy))
         total += wao
     return total
 
@@ -435,89 +407,3 @@ def _phi_bound(dz, dp, dp2, qxy, w2min, w2max, ortho):
         pos = dz / np.sqrt(dz * dz + lat * lat)
         neg = dz / np.minimum(far, 1.0)
         return np.where(dz > 0, pos, np.where(dz < 0, neg, 0.0))
-
-
-def converged_prepared(prep, p: HBAOParams, dt, sel, workers: int, *, skip: bool = True, progress=False):
-    """The converged sums for the flat pixels ``sel`` (None: all), flat output (``converged_hbao``'s body).
-
-    ``skip=False`` runs the plain march (the slow twin). Tiles run in forked worker processes
-    where :func:`hbao_ref.parallel.use_processes` allows it, else in threads.
-    """
-    from .estimator import _descending, _run_tiles, _tile_pixels, _tile_plan, _tile_positions
-    from .parallel import shared_ones, use_processes
-
-    cam = prep.camera
-    H, W = cam.shape
-    rpx = prep.radius_px.reshape(-1)
-    size = H * W if sel is None else sel.size
-    N = p.directions
-    processes = use_processes(workers, size)
-    out = shared_ones(size, dt) if processes else np.ones(size, dtype=dt)
-    contrast = None if p.contrast == 1.0 else dt(p.contrast)
-    plan = _tile_plan((H, W), sel, _tile_pixels(dt, processes), workers)
-    skip = skip and supported(p, cam)
-
-    def tile(item):
-        pos, idx = _tile_positions(item, W, sel)
-        # Sort by radius (descending): along any direction, the pixels still marching are a prefix.
-        r = rpx[idx]
-        keep = np.flatnonzero(r >= 1)
-        keep = keep[_descending(r[keep], math.inf)]
-        if keep.size == 0:
-            return
-        pos, idx, r = pos[keep], idx[keep], r[keep]
-        tc = _TileConstants(prep, idx, dt, p)
-
-        def m_limit(c, s, unit):
-            m_max = int(math.floor(r[0] / unit)) if r.size else 0
-            # Past the distance at which every coordinate that moves has left the image, each sample
-            # is the same clamped texel (offscreen="clamp") or is ignored ("skip"), so it changes
-            # nothing: stop there. (A coordinate that moves less than 1/4 texel over the whole
-            # radius never leaves its texel.) Without this a radius larger than the image marches
-            # R_px samples per direction, up to MAX_RADIUS_PX = 1e15. With "edge_depth" the samples
-            # keep moving off the image (their own centres), so the march goes on to R_px.
-            if not tc.edge:
-                reach = 0.0
-                for v, extent in ((c, W), (s, H)):
-                    if r.size and abs(v) * r[0] >= 0.25:
-                        reach = max(reach, extent / abs(v))
-                m_max = min(m_max, int(math.floor(reach / unit)) + 1)
-            return m_max
-
-        if skip:
-            total = march_tile(prep, tc, r, N, dt, p, m_limit, STATS)
-        else:
-            total = _plain_tile(tc, r, N, dt, m_limit)
-        if contrast is None:
-            out[pos] = np.clip(1 - total / dt(N), 0, 1)
-        else:
-            out[pos] = np.clip(1 - contrast * (total / dt(N)), 0, 1)
-
-    _run_tiles(tile, plan, workers, progress, processes=processes)
-    return out.copy() if processes else out
-
-
-def _plain_tile(tc, r, N, dt, m_limit):
-    """The plain converged march of one tile: every step of every direction (the slow twin)."""
-    size = tc.idx.size
-    total = np.zeros(size, dt)
-    for k in range(N):
-        theta = 2 * math.pi * k / N
-        c, s = math.cos(theta), -math.sin(theta)
-        unit = 1.0 / max(abs(c), abs(s))  # pixels per step: one texel along the major axis
-        m_max = m_limit(c, s, unit)
-        counts = np.searchsorted(-r, -(np.arange(1, m_max + 1) * unit), side="right")
-        horizon = None
-        if tc.direction:
-            horizon = tc.horizon(np.full(size, dt(c), dtype=dt), np.full(size, dt(s), dtype=dt))
-        a_max = np.zeros(size, dt)
-        wao = np.zeros(size, dt)
-        for m in range(1, m_max + 1):
-            n = int(counts[m - 1])
-            if n == 0:
-                break
-            dist = dt(m * unit)
-            tc.sample(n, np.full(n, dist * dt(c), dtype=dt), np.full(n, dist * dt(s), dtype=dt), a_max[:n],
-                      wao[:n], horizon=horizon)
-        total += wao
-    return total

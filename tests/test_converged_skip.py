@@ -1,0 +1,177 @@
+"""The converged march with skipping (hbao_ref.converged_march) against the plain march (its slow twin).
+
+Skipping leaves out only samples that provably cannot raise the horizon, so the two must agree bit
+for bit: on every bundled scene, for the settings the bound covers, whole images and ``pixels=``
+subsets, float64 and float32. The bounds themselves are checked against directly computed
+sample geometry, and a check that the skipping really skips (else the test of equality is empty).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from hbao_ref import Camera, HBAOParams, converged_hbao
+from hbao_ref import converged as cv
+from hbao_ref import converged_march as cm
+from hbao_ref.scenes import SCENES, load_scene
+
+
+def _both(depth, cam, p, **kw):
+    old = cv.SKIP
+    try:
+        cv.SKIP = True
+        fast = converged_hbao(depth, cam, p, **kw)
+        cv.SKIP = False
+        slow = converged_hbao(depth, cam, p, **kw)
+    finally:
+        cv.SKIP = old
+    return fast, slow
+
+
+def _crop(name, h=96, w=128):
+    """A crop of a bundled scene (a camera with the same intrinsics, shifted centre)."""
+    d, cam, nrm = load_scene(name)
+    H, W = cam.shape
+    r0, c0 = (H - h) // 2, (W - w) // 2
+    c = Camera.from_intrinsics(cam.fx, cam.fy, cam.cx - c0, cam.cy - r0, w, h) if not cam.ortho else \
+        Camera.orthographic(h / cam.fy, w, h)
+    return d[r0:r0 + h, c0:c0 + w], c, nrm[r0:r0 + h, c0:c0 + w]
+
+
+@pytest.mark.parametrize("name", SCENES)
+def test_bundled_scenes_bit_identical(name):
+    d, cam, nrm = load_scene(name)
+    p = HBAOParams(radius=0.5 if name == "synthetic" else 0.1, angle_bias_deg=30.0)
+    H, W = cam.shape
+    rng = np.random.default_rng(7)
+    pix = np.stack([rng.integers(0, H, 3000), rng.integers(0, W, 3000)], axis=1)
+    fast, slow = _both(d, cam, p, directions=12, normals=nrm, pixels=pix, workers=1)
+    assert np.array_equal(fast, slow)
+    assert np.any(slow < 1 - 1e-3)  # something is occluded: the comparison is not empty
+
+
+SETTINGS = [
+    dict(angle_bias_deg=30.0),
+    dict(angle_bias_deg=0.0),
+    dict(angle_bias_deg=10.0, falloff="none"),
+    dict(angle_bias_deg=30.0, offscreen="skip"),
+    dict(angle_bias_deg=30.0, tangent="direction"),
+    dict(angle_bias_deg=30.0, tangent="direction", angle_bias_mode="tangent"),
+    dict(angle_bias_deg=30.0, sky_depth=3.0),
+    dict(angle_bias_deg=20.0, contrast=1.5),
+]
+
+
+@pytest.mark.parametrize("kw", SETTINGS, ids=lambda kw: ",".join(f"{k}={v}" for k, v in kw.items()))
+@pytest.mark.parametrize("name", ["bunny", "blender"])
+def test_settings_bit_identical(name, kw):
+    d, cam, nrm = _crop(name)
+    p = HBAOParams(radius=0.15, **kw)
+    fast, slow = _both(d, cam, p, directions=8, normals=nrm, workers=1)
+    assert np.array_equal(fast, slow)
+
+
+def test_float32_and_reconstructed_normals():
+    d, cam, _ = _crop("dragon")
+    p = HBAOParams(radius=0.15, angle_bias_deg=30.0)
+    fast, slow = _both(d, cam, p, directions=8, dtype=np.float32, workers=1)
+    assert fast.dtype == np.float32 and np.array_equal(fast, slow)
+
+
+def test_orthographic_scene():
+    # A bumpy height field under an orthographic camera (the ortho branch of the bound).
+    h, w = 80, 96
+    y, x = np.mgrid[0:h, 0:w]
+    depth = 5.0 - 0.4 * np.sin(x / 6.0) * np.cos(y / 9.0) - 0.3 * ((x - 48) ** 2 + (y - 40) ** 2 < 200)
+    cam = Camera.orthographic(4.0, w, h)
+    p = HBAOParams(radius=0.4, angle_bias_deg=15.0)
+    fast, slow = _both(depth, cam, p, directions=8, workers=1)
+    assert np.array_equal(fast, slow)
+    assert np.any(slow < 0.99)
+
+
+def test_band_of_rows_and_processes():
+    # A band of full rows (what batch.converged_bands computes), in worker processes.
+    from hbao_ref import parallel
+
+    d, cam, nrm = load_scene("bunny")
+    H, W = cam.shape
+    pix = np.stack(np.mgrid[100:108, 0:W], -1).reshape(-1, 2)
+    p = HBAOParams(radius=0.1, angle_bias_deg=30.0)
+    old = parallel.PROCESSES
+    try:
+        parallel.PROCESSES = "processes"
+        fast, _ = _both(d, cam, p, directions=8, normals=nrm, pixels=pix, workers=2)
+    finally:
+        parallel.PROCESSES = old
+    _, slow = _both(d, cam, p, directions=8, normals=nrm, pixels=pix, workers=1)
+    assert np.array_equal(fast, slow)
+
+
+def test_skipping_skips():
+    # Most samples of a bundled scene are left out (else the equality tests above test nothing new).
+    d, cam, nrm = _crop("bunny")
+    p = HBAOParams(radius=0.15, angle_bias_deg=30.0)
+    stats = [0, 0, 0]
+    real = cm.march_tile
+
+    def counting(*args):
+        return real(*args, stats=stats)
+
+    old = cv.SKIP
+    try:
+        cv.SKIP = True
+        cm_march = cm.march_tile
+        cm.march_tile = counting
+        converged_hbao(d, cam, p, directions=8, normals=nrm, workers=1)
+    finally:
+        cm.march_tile = cm_march
+        cv.SKIP = old
+    judged, _, evaluated = stats
+    assert judged > 0 and evaluated < 0.2 * judged
+
+
+def test_unsupported_settings_run_plainly():
+    p = HBAOParams(radius=0.1, offscreen="edge_depth")
+    assert not cm.supported(p, Camera.perspective(60, 8, 8))
+    assert not cm.supported(HBAOParams(radius=0.1, angle_bias_mode="tangent"), Camera.perspective(60, 8, 8))
+    assert cm.supported(HBAOParams(radius=0.1), Camera.orthographic(2.0, 8, 8))
+
+
+def test_phi_bound_holds_for_random_geometry():
+    # sin(phi) computed from the unprojected points themselves never exceeds the bound of its block.
+    rng = np.random.default_rng(3)
+    cam = Camera.perspective(70, 320, 240)
+    ax, _, ay, _ = cam.unproject_coefficients()
+    worst = -np.inf
+    for _ in range(200):
+        x, y = rng.uniform(0, 320), rng.uniform(0, 240)
+        theta = rng.uniform(0, 2 * math.pi)
+        m0 = int(rng.integers(2, 40))
+        L = int(rng.integers(1, 9))
+        c, s = math.cos(theta), -math.sin(theta)
+        unit = 1 / max(abs(c), abs(s))
+        ms = np.arange(m0, m0 + L)
+        ocol = np.floor(ms * unit * c + 0.5)
+        orow = np.floor(ms * unit * s + 0.5)
+        dp = rng.uniform(2, 40)
+        g = dp - rng.uniform(-1.5, 1.5, size=L) * rng.uniform(0, 1)
+        g = np.maximum(g, 0.05)
+        kx, ky = (math.floor(x) + 0.5 - cam.cx) * ax, (math.floor(y) + 0.5 - cam.cy) * ay
+        P = dp * np.array([kx, -ky, -1.0])
+        S = g[:, None] * np.stack([kx + ax * ocol, -(ky + ay * orow), -np.ones(L)], axis=1)
+        D = S - P
+        r = np.linalg.norm(D, axis=1)
+        valid = r < 1
+        if not valid.any():
+            continue
+        sin_phi = (D[:, 2] / r)[valid].max()
+        w2 = (ax * ocol) ** 2 + (ay * orow) ** 2
+        up = cm._phi_bound(np.array([dp - g.min()]), np.array([dp]), np.array([dp * dp]),
+                           np.array([math.hypot(kx, ky)]), float(w2.min()), float(w2.max()), False)[0]
+        assert sin_phi <= up + 1e-12
+        worst = max(worst, sin_phi - up)
+    assert worst > -0.5  # the bound is not vacuous
