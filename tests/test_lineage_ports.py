@@ -12,7 +12,7 @@ pixels off by more than 1e-2. Negative controls: the same ports compiled with a 
 Two references:
 
 * ``HBAOParams.preset("gl_ssao" | "gl_ssao_cacheaware" | "hbao_plus", radius=..., sky_depth=...)``
-  through ``hbao_ref.hbao`` in float64 (skipped while the oracle has no such preset);
+  through ``hbao_ref.hbao`` in float64;
 * ``tests/ports/ndotv_spec.py``, a plain NumPy transcription of the estimator's specification that
   shares nothing with hbao-ref's estimator (it also checks the runner's host code).
 
@@ -24,6 +24,7 @@ texel), cache-aware 5.7e-5, HBAO+ 2.2e-5; every broken copy >= 3.1e-2.
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 
@@ -67,10 +68,7 @@ def _passes(ao, ref, depth):
 
 def _preset_reference(port, scene, noise):
     from hbao_ref import HBAOParams, hbao
-    from hbao_ref.params import PRESETS
 
-    if port not in PRESETS:
-        pytest.skip(f"HBAOParams has no preset {port!r} yet")
     depth, cam, _, far = scene
     params = HBAOParams.preset(port, radius=RADIUS, sky_depth=far)
     return hbao(depth, cam, params, noise=noise, dtype=np.float64)
@@ -111,10 +109,7 @@ def test_broken_copy_fails(scenes, port, bug):
     ref = ndotv_spec.ndotv_ao(scene[0], scene[1], radius=RADIUS, sky_depth=scene[3], noise=noise, preset=port)
     ok, got = _passes(ao, ref, scene[0])
     assert not ok, f"{port} with {bug} passed: RMSE {got[0]:.3g}"
-    try:
-        ref = _preset_reference(port, scene, noise)
-    except pytest.skip.Exception:
-        return
+    ref = _preset_reference(port, scene, noise)
     assert not _passes(ao, ref, scene[0])[0], f"{port} with {bug} passed against the preset"
 
 
@@ -128,3 +123,51 @@ def test_noise_layouts_are_the_hosts():
         assert np.all((jit[:, 2] >= 0) & (jit[:, 2] < 1))
     s, dec = lineage.snorm16(np.array([[1.0, -1.0, 0.5, 0.0]]))
     assert s.tolist() == [[32767, -32768, 16384, 0]] and dec[0, 2] == 16384 / 32767
+
+
+def _gl_ssao_blur_params(sharpness=40.0, blur_sigma=1.5):
+    from hbao_ref import BlurParams
+    from hbao_ref.blur import sigma_range_from_sharpness, sigma_spatial_from_blur_falloff
+
+    return BlurParams(radius_px=3, sigma_spatial=sigma_spatial_from_blur_falloff(1.0 / (2.0 * blur_sigma ** 2)),
+                      sigma_range=sigma_range_from_sharpness(sharpness), range_mode="absolute", border="nearest",
+                      separable=True)
+
+
+@pytest.mark.parametrize("wrong", [None, dict(sharpness=20.0), dict(blur_sigma=1.5 * math.sqrt(math.log(2)))],
+                         ids=["right", "sharpness_20", "natural_gaussian"])
+def test_gl_ssao_blur_is_blurparams(scenes, wrong):
+    """gl_ssao's blur (hbao_blur.frag.glsl: radius 3, exp2 Gaussians of sigma 1.5, absolute depth difference
+    times a sharpness of 40, X then Y) run on llvmpipe over its own AO is BlurParams(radius_px=3,
+    sigma_spatial=sigma_spatial_from_blur_falloff(1 / (2 1.5^2)), sigma_range=sigma_range_from_sharpness(40),
+    range_mode="absolute", border="nearest") (measured RMSE 3.5e-8); a mapping with another sharpness or the
+    natural Gaussian of sigma 1.5 fails the same rule."""
+    from hbao_ref.blur import cross_bilateral_blur
+
+    depth, cam, near, far = scenes["perspective"]
+    ao, _ = lineage.run_gl_ssao(depth, cam, radius=RADIUS, near=near, far=far)
+    port = lineage.gl_ssao_blur(ao, depth, far=far)
+    ref = cross_bilateral_blur(ao, depth, _gl_ssao_blur_params(**(wrong or {})))
+    ok, got = _passes(port, ref, depth)
+    assert ok == (wrong is None), (wrong, got)
+    assert lineage.compare(port, ao, depth)[0] > 10 * RMSE_MAX  # the blur moves the image
+
+
+def test_hbao_plus_blur_without_its_slope_and_linear_tap_is_blurparams(scenes):
+    """HBAO+'s blur (Blur_Common.hlsl, radius 4) with its depth-slope term and its bilinear tap switched off
+    (VARIANT_NO_DEPTH_SLOPE, VARIANT_POINT_TAPS) is BlurParams(radius_px=4, sigma_spatial_from_blur_falloff(
+    1 / (2 2.5^2)), sigma_range_from_sharpness(16), absolute, nearest) (measured 7.3e-8 RMSE); each of the two
+    moves the image beyond the rule (measured 2.8e-3 and 2.2e-3): what BlurParams does not model
+    (docs/porting.md, section 8)."""
+    from hbao_ref import BlurParams
+    from hbao_ref.blur import cross_bilateral_blur, sigma_range_from_sharpness, sigma_spatial_from_blur_falloff
+
+    depth, cam, near, far = scenes["perspective"]
+    ao, _ = lineage.run_hbao_plus(depth, cam, radius=RADIUS, far=far, power=1.0)
+    bp = BlurParams(radius_px=4, sigma_spatial=sigma_spatial_from_blur_falloff(1.0 / (2.0 * 2.5 ** 2)),
+                    sigma_range=sigma_range_from_sharpness(16.0), range_mode="absolute", border="nearest")
+    plain = lineage.hbao_plus_blur(ao, depth, far=far, variants=("VARIANT_NO_DEPTH_SLOPE", "VARIANT_POINT_TAPS"))
+    ok, got = _passes(plain, cross_bilateral_blur(ao, depth, bp), depth)
+    assert ok, got
+    for one in ("VARIANT_NO_DEPTH_SLOPE", "VARIANT_POINT_TAPS"):
+        assert not _passes(lineage.hbao_plus_blur(ao, depth, far=far, variants=(one,)), plain, depth)[0], one
