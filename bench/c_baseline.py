@@ -32,12 +32,14 @@ from hbao_ref import BlurParams, HBAOParams, render  # noqa: E402
 from hbao_ref.noise import resolve_noise  # noqa: E402
 from hbao_ref.noise import tile_noise  # noqa: E402
 from hbao_ref.synthetic import sphere_scene  # noqa: E402
-from perf import RADIUS, machine  # noqa: E402
+from common import RADIUS, machine  # noqa: E402
 
 D = ctypes.POINTER(ctypes.c_double)
 F = ctypes.POINTER(ctypes.c_float)
-#: The float32 loop's compiler command (issue 18): -march=native, no -ffast-math.
+#: The float32 loop's compiler command: -march=native, no -ffast-math.
 CFLAGS32 = ["-O3", "-march=native"]
+#: The same source with its row loops split across threads (``#pragma omp parallel for``).
+OPENMP = ["-fopenmp"]
 #: The two formulations of the float32 loop (bench/c_baseline/hbao_c32.c): name -> (HBAOParams overrides, code).
 FORMULATIONS = {"default": ({}, 0), "seed": ({"angle_bias_mode": "tangent", "tangent": "direction"}, 1)}
 
@@ -50,14 +52,14 @@ def _build(tmp: Path, name: str, flags, argtypes: dict):
     """Compile bench/c_baseline/<name>.c into ``tmp`` (gcc ``flags`` -shared -fPIC), load it and set the
     ``argtypes`` of its functions: ``(lib, command, compiler version)``, the command as its first three
     words and "..."."""
-    so = tmp / f"{name}.so"
+    so = tmp / f"{name}{'_omp' if '-fopenmp' in flags else ''}.so"
     cmd = ["gcc", *flags, "-shared", "-fPIC", "-o", str(so), str(ROOT / "bench" / "c_baseline" / f"{name}.c"), "-lm"]
     subprocess.run(cmd, check=True)
     lib = ctypes.CDLL(str(so))
     for fn, types in argtypes.items():
         getattr(lib, fn).argtypes = types
     version = subprocess.run(["gcc", "--version"], capture_output=True, text=True).stdout.splitlines()[0]
-    return lib, " ".join(cmd[:3]) + " ...", version
+    return lib, " ".join(cmd[:1 + len(flags)]) + " ...", version
 
 
 def build(tmp: Path):
@@ -67,10 +69,12 @@ def build(tmp: Path):
                                           "blur_c": [i, i, D, D, i, d, D]})
 
 
-def build32(tmp: Path):
-    """Build bench/c_baseline/hbao_c32.c (gcc -O3 -march=native): ``(lib, command, compiler version)``."""
+def build32(tmp: Path, *, openmp: bool = False):
+    """Build bench/c_baseline/hbao_c32.c (gcc -O3 -march=native, and -fopenmp with ``openmp``):
+    ``(lib, command, compiler version)``. The OpenMP build uses ``OMP_NUM_THREADS`` threads (default:
+    every core)."""
     i, f = ctypes.c_int, ctypes.c_float
-    return _build(tmp, "hbao_c32", CFLAGS32, {"hbao_c32": [i, i, F, F, F, F, F, F] + [f] * 5 + [i, i, f, i, F],
+    return _build(tmp, "hbao_c32", CFLAGS32 + (OPENMP if openmp else []), {"hbao_c32": [i, i, F, F, F, F, F, F] + [f] * 5 + [i, i, f, i, F],
                                               "blur_c32": [i, i, F, F, i, f, F],
                                               "downsample_c32": [i, i, F, F, F, F],
                                               "upsample_c32": [i, i, F, F, F, i, f, F]})

@@ -30,6 +30,8 @@ EDGE_REL_DEPTH = 0.1
 EDGE_BAND_PX = 4.0
 #: Error threshold of the "fraction of pixels off by more than" metric.
 BAD_PIXEL = 0.05
+#: The AO radius of bench/perf.py's and bench/c_baseline.py's scene (hbao_ref.synthetic.sphere_scene).
+RADIUS = 0.5
 
 
 # ---------------------------------------------------------------------------
@@ -313,6 +315,31 @@ def replace_generated(doc: Path, begin: str, end: str, md: str) -> None:
     a, rest = text.split(begin, 1)
     _, b = rest.split(end, 1)
     doc.write_text(a + begin + "\n\n" + md + "\n" + end + b, encoding="utf-8")
+
+
+def machine() -> dict:
+    """The CPU, core count, versions, commit and date that benchmark results are recorded with."""
+    cpu = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+                                    capture_output=True, text=True).stdout.strip())
+    except OSError:
+        commit, dirty = "unknown", False
+    import scipy
+
+    import hbao_ref
+
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
+            "scipy": scipy.__version__, "hbao_ref": hbao_ref.__version__, "commit": commit + ("+dirty" if dirty else ""),
+            "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
 
 
 def cpu_seconds() -> float:

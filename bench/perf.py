@@ -28,34 +28,12 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "src"))
 
 import hbao_ref  # noqa: E402
-from common import cpu_seconds  # noqa: E402  (bench/common.py: CPU of this process and its worker processes)
+from common import RADIUS, cpu_seconds, machine  # noqa: E402,F401  (bench/common.py)
 from hbao_ref import BlurParams, HBAOParams, render  # noqa: E402
 from hbao_ref.estimator import prepare  # noqa: E402
 from hbao_ref.synthetic import sphere_scene  # noqa: E402
 
-RADIUS = 0.5
-
-
-def machine() -> dict:
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
-                                    capture_output=True, text=True).stdout.strip())
-    except OSError:
-        commit, dirty = "unknown", False
-    import scipy
-
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
-            "scipy": scipy.__version__, "hbao_ref": hbao_ref.__version__, "commit": commit + ("+dirty" if dirty else ""),
-            "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
+# RADIUS and machine() live in bench/common.py (c_baseline imports them too: no c_baseline <-> perf circle).
 
 
 def timed(fn, runs):

@@ -34,6 +34,13 @@ def c_loops(tmp_path_factory):
     return c_baseline, c_baseline.build(tmp)[0], c_baseline.build32(tmp)[0]
 
 
+@pytest.fixture(scope="module")
+def omp_loop(c_loops, tmp_path_factory):
+    """The float32 loop built with -fopenmp (its row loops across threads)."""
+    cb = c_loops[0]
+    return cb.build32(tmp_path_factory.mktemp("c_loop_omp"), openmp=True)[0]
+
+
 @pytest.mark.parametrize("bias", [0.0, 30.0])
 def test_c_loop_equals_hbao_ref(c_loops, bias):
     cb, lib, _ = c_loops
@@ -75,3 +82,28 @@ def test_float32_c_loop_equals_hbao_ref(c_loops, formulation, resolution):
     assert np.mean(raw < 0.99) > 0.05 and np.min(raw) < 0.8  # occluded: the comparison is not of ones
     _close32(ao_c, raw, "ao")
     _close32(out_c, ao, "blurred")
+
+
+@pytest.mark.parametrize("formulation", ["default", "seed"])
+@pytest.mark.parametrize("resolution", ["full", "half"])
+def test_openmp_build_equals_serial_build(c_loops, omp_loop, formulation, resolution):
+    """The OpenMP build (rows across 3 threads, an odd split of the rows) gives the serial build's bits."""
+    cb, _, lib = c_loops
+    omp_loop.omp_set_num_threads(3)
+    d, cam, n = sphere_scene(130, 97, sky_fraction=0.3)
+    p = HBAOParams(radius=0.5).replace(**cb.FORMULATIONS[formulation][0])
+    blur = BlurParams(radius_px=7)
+    run1, ao1, out1 = cb.c32_pipeline(lib, d, cam, n, p, blur, formulation=formulation, resolution=resolution)
+    run2, ao2, out2 = cb.c32_pipeline(omp_loop, d, cam, n, p, blur, formulation=formulation, resolution=resolution)
+    run1()
+    run2()
+    assert np.mean(ao1 < 0.99) > 0.05  # occluded: not a comparison of ones
+    assert np.array_equal(ao1, ao2) and np.array_equal(out1, out2)
+
+
+def test_openmp_build_uses_threads(omp_loop):
+    """The OpenMP build really runs its loops across threads (else the comparison above is empty)."""
+    omp_loop.omp_set_num_threads(3)
+    assert omp_loop.omp_get_max_threads() == 3
+    with open("/proc/self/maps") as f:
+        assert "libgomp" in f.read()

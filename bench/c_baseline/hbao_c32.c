@@ -1,8 +1,11 @@
-/* A straightforward single-threaded float32 C loop of the hbao-ref pipeline: issue 18's yardstick.
+/* A straightforward float32 C loop of the hbao-ref pipeline: the yardstick of docs/performance.md.
  *
- * Built by bench/c_baseline.py with gcc -O3 -march=native (no -ffast-math, no threads, no hand
- * vectorisation) and timed beside hbao_ref by bench/perf.py; tests/test_c_loop.py holds it equal to
- * hbao_ref's float32 results to float32 tolerance. Not used by the package.
+ * Built by bench/c_baseline.py with gcc -O3 -march=native (no -ffast-math, no hand vectorisation),
+ * once as is (one thread) and once with -fopenmp, which splits the row loops of the AO, of both
+ * blur passes and of the half-resolution steps across threads (the `#pragma omp` lines; every
+ * pixel is computed alone, so both builds give the same bits). bench/perf.py times it beside
+ * hbao_ref; tests/test_c_loop.py holds it equal to hbao_ref's float32 results to float32
+ * tolerance, and the OpenMP build equal to the serial one. Not used by the package.
  *
  * Everything is float (cosf, sinf, sqrtf, expf). Two formulations of the march (docs/algorithm.md):
  *
@@ -38,6 +41,7 @@ void hbao_c32(int H, int W, const float *depth, const float *normals /* H*W*3 or
     const float ax = 1.0f / fx, ay = 1.0f / fy, b = bias_deg * PI_F / 180.0f;
     const float cb = cosf(b), sb = sinf(b), tb = tanf(b), tiny = 1.17549435e-38f;
     const int seed = formulation == 1;
+    #pragma omp parallel for schedule(dynamic, 1)
     for (int i = 0; i < H; i++)
         for (int j = 0; j < W; j++) {
             const int p = i * W + j;
@@ -118,6 +122,7 @@ void hbao_c32(int H, int W, const float *depth, const float *normals /* H*W*3 or
 static void pass32(int H, int W, const float *a, const float *bw, const float *z, int r, float sigma_s,
                    float sigma_r, int axis, float *num, float *den) {
     const float is2 = 1.0f / (2.0f * sigma_s * sigma_s);
+    #pragma omp parallel for schedule(dynamic, 1)
     for (int i = 0; i < H; i++)
         for (int j = 0; j < W; j++) {
             const int p = i * W + j;
@@ -147,14 +152,17 @@ void blur_c32(int H, int W, const float *ao, const float *z, int r, float sigma_
     float *a = malloc(sizeof(float) * n), *b = malloc(sizeof(float) * n), *nu = malloc(sizeof(float) * n),
           *de = malloc(sizeof(float) * n);
     const float sigma_s = (r + 1) / 2.0f;
+    #pragma omp parallel for schedule(static)
     for (size_t p = 0; p < n; p++) {
         const int v = valid_depth(z[p]);
         b[p] = (float)v;
         a[p] = v ? (ao[p] < 0.0f ? 0.0f : (ao[p] > 1.0f ? 1.0f : ao[p])) : 0.0f;
     }
     pass32(H, W, a, b, z, r, sigma_s, sigma_range, 1, nu, de);
+    #pragma omp parallel for schedule(static)
     for (size_t p = 0; p < n; p++) a[p] = b[p] > 0.0f ? nu[p] / de[p] : 0.0f;
     pass32(H, W, a, b, z, r, sigma_s, sigma_range, 0, nu, de);
+    #pragma omp parallel for schedule(static)
     for (size_t p = 0; p < n; p++) {
         float o = (b[p] > 0.0f && de[p] > 0.0f) ? nu[p] / de[p] : 1.0f;
         out[p] = o < 0.0f ? 0.0f : (o > 1.0f ? 1.0f : o);
@@ -166,6 +174,7 @@ void blur_c32(int H, int W, const float *ao, const float *z, int r, float sigma_
  * row-major order), +inf where the whole block is background. */
 void downsample_c32(int H, int W, const float *depth, const float *normals, float *dh, float *nh) {
     const int h = (H + 1) / 2, w = (W + 1) / 2;
+    #pragma omp parallel for schedule(static)
     for (int a = 0; a < h; a++)
         for (int b = 0; b < w; b++) {
             float best = INFINITY;
@@ -192,6 +201,7 @@ void upsample_c32(int H, int W, const float *ao_h, const float *zh, const float 
     const float sigma_s = (r + 1) / 2.0f, is2 = 1.0f / (2.0f * sigma_s * sigma_s);
     float *nx = malloc(sizeof(float) * n), *dx = malloc(sizeof(float) * n), *nu = malloc(sizeof(float) * n),
           *de = malloc(sizeof(float) * n), *b = malloc(sizeof(float) * n);
+    #pragma omp parallel for schedule(dynamic, 1)
     for (int i = 0; i < H; i++)
         for (int j = 0; j < W; j++) {
             const int p = i * W + j, pj = j & 1, lo = -((r + 1 - pj) / 2), hi = (pj + r) / 2, hr = i / 2;
@@ -215,6 +225,7 @@ void upsample_c32(int H, int W, const float *ao_h, const float *zh, const float 
             nx[p] = sn, dx[p] = sd;
         }
     pass32(H, W, nx, dx, zf, r, sigma_s, sigma_range, 0, nu, de);
+    #pragma omp parallel for schedule(dynamic, 1)
     for (int i = 0; i < H; i++)
         for (int j = 0; j < W; j++) {
             const int p = i * W + j;
