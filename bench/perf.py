@@ -193,6 +193,72 @@ def c_loop_ratios(d, cam, n, p, blur, rounds):
     return rows
 
 
+#: The markers of docs/performance.md's table that ``--update-docs`` rewrites (the OpenMP yardstick).
+OMP_BEGIN, OMP_END = "<!-- generated: python bench/perf.py --only omp,memory --update-docs -->", "<!-- /generated -->"
+#: Image sizes of the OpenMP comparison.
+OMP_SIZES = ((1600, 1200), (3840, 2160))
+
+
+def omp_ratios(p, blur, rounds, sizes=OMP_SIZES):
+    """hbao_ref's float32 pipeline / the OpenMP C loop, on every core, alternately, in one run.
+
+    The C loop (bench/c_baseline/hbao_c32.c, gcc -O3 -march=native -fopenmp: the row loops of the AO,
+    both blur passes and the half-resolution steps across ``os.cpu_count()`` threads) and hbao_ref
+    (its defaults: ``workers=None``) are called C, hbao_ref, C, hbao_ref, ... after a warm-up pair;
+    wall and CPU (all threads and worker processes) of each; the seed's and the default formulation,
+    full and half resolution, at each size. Each OpenMP result is checked against the serial build's.
+    """
+    import tempfile
+
+    sys.path.insert(0, str(ROOT / "bench"))
+    import c_baseline as cb
+
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        lib, cmd, cc = cb.build32(Path(tmp), openmp=True)
+        serial, _, _ = cb.build32(Path(tmp))
+        for W, H in sizes:
+            d, cam, n = sphere_scene(W, H)
+            for form, res in (("seed", "full"), ("seed", "half"), ("default", "full"), ("default", "half")):
+                q = p.replace(**cb.FORMULATIONS[form][0])
+                run, _, out = cb.c32_pipeline(lib, d, cam, n, q, blur, formulation=form, resolution=res)
+                run1, _, out1 = cb.c32_pipeline(serial, d, cam, n, q, blur, formulation=form, resolution=res)
+                run(), run1()
+                same = bool(np.array_equal(out, out1))
+                del run1, out1
+                rows.append(paired_c(f"{W}x{H} {res} pipeline, float32, {form} formulation: hbao_ref / OpenMP C",
+                                     rounds, run, lambda q=q, res=res: render(d, cam, q, normals=n, blur=blur,
+                                                                              resolution=res, dtype=np.float32),
+                                     stage_detail="omp", formulation=form, resolution=res, compiler=cc,
+                                     command=cmd, size=[W, H], threads=os.cpu_count(), omp_equals_serial=same))
+                rows[-1]["stage"] = "omp"
+    return rows
+
+
+def omp_table(res) -> str:
+    """The Markdown table of the OpenMP comparison (and the 4K memory) of a perf.json."""
+    m = res["machine"]
+    rows = [r for r in res["rows"] if r.get("stage") == "omp"]
+    out = [f"Commit {m['commit'][:12]}, {m['date']}; {m['cpu']}, {m['cores']} cores; hbao_ref with its defaults "
+           f"(worker processes), the C loop on {rows[0]['threads'] if rows else '?'} OpenMP threads "
+           f"(`{rows[0]['command'] if rows else ''}`). Each ratio over {len(rows[0]['ratios']) if rows else 0} "
+           "alternated pairs after a warm-up pair: median (range); times are medians.", "",
+           "| size | formulation | resolution | hbao_ref / C, wall | C / hbao_ref, wall (s) | "
+           "C / hbao_ref, CPU (s) | CPU ratio | load |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        cw, nw = np.median(r["c_wall"]), np.median(r["numpy_wall"])
+        cc_, nc = np.median(r["c_cpu"]), np.median(r["numpy_cpu"])
+        eq = "" if r.get("omp_equals_serial", True) else " (OpenMP result differs from serial!)"
+        out.append(f"| {r['size'][0]}x{r['size'][1]} | {r['formulation']} | {r['resolution']} | "
+                   f"**{r['median']:.2f}** ({min(r['ratios']):.2f}-{max(r['ratios']):.2f}){eq} | {cw:.3f} / {nw:.3f} | "
+                   f"{cc_:.2f} / {nc:.2f} | {nc / cc_:.2f} | {r['load_before']:.2f}-{r['load_after']:.2f} |")
+    for mm in res.get("memory", []):
+        out += ["", f"{mm['width']}x{mm['height']} full pipeline, float32, in a fresh process: peak of the process "
+                f"tree's summed Pss (the process and its forked workers, sampled every 50 ms) "
+                f"**{mm['peak_tree_pss_mib']:.0f} MiB**; peak resident set of the parent {mm['peak_rss_mib']:.0f} MiB."]
+    return "\n".join(out)
+
+
 def past_the_gil(d, cam, n, p, blur, rounds):
     """Threads against forked worker processes (hbao_ref.parallel) for one image, paired.
 
@@ -426,12 +492,16 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="fewer sizes and runs (about a minute)")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "perf.json"))
     ap.add_argument("--report", metavar="JSON", help="only print the Markdown summary of an earlier run")
-    ap.add_argument("--only", help="run only these parts, comma-separated: c32, gil, floor, cases (the single "
-                    "timings, sweeps and sky), paired, scaling, converged, memory")
+    ap.add_argument("--only", help="run only these parts, comma-separated: omp (against the OpenMP C loop, "
+                    "1600x1200 and 3840x2160), c32, gil, floor, cases (the single timings, sweeps and sky), paired, "
+                    "scaling, converged, memory")
+    ap.add_argument("--omp-sizes", default="1600x1200,3840x2160", help="image sizes of the omp part")
+    ap.add_argument("--update-docs", action="store_true", help="rewrite docs/performance.md's OpenMP table "
+                    "(between its generated markers) from this run")
     ap.add_argument("--rounds", type=int, default=7, help="pairs per paired ratio (c32, gil; default 7)")
     ap.add_argument("--size", default="1600x1200", help="image size of the c32 and gil parts (a smoke test)")
     args = ap.parse_args(argv)
-    parts = {"c32", "gil", "floor", "cases", "paired", "scaling", "converged", "memory"}
+    parts = {"omp", "c32", "gil", "floor", "cases", "paired", "scaling", "converged", "memory"}
     only = parts if args.only is None else set(args.only.split(","))
     if only - parts:
         ap.error(f"--only: unknown part(s) {', '.join(sorted(only - parts))}; choose from {', '.join(sorted(parts))}")
@@ -446,6 +516,9 @@ def main(argv=None):
     print(json.dumps(info))
 
     W, H = (int(v) for v in args.size.split("x"))
+    if "omp" in only:
+        rows.extend(omp_ratios(p, blur, args.rounds, [tuple(int(v) for v in z.split("x"))
+                                                      for z in args.omp_sizes.split(",")]))
     d, cam, n = sphere_scene(W, H)
     if "c32" in only:
         rows.extend(c_loop_ratios(d, cam, n, p, blur, args.rounds))
@@ -519,6 +592,11 @@ def main(argv=None):
     Path(args.out).write_text(json.dumps(out, indent=1))
     print(f"wrote {args.out}")
     print(report(args.out))
+    if args.update_docs:
+        from common import replace_generated
+
+        replace_generated(ROOT / "docs" / "performance.md", OMP_BEGIN, OMP_END, omp_table(out))
+        print("updated docs/performance.md")
 
 
 def report(path) -> str:
@@ -615,6 +693,8 @@ def report(path) -> str:
 
     for fn in (c_loop, floor, ratios, paired_part, per_sample, blur, threads, scaling):
         part(fn)
+    if any(r.get("stage") == "omp" for r in res["rows"]):
+        out += ["", omp_table(res), ""]
     for mm in res.get("memory", []):
         out.append(f"- {mm['width']}x{mm['height']} full pipeline, float32: peak resident memory "
                    f"{mm['peak_rss_mib']:.0f} MiB, largest worker process "

@@ -159,8 +159,9 @@ def converged_hbao(depth, camera: Camera, params: HBAOParams | None = None, *, d
         raise ValueError(f"converged_hbao with offscreen='edge_depth' marches every texel out to R_px, here up to "
                          f"{rpx.max():.3g} px; set max_radius_px <= {CONVERGED_EDGE_LIMIT_PX:g}")
     workers = resolve_workers(workers)
-    # Worker processes (forked; they write the output in shared memory) or threads, as hbao's.
-    processes = use_processes(workers, H * W if sel is None else sel.size)
+    # Worker processes (forked; they write the output in shared memory) or threads, as hbao's; a pixel
+    # here costs about N directions of R_px samples, not hbao's directions x steps: judged by pixels x N.
+    processes = use_processes(workers, (H * W if sel is None else sel.size) * N)
     if processes:
         out = shared_ones(out.size, dt)
     plan = tile_plan((H, W), sel, tile_pixels(dt, processes=processes), workers=workers)
