@@ -1,6 +1,6 @@
 """Comparing against stages: a reference recomputed from inputs, and stage dumps, stage by stage.
 
-Split from :mod:`hbao_ref.comparison` (issue 17); the names are re-exported there.
+The names are re-exported by :mod:`hbao_ref.comparison`.
 
 * :func:`compare_files` compares files, or a file against a reference
   recomputed from inputs and parameters (:class:`Recompute`, e.g. a golden
@@ -26,7 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from ._compat import keyword_only_options
-from .comparison import EXIT_FAIL, EXIT_PASS, CompareReport, _check_tolerance, _errors, compare
+from ._compare_images import EXIT_FAIL, EXIT_PASS, CompareReport, check_tolerance, compare, pixel_errors
+from .geometry import background_mask
 from .io import InputError, load_image, parse_spec, read_exr, read_json
 from .stages_io import INDEX_NAME, read_stages
 
@@ -136,23 +137,23 @@ class Recompute:
 
         With ``with_foreground``: ``(stages, foreground)``, the full-resolution foreground (depth finite,
         ``> 0`` and ``< background_depth``: docs/conventions.md)."""
-        from .io import load_camera, read_depth, read_normals
+        from .jobs import AOJob, read_job_inputs
         from .noise import noise_texture
         from .params import BlurParams, HBAOParams
         from .pipeline import RESOLUTIONS, render
 
         if self.resolution not in RESOLUTIONS:
             raise InputError(f"resolution must be one of {', '.join(RESOLUTIONS)}, got {self.resolution!r}")
-        cf = load_camera(self.camera)
-        cam = cf.camera
         params = _load_params(self.params, HBAOParams, "params") or HBAOParams()
         blur = _load_params(self.blur, BlurParams, "blur")
-        depth = read_depth(self.depth, camera=cam, encoding=self.depth_encoding, **(
-            cf.depth_kwargs() if self.depth_encoding not in ("linear", "ray") else {}))
-        normals = None
-        if self.normals is not None:
-            normals = read_normals(self.normals, depth=depth, camera=cam, encoding=self.normal_encoding,
-                                   camera_to_world=cf.camera_to_world)
+        # the inputs are read as hbao-ref ao reads them (hbao_ref.jobs); no normals given: reconstructed
+        try:
+            job = AOJob(depth=self.depth, camera=self.camera, normals=self.normals, no_normals=self.normals is None,
+                        depth_encoding=self.depth_encoding, normal_encoding=self.normal_encoding, params=params,
+                        blur=blur, resolution=self.resolution)
+        except ValueError as e:
+            raise InputError(f"recompute: {e}") from None
+        depth, cam, normals, _ = read_job_inputs(job)
         if self.noise is not None:
             chans = read_exr(self.noise)
             if "R" not in chans or "G" not in chans:
@@ -170,10 +171,7 @@ class Recompute:
         except ValueError as e:
             raise InputError(f"cannot recompute the reference: {e}") from None
         if with_foreground:
-            d = np.asarray(depth, np.float64)
-            with np.errstate(invalid="ignore"):
-                fg_full = np.isfinite(d) & (d > 0) & (d < params.background_depth)
-            return st, fg_full
+            return st, ~background_mask(depth, background_depth=params.background_depth)
         return st
 
 
@@ -455,8 +453,8 @@ def compare_stages(candidate_dir, reference_dir, *, tolerance: float | None = No
     if not common:
         raise InputError(f"nothing to compare: the dumps share no stage (reference has {', '.join(present)}; "
                          f"candidate has {', '.join(n for n, v in cand.items() if v is not None) or 'none'})")
-    tol_all = None if tolerance is None else _check_tolerance(tolerance, 0)[0]
-    frac_all = None if max_fraction is None else _check_tolerance(0, max_fraction)[1]
+    tol_all = None if tolerance is None else check_tolerance(tolerance, 0)[0]
+    frac_all = None if max_fraction is None else check_tolerance(0, max_fraction)[1]
     names = [n for n in STAGE_ORDER if n in ref] + [n for n in ref if n not in STAGE_ORDER]
     reports, missing, skipped, departing = {}, [], [], {}
     default_rule = StageRule(1e-3, 0.0, None, "foreground", "")
@@ -488,7 +486,7 @@ def compare_stages(candidate_dir, reference_dir, *, tolerance: float | None = No
             rep = replace(rep, sense="value")
         reports[n] = rep
         if not rep.passed:
-            e, _ = _errors(c, r)
+            e, _ = pixel_errors(c, r)
             if counts is not None:
                 e = np.where(counts, e, 0.0)
             departing[n] = (e if e.ndim == 2 else np.max(e, axis=-1)) > tol
