@@ -92,7 +92,6 @@ class _Bounds:
     def __init__(self, prep, tc: TileConstants, params: HBAOParams):
         cam = prep.camera
         ax, bx, ay, by = cam.unproject_coefficients()
-        dp = tc.dp.astype(np.float64)
         if cam.ortho:
             # D'xy = (dcol bx', -drow by') exactly (bx' = bx / R).
             ex, ey = bx / prep.radius, by / prep.radius
@@ -208,8 +207,6 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
     # Per-pixel terms of the sin(phi) bound (see _phi_bound).
     dp2 = dp * dp
     qxy = np.hypot(bd.kx, bd.ky)
-    kxp, kxm = np.maximum(bd.kx, 0) * bd.ex, np.maximum(-bd.kx, 0) * bd.ex
-    kyp, kym = np.maximum(bd.ky, 0) * bd.ey, np.maximum(-bd.ky, 0) * bd.ey
     # The tile's depths, padded by the reach of its longest march (clamped to the image), once for all directions.
     reach = int(math.floor(r[0])) + 2 if r.size else 2
     pad = 2 * LONGEST + 2
