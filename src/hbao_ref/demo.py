@@ -30,7 +30,7 @@ import numpy as np
 from .params import BlurParams, HBAOParams
 
 __all__ = ["DEMO_SCENE", "DEMO_PARAMS", "SDK_HOST_CONTRAST", "DemoResult", "Panel", "contact_sheet",
-           "display_contrast", "run_demo"]
+           "demo_params", "display_contrast", "run_demo", "sheet_panels"]
 
 #: The scene of the demo: the bunny at 320 x 240, shipped in the package.
 DEMO_SCENE = "bunny"
@@ -51,6 +51,24 @@ _CONVERGED_MAX_PIXELS = 320 * 240
 
 _GUTTER = 4
 _LABEL_H = 36
+
+
+#: The demo's radius on a scene without committed truths (``synthetic``, about 2 units deep).
+_GENERATED_RADIUS = 0.5
+
+
+def demo_params(scene: str = DEMO_SCENE) -> HBAOParams:
+    """The demo's settings on ``scene``: :data:`DEMO_PARAMS` for the bunny; on another bundled scene the
+    same at the radius of its committed truths (``data/<scene>/converged_b0.json``), so that the sheet
+    can show them; 0.5 on the generated ``synthetic`` scene."""
+    if scene == DEMO_SCENE:
+        return DEMO_PARAMS
+    found = None if scene == "synthetic" else _truth(scene, "converged_b0")
+    try:
+        radius = float(found[1]["radius"]) if found is not None else _GENERATED_RADIUS
+    except (KeyError, TypeError, ValueError):
+        radius = _GENERATED_RADIUS
+    return DEMO_PARAMS.replace(radius=radius)
 
 
 def display_contrast(params: HBAOParams) -> float:
@@ -114,19 +132,28 @@ def _matches(meta: dict, params: HBAOParams, *, bias: bool) -> bool:
     return same
 
 
+def _foreground(depth, params: HBAOParams) -> np.ndarray:
+    """The pixels with geometry: finite depth, > 0, nearer than ``params.background_depth``."""
+    d = np.asarray(depth)
+    return np.isfinite(d) & (d > 0) & (d < params.background_depth)
+
+
 def _timed(fn):
     t = time.perf_counter()
     out = fn()
     return out, time.perf_counter() - t
 
 
-def sheet_panels(scene: str, depth, camera, normals, params: HBAOParams, *, blur: BlurParams | None = None,
+def sheet_panels(scene: str, depth, camera, normals, params: HBAOParams, *, blur: BlurParams | None = BlurParams(),
                  dtype=np.float64, workers: int | None = None, full=None) -> list[Panel]:
     """The panels of the contact sheet, computed (and timed) here, truths read from the scene's files.
 
-    ``full``: ``(ao, seconds)`` of the default-blur panel if already computed. The converged panel is
-    the scene's committed ``converged_b<bias>`` when its settings are ``params``', else computed with
-    64 directions for an image of at most 320 x 240 pixels, else left out (and the RMSEs with it).
+    The panels: ``params`` raw (no blur), with ``blur`` (``None``: the default ``BlurParams()``), at half
+    resolution with it, converged HBAO and the ray-traced truth. ``full``: ``(ao, seconds)`` of the
+    blurred panel if already computed. The converged panel is the scene's committed
+    ``converged_b<bias>`` when its settings are ``params``', else computed with 64 directions for an
+    image of at most 320 x 240 pixels, else left out (and the RMSEs with it); the ray-traced panel is
+    the scene's ``truth_uniform`` when its radius and falloff are ``params``'.
     """
     from .converged import converged_hbao
     from .pipeline import render
@@ -158,7 +185,7 @@ def sheet_panels(scene: str, depth, camera, normals, params: HBAOParams, *, blur
         a, meta = found
         panels.append(Panel(f"ray-traced, {meta.get('samples', '?')} rays", a, meta.get("seconds"), "recorded"))
     if conv is not None:
-        fg = np.isfinite(depth) & (depth > 0) & (depth < params.background_depth)
+        fg = _foreground(depth, params)
         ref = np.asarray(conv.image, dtype=np.float64)[fg]
         for p in panels:
             p.rmse = float(np.sqrt(np.mean((np.asarray(p.image, dtype=np.float64)[fg] - ref) ** 2)))
@@ -197,9 +224,9 @@ def contact_sheet(panels: list[Panel], contrast: float) -> np.ndarray:
 
 
 def run_demo(outdir: str | Path = "out", *, scene: str = DEMO_SCENE, params: HBAOParams | None = None,
-             blur: BlurParams | None = None, resolution: str = "full", dtype=np.float64,
+             blur: BlurParams | None = BlurParams(), resolution: str = "full", dtype=np.float64,
              workers: int | None = None, png_contrast: float | None = None, sheet: bool = True,
-             progress: bool = False) -> DemoResult:
+             progress: bool = False, outdir_name: str = "outdir") -> DemoResult:
     """Run the pipeline on ``scene`` and write ``<scene>_ao.exr``, ``_ao.png`` and ``_sheet.png`` into ``outdir``.
 
     Parameters
@@ -211,9 +238,10 @@ def run_demo(outdir: str | Path = "out", *, scene: str = DEMO_SCENE, params: HBA
         A bundled scene (:data:`hbao_ref.scenes.SCENES`, :data:`hbao_ref.scenes.SEED_SCALE_SCENES`;
         ``bunny`` ships in the package, the others need the repository's ``data/`` or ``HBAO_REF_DATA``).
     params : HBAOParams, optional
-        Estimator settings; default :data:`DEMO_PARAMS`.
-    blur : BlurParams or None, optional
-        Default ``BlurParams()`` (3 x 3).
+        Estimator settings; default :func:`demo_params` of ``scene``.
+    blur : BlurParams or None
+        Of the main output: default ``BlurParams()`` (3 x 3); ``None``: no blur (the sheet then
+        shows the default blur).
     resolution : {"full", "half"}
         Of the main output (the sheet shows both).
     dtype, workers, progress
@@ -222,6 +250,8 @@ def run_demo(outdir: str | Path = "out", *, scene: str = DEMO_SCENE, params: HBA
         The PNG's and the sheet's ``K``; default :func:`display_contrast`.
     sheet : bool
         Also write the contact sheet (:func:`sheet_panels`, :func:`contact_sheet`).
+    outdir_name : str
+        How error messages name ``outdir`` (the command line passes ``"--outdir"``).
 
     Returns
     -------
@@ -231,8 +261,7 @@ def run_demo(outdir: str | Path = "out", *, scene: str = DEMO_SCENE, params: HBA
     from .pipeline import render
     from .scenes import load_scene
 
-    params = DEMO_PARAMS if params is None else params
-    blur = BlurParams() if blur is None else blur
+    params = demo_params(scene) if params is None else params
     if png_contrast is None:
         k = display_contrast(params)
     elif not (math.isfinite(png_contrast) and png_contrast > 0):
@@ -240,11 +269,11 @@ def run_demo(outdir: str | Path = "out", *, scene: str = DEMO_SCENE, params: HBA
     else:
         k = float(png_contrast)
     with output_transaction() as tx:
-        out = tx.output_dir(outdir, what="outdir")
+        out = tx.output_dir(outdir, what=outdir_name)
         exr, png, sheet_png = out / f"{scene}_ao.exr", out / f"{scene}_ao.png", out / f"{scene}_sheet.png"
         outputs = [exr, png] + ([sheet_png] if sheet else [])
         for f in outputs:
-            tx.output(f, what=f"outdir {f.suffix[1:].upper()}")
+            tx.output(f, what=f"{outdir_name} {f.suffix[1:].upper()}")
         depth, cam, normals = load_scene(scene)
         ao, t = _timed(lambda: render(depth, cam, params, normals=normals, blur=blur, resolution=resolution,
                                       dtype=dtype, workers=workers, progress=progress))
@@ -253,8 +282,8 @@ def run_demo(outdir: str | Path = "out", *, scene: str = DEMO_SCENE, params: HBA
         panels = []
         if sheet:
             panels = sheet_panels(scene, depth, cam, normals, params, blur=blur, dtype=dtype, workers=workers,
-                                  full=(ao, t) if resolution == "full" else None)
+                                  full=(ao, t) if resolution == "full" and blur is not None else None)
             write_png(sheet_png, contact_sheet(panels, k))
-    fg = np.isfinite(depth) & (depth > 0)
+    fg = _foreground(depth, params)
     mean = float(ao[fg].mean()) if fg.any() else 1.0
     return DemoResult(scene, params, ao, mean, int(fg.sum()), k, outputs, panels)
