@@ -90,7 +90,7 @@ class Prepared:
                                      sky_depth=self.sky_depth)
 
 
-#: Bound of |X'|, |Y'|, |Z'| (eye-space coordinates in units of R) in the march:
+#: Bound of ``|X'|``, ``|Y'|``, ``|Z'|`` (eye-space coordinates in units of R) in the march:
 #: sums of three squared differences stay below 3 * (2 * 3e18)^2 < 3.4e38, the float32 limit.
 COORD_BOUND = 1e18
 

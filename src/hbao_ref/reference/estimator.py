@@ -15,7 +15,7 @@ The switches of ``HBAOParams`` (docs/algorithm.md, "Port conventions"):
   tan h0 = tan t + tan(bias), sin h0 = tan h0 / sqrt(1 + tan^2 h0);
 - ``tangent``: ``"slice"`` the tangent of each sample's slice (V, D) and the
   seed's update on a = sin phi - sin(t + bias); ``"direction"`` one tangent per
-  direction, T = dx dPdu + dy dPdv, tan t = T.z / |T.xy|, tan S = D.z / |D.xy|,
+  direction, ``T = dx dPdu + dy dPdv``, ``tan t = T.z / |T.xy|``, ``tan S = D.z / |D.xy|``,
   and the SDK's update ``if tan S > tan h: ao += W(r)(sin S - sin h); h = S``;
 - ``snapping``: ``"sample"`` each sample snapped from the pixel centre;
   ``"step"`` round(jitter step dir) + m round(step dir) texels;
@@ -267,7 +267,7 @@ def biased_horizon(tan_t_num, tan_t_den, bias_rad, mode):
 def sample_term(P, n, V, S, R, bias_rad, *, mode="angle"):
     """The seed's AO(S) = sin(phi) - sin(t + bias) for one sample, or None if it does not count.
 
-    Also returns r = |S - P| / R. The tangent T is the line where the tangent
+    Also returns ``r = |S - P| / R``. The tangent T is the line where the tangent
     plane cuts the sample's slice, the plane through P spanned by the view
     vector V and D = S - P: T = (n.V) D - (n.D) V. ``mode`` is angle_bias_mode.
     """
