@@ -66,7 +66,7 @@ P = HBAOParams(radius=0.5)
 
 @pytest.mark.parametrize("call", [
     "hbao", "converged_hbao", "render full", "render full, normals blur", "render half",
-    "render half, normals blur, given normals",
+    "render half, normals blur, given normals", "hbao, ndotv", "render half, ndotv",
 ])
 def test_a_public_call_copies_the_depth_once(scene, count_copies, call):
     d, cam, n = scene
@@ -79,6 +79,9 @@ def test_a_public_call_copies_the_depth_once(scene, count_copies, call):
         "render half, normals blur, given normals": lambda: render(
             d, cam, P, normals=n, blur=BlurParams(normal_power=2.0, range_reference="plane"), resolution="half",
             workers=1),
+        "hbao, ndotv": lambda: hbao(d, cam, HBAOParams.preset("hbao_plus", radius=0.5), workers=1),
+        "render half, ndotv": lambda: render(d, cam, HBAOParams.preset("hbao_plus", radius=0.5), resolution="half",
+                                             workers=1),
     }
     assert count_copies(d, calls[call]) == 1
 

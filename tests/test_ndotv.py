@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 
 from hbao_ref import Camera, HBAOParams, converged_hbao, hbao, noise_texture
 from hbao_ref.params import NDOTV_FIELDS, PRESETS
-from hbao_ref.reference.estimator import hbao_loop
+from reference.estimator import hbao_loop  # the slow loop of both estimators
 from hbao_ref.reference.ndotv import converged_pixel, ndotv_loop, ndotv_pixel
 from scenes import plane_depth, random_normals, tilted_normal
 
@@ -472,3 +472,55 @@ def test_render_runs_the_ndotv_estimator(resolution):
         assert np.array_equal(a, fast(d, cam, p))
     b = render(d, cam, p, blur=BlurParams(), resolution=resolution)
     assert a.shape == b.shape == d.shape and np.all(np.isfinite(b)) and np.min(b) < 0.9
+
+
+@pytest.mark.parametrize("offscreen", ["clamp", "skip", "edge_depth"])
+@pytest.mark.parametrize("name", LINEAGE)
+def test_extreme_radii_compute_without_a_warning(name, offscreen):
+    """The parameter contract (docs/stability.md) under "ndotv": radii from 5e-324 to 1.7e308, both dtypes."""
+    from hbao_ref.scenes import load_scene
+
+    d, _, n = load_scene("bunny")
+    d, n = d[::10, ::10].copy(), n[::10, ::10].copy()
+    cam = Camera.perspective(55, d.shape[1], d.shape[0])
+    for R in (5e-324, 1e-200, 0.5, 1e20, 1e300, 1.7e308):
+        for sky in (None, 1e30):
+            p = HBAOParams.preset(name, radius=R, offscreen=offscreen, sky_depth=sky)
+            for dt in (np.float32, np.float64):
+                with np.errstate(all="raise"):
+                    a = fast(d, cam, p, normals=n, dtype=dt)
+                assert np.all(np.isfinite(a)) and np.all((a >= 0) & (a <= 1)), (R, sky, dt)
+
+
+@pytest.mark.parametrize("W", [12, 10])
+def test_layer_edge_by_hand(W):
+    """deinterleave=4, +x from the last column of its layer: "clamp" fetches the pixel itself (V = 0, term 0);
+    "edge_depth" the off-screen texel 4 px right at the layer edge's depth: n.V/|V| = sin(a) for a normal
+    tilted by a toward +x, falloff 1 - (4 / FX)^2 / R^2; "skip" 0."""
+    a, R = math.radians(20.0), 0.8
+    d, cam, _ = _ortho_step_scene(0.0, W=W)
+    n = np.zeros((5, W, 3))
+    n[..., 0], n[..., 2] = math.sin(a), math.cos(a)
+    j = W - 1 if W % 4 == 0 else W - 3  # W = 10: column 7 is the last of residue 3 (3, 7), 11 is off the image
+    base = dict(estimator="ndotv", radius=R, directions=1, steps=1, step_count="fixed", march_start="pixel",
+                noise="none", deinterleave=4)
+    term = (math.sin(a)) * (1 - (4 / FX) ** 2 / R**2)
+    want = {"clamp": 1.0, "skip": 1.0, "edge_depth": 1 - 2 * term}
+    for off, A in want.items():
+        p = HBAOParams(**base, offscreen=off)
+        assert ndotv_pixel(d, cam, p, 2, j, normals=n) == pytest.approx(A, abs=1e-12), off
+        assert fast(d, cam, p, normals=n)[2, j] == pytest.approx(A, abs=1e-12), off
+    # one column further in, the sample 4 px right is inside the image and on the plane: n.V = sin(a) too
+    p = HBAOParams(**base, offscreen="clamp")
+    assert fast(d, cam, p, normals=n)[2, j - 4] == pytest.approx(1 - 2 * term, abs=1e-12)
+
+
+@pytest.mark.parametrize("name", LINEAGE)
+def test_scale_invariance(name):
+    """Depth, radius and sky depth scaled by k: the same accessibility (every term is a ratio), k = 1e-3 ... 1e6."""
+    d, cam = _scene(False)
+    p = HBAOParams.preset(name, radius=2.2, sky_depth=3.9)
+    a = fast(d, cam, p)
+    for k in (1e-3, 7.0, 1e6):
+        b = fast(d * k, cam, p.replace(radius=2.2 * k, sky_depth=3.9 * k))
+        assert np.max(np.abs(a - b)) < 1e-9, k

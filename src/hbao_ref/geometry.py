@@ -96,8 +96,8 @@ def reconstruct_normals(depth, camera: Camera, *, background_depth: float = np.i
     >>> import numpy as np
     >>> from hbao_ref import Camera
     >>> n = reconstruct_normals(np.full((4, 4), 3.0), Camera.orthographic(2.0, 4, 4))
-    >>> n[1, 1]  # a plane facing an orthographic camera: +Z, toward the eye
-    array([0., 0., 1.])
+    >>> n[1, 1].tolist() == [0.0, 0.0, 1.0]  # a plane facing an orthographic camera: +Z, toward the eye
+    True
     """
     d = check_depth(depth, camera=camera)
     given = None
