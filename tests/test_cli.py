@@ -81,8 +81,8 @@ def test_demo_png_shows_the_sdk_display_contrast(tmp_path, capsys):
 
     from hbao_ref.cli import DEMO_SCENE, _demo_radius
 
-    assert DEMO_SCENE == "bunny_1600" and _demo_radius("bunny_1600") == 0.1 and _demo_radius("bunny") == 0.25
-    assert main(["demo", "--scene", "bunny", "-o", str(tmp_path / "a"), "--resolution", "half"]) == 0
+    assert DEMO_SCENE == "bunny" and _demo_radius("bunny_1600") == 0.1 and _demo_radius("bunny") == 0.25
+    assert main(["demo", "--scene", "bunny", "-o", str(tmp_path / "a"), "--resolution", "half", "--bias", "30"]) == 0
     assert "clamp(1 - 2.8 (1 - A), 0, 1)" in capsys.readouterr().out
     a, p = read_y(tmp_path / "a" / "bunny_ao.exr"), read_png(tmp_path / "a" / "bunny_ao.png")
     k = 1.4 / (1 - math.sin(math.radians(30)))

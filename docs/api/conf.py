@@ -2,8 +2,8 @@
 
 ``.ci/run`` builds it with warnings as errors. Cross-references are checked (``nitpicky``): a
 reference resolves to the documented object it names (also when a docstring names it by another
-path, e.g. ``hbao_ref.hbao`` for ``hbao_ref.estimator.hbao``: :func:`_missing_reference` follows the
-Python object); a reference to a name that exists in the code but has no page here (a private
+path, e.g. ``hbao_ref.hbao`` for ``hbao_ref.estimator.hbao``, or by its short name from the docstring
+of a function re-exported elsewhere: :func:`_missing_reference` follows the Python object); a reference to a name that exists in the code but has no page here (a private
 helper) is shown as plain text; a reference to a name that does not exist fails the build.
 """
 
@@ -80,6 +80,8 @@ def _missing_reference(app, env, node, contnode):
         if found is not _MISSING:
             break
     if found is _MISSING:
+        found = _anywhere(node["reftarget"].lstrip(".~"))
+    if found is _MISSING:
         return None  # a name that does not exist: the warning stands, and -W fails the build
     documented = _documented(env)
     name = documented.get(id(found))
@@ -92,6 +94,17 @@ def _missing_reference(app, env, node, contnode):
         if ref is not None:
             return ref
     return contnode  # it exists, with no page of its own: plain text
+
+
+def _anywhere(target: str):
+    """``target`` looked up in every loaded module of the package (a docstring of a re-exported function
+    names its own module's constants): the object if the modules that have it agree on one, else ``_MISSING``."""
+    found = {}
+    for name in [m for m in list(sys.modules) if m == "hbao_ref" or m.startswith("hbao_ref.")]:
+        obj = _lookup(f"{name}.{target}")
+        if obj is not _MISSING and obj is not _FIELD:
+            found[id(obj)] = obj
+    return next(iter(found.values())) if len(found) == 1 else _MISSING
 
 
 def _documented(env):

@@ -30,7 +30,7 @@ import sys
 
 from .. import __version__
 from ..scenes import SCENES, SEED_SCALE_SCENES, data_dir, load_scene  # noqa: F401  (hbao_ref.cli.load_scene)
-from ._ao import DEMO_RADIUS, DEMO_SCENE, SDK_HOST_CONTRAST, SEED_SCALE_RADIUS, cmd_ao, cmd_demo  # noqa: F401
+from ._ao import DEMO_SCENE, SDK_HOST_CONTRAST, cmd_ao, cmd_demo  # noqa: F401
 from ._ao import demo_radius as _demo_radius  # noqa: F401
 from ._args import (EXIT_BAD_INPUT, EXIT_BEYOND, EXIT_INTERNAL, EXIT_OK, CLIError, Parser,  # noqa: F401
                     add_blur_args, add_estimator_args, add_input_args, add_run_args, job_from_args)
@@ -63,16 +63,18 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--dump-stages", metavar="DIR", help="write every intermediate stage (docs/stages.md) into DIR")
 
     demo = sub.add_parser("demo", help="run the whole pipeline on a bundled scene", description=(
-        "Run estimator + blur on a bundled scene (data/) and write OUTDIR/<scene>_ao.exr (the accessibility) "
-        "and .png (shown with the SDK's display contrast, docs/io.md). 'synthetic' is generated and needs no "
-        "files. The radius defaults to the one of the scene's committed truths (bunny_1600: 0.1, a projected "
-        f"radius of 43-95 px), {DEMO_RADIUS} for synthetic."))
+        "Run estimator + blur on a bundled scene and write OUTDIR/<scene>_ao.exr (the accessibility), .png "
+        "(shown with the SDK's display contrast, docs/io.md) and <scene>_sheet.png, a contact sheet: raw, "
+        "blurred, half resolution, converged and ray-traced, each with its RMSE against converged and its "
+        "time (hbao_ref.demo). The default scene, bunny (320 x 240), ships in the package; 'synthetic' is "
+        "generated; the others need the repository's data/ (or HBAO_REF_DATA). Defaults: 6 x 6, angle bias 0, "
+        "the radius of the scene's committed truths (bunny: 0.25), 0.5 for synthetic."))
     demo.add_argument("--scene", choices=SCENES + SEED_SCALE_SCENES, default=DEMO_SCENE,
-                      help=f"bundled scene (default {DEMO_SCENE}: the bunny at the seed's 1600 x 1200)")
+                      help=f"bundled scene (default {DEMO_SCENE}: the Stanford bunny in a corner, 320 x 240)")
     demo.add_argument("-o", "--outdir", default="out", help="output directory (default ./out; made if missing)")
     demo.add_argument("--png-contrast", type=float, metavar="K",
                       help="the PNG shows clamp(1 - K (1 - A), 0, 1); default: the DX10 SDK's display contrast "
-                           f"{SDK_HOST_CONTRAST} / (1 - sin(angle bias)), 2.8 at 30 degrees, or 1 when the params "
+                           f"{SDK_HOST_CONTRAST} / (1 - sin(angle bias)), 1.4 at the demo's 0, or 1 when the params "
                            "set a contrast of their own; 1: the accessibility itself")
     add_estimator_args(demo)
     add_blur_args(demo)

@@ -4,30 +4,19 @@
 
 from __future__ import annotations
 
-import json
+import dataclasses
 import math
 
 import numpy as np
 
-from ..io import output_transaction, write_png
-from ..jobs import AOResult, run_ao_job, write_ao_outputs
-from ..scenes import SEED_SCALE_SCENES, data_dir, load_scene
-from ._args import EXIT_OK, CLIError, blur_from_args, job_from_args, param_files, params_from_args
+from .. import demo as _demo
+from ..io import output_transaction
+from ..jobs import AOResult, run_ao_job
+from ..params import HBAOParams
+from ._args import EXIT_OK, CLIError, blur_from_args, flag_error, job_from_args, param_files, params_from_args
 
-#: AO radius of ``hbao-ref demo`` unless given, for a scene without committed truths (``synthetic``);
-#: a bundled scene's default is the radius of its truths (``data/<scene>/converged_b30.json``).
-DEMO_RADIUS = 0.5
-
-#: ... and for a seed-scale scene without them: R_px of tens of pixels at 1600 x 1200 (data/README.md).
-SEED_SCALE_RADIUS = 0.1
-
-#: The scene of ``hbao-ref demo``: the bunny at the seed's 1600 x 1200, where the 15 x 15 blur covers
-#: 1 % of the width as in the seed, not 5 % as at 320 x 240.
-DEMO_SCENE = "bunny_1600"
-
-#: The DX10 SDK's host contrast (``m_Contrast = 1.4`` in HorizonBasedAOEngine.cpp), which its
-#: ``UpdateContrast`` uploads as ``m_Contrast / (1 - sin(m_AngleBias))``: how the SDK displays AO.
-SDK_HOST_CONTRAST = 1.4
+#: The scene of ``hbao-ref demo`` and the SDK's display contrast: :mod:`hbao_ref.demo`'s.
+DEMO_SCENE, SDK_HOST_CONTRAST = _demo.DEMO_SCENE, _demo.SDK_HOST_CONTRAST
 
 
 def summary(args, result: AOResult, outputs) -> None:
@@ -52,40 +41,46 @@ def cmd_ao(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    """``hbao-ref demo``: a bundled scene, its EXR and a PNG with the SDK's display contrast."""
+    """``hbao-ref demo``: :func:`hbao_ref.demo.run_demo` on a bundled scene (its EXR, the PNG with the
+    SDK's display contrast, the contact sheet), all or nothing; the summary line as ``ao``'s."""
+    params = demo_params_from_args(args)
+    k = png_contrast(args.png_contrast, params)
+    blur = blur_from_args(args)
     with output_transaction() as tx:
-        out = tx.output_dir(args.outdir, what="--outdir")  # made if missing; removed again if the run fails
-        exr, png = out / f"{args.scene}_ao.exr", out / f"{args.scene}_ao.png"
-        tx.output(exr, what="--outdir EXR")
-        tx.output(png, what="--outdir PNG")
         for opt, path in param_files(args):
             tx.add_input(path, what=opt)
-        params = params_from_args(args)
-        if args.radius is None and not getattr(args, "params", None):
-            params = params.replace(radius=demo_radius(args.scene))
-        k = png_contrast(args.png_contrast, params)
-        blur = blur_from_args(args)
-        depth, cam, normals = load_scene(args.scene)
-        ao = write_ao_outputs(depth, cam, params, output=exr, normals=normals, blur=blur, resolution=args.resolution,
-                              dtype=np.float32 if args.float32 else np.float64, workers=args.workers,
-                              progress=not args.quiet)
-        write_png(png, np.clip(1.0 - k * (1.0 - ao), 0.0, 1.0))
-    summary(args, AOResult(ao, depth, cam, params, (exr, png)), [exr, png])
+        r = _demo.run_demo(args.outdir, scene=args.scene, params=params, blur=blur, resolution=args.resolution,
+                           dtype=np.float32 if args.float32 else np.float64, workers=args.workers,
+                           png_contrast=k, progress=not args.quiet, outdir_name="--outdir")
     if not args.quiet:
-        print(f"hbao-ref: radius {params.radius:g}; the PNG shows clamp(1 - {k:.3g} (1 - A), 0, 1), the EXR A itself")
+        h, w = r.ao.shape
+        print(f"hbao-ref: {w}x{h} px, mean accessibility {r.mean_accessibility:.4f} over {r.foreground_pixels} "
+              f"foreground px; wrote {', '.join(map(str, r.outputs))}")
+        print(f"hbao-ref: radius {params.radius:g}, angle bias {params.angle_bias_deg:g} deg; the PNG and the sheet "
+              f"show clamp(1 - {k:.3g} (1 - A), 0, 1), the EXR A itself")
     return EXIT_OK
 
 
+def demo_params_from_args(args) -> HBAOParams:
+    """The demo's estimator settings: :func:`hbao_ref.demo.demo_params` of the scene, then every flag given;
+    a ``--params`` file or a ``--preset`` replaces them (keeping the scene's radius unless one is given)."""
+    base = _demo.demo_params(args.scene)
+    if getattr(args, "params", None) or getattr(args, "preset", None):
+        p = params_from_args(args)
+        if args.radius is None and not getattr(args, "params", None):
+            p = p.replace(radius=base.radius)
+        return p
+    over = {f.name: getattr(args, f.name) for f in dataclasses.fields(HBAOParams)
+            if getattr(args, f.name, None) is not None}
+    try:
+        return base.replace(**over)
+    except ValueError as e:
+        raise flag_error("estimator", e, over) from None
+
+
 def demo_radius(scene: str) -> float:
-    """The radius of ``scene``'s committed truths (what the benchmark uses), else :data:`DEMO_RADIUS`."""
-    root = data_dir()
-    f = None if root is None or scene == "synthetic" else root / scene / "converged_b30.json"
-    if f is not None and f.is_file():
-        try:
-            return float(json.loads(f.read_text(encoding="utf-8"))["radius"])
-        except (ValueError, KeyError, TypeError, OSError):
-            pass
-    return SEED_SCALE_RADIUS if scene in SEED_SCALE_SCENES else DEMO_RADIUS
+    """The demo's default radius on ``scene`` (:func:`hbao_ref.demo.demo_params`)."""
+    return _demo.demo_params(scene).radius
 
 
 def png_contrast(value, params) -> float:
@@ -94,6 +89,4 @@ def png_contrast(value, params) -> float:
         if not (math.isfinite(value) and value > 0):
             raise CLIError(f"--png-contrast must be a finite number > 0, got {value}")
         return float(value)
-    if params.contrast != 1.0:
-        return 1.0
-    return SDK_HOST_CONTRAST / (1.0 - math.sin(math.radians(params.angle_bias_deg)))
+    return _demo.display_contrast(params)
