@@ -180,7 +180,8 @@ def test_cluster_frames_equal_single_frame_ao(seq, tmp_path, cluster, reference)
         assert f"frame {f:>6}  written " in r.stdout
     assert r.stdout.count("on tcp://127.0.0.1:") == 4
     # the manifest: one line per frame with the key and the outputs' hashes
-    lines = [json.loads(x) for x in (out / MANIFEST_NAME).read_text().splitlines()]
+    header, *lines = [json.loads(x) for x in (out / MANIFEST_NAME).read_text().splitlines()]
+    assert header == {"hbao-ref": "batch manifest", "version": 1}
     assert sorted(e["frame"] for e in lines) == FRAMES
     assert all(set(e["outputs"]) == {f"ao.{e['frame']:04d}.exr", f"ao.{e['frame']:04d}.png"} for e in lines)
 

@@ -39,8 +39,6 @@ FRAMES = (1, 2, 3)
 FAST = ["--directions", "2", "--steps", "2", "--no-blur", "--quiet"]
 TMP_PREFIX = ".hbao-ref-tmp-"
 SRC = Path(__file__).resolve().parents[1] / "src"
-#: Cases whose fix lands with the batch's job object (docs/batch.md); they fail on 22ac552 and are run from then on.
-PENDING = pytest.mark.skip(reason="the batch reliability fixes are not in this commit yet")
 
 
 def env_for_children():
@@ -163,7 +161,6 @@ def _not_a_manifest(kind, d: Path) -> Path:
     return p
 
 
-@PENDING
 @pytest.mark.parametrize("kind", ["text", "jsonl", "symlink", "fifo", "device", "directory"])
 def test_a_manifest_that_is_not_a_manifest_is_refused_and_kept(shot, kind):
     if kind == "device" and not ROOT_USER:
@@ -180,7 +177,6 @@ def test_a_manifest_that_is_not_a_manifest_is_refused_and_kept(shot, kind):
     assert written(shot / "out") == [] and temporaries(shot, shot / "out") == []
 
 
-@PENDING
 def test_the_default_manifest_path_is_under_the_contract_too(shot):
     m = shot / "out" / "hbao-ref-batch.jsonl"
     m.write_text("a file of the user's that happens to have this name\n")
@@ -190,7 +186,6 @@ def test_the_default_manifest_path_is_under_the_contract_too(shot):
     assert state(m) == before and written(shot / "out") == []
 
 
-@PENDING
 def test_a_manifest_is_recognised_and_a_no_op_rerun_touches_no_file(shot):
     out = shot / "out"
     args = [*pattern(shot), "-o", out / "ao.####.exr", "--workers", "1", *FAST]
@@ -213,7 +208,6 @@ def test_a_manifest_is_recognised_and_a_no_op_rerun_touches_no_file(shot):
     assert len(written(out)) == 3
 
 
-@PENDING
 def test_a_no_op_rerun_works_on_a_read_only_output_directory(shot):
     if shutil.which("unshare") is None or subprocess.run(["unshare", "-rm", "true"]).returncode != 0:
         pytest.skip("needs unshare -rm (user and mount namespaces) for a read-only bind mount")
@@ -229,7 +223,6 @@ def test_a_no_op_rerun_works_on_a_read_only_output_directory(shot):
 
 # ============================================================================= class 2: every file batch reads is an input
 
-@PENDING
 @pytest.mark.parametrize("which", ["params", "blur-params"])
 def test_batch_never_overwrites_its_params_files(shot, which):
     p = shot / f"{which}.json"
@@ -247,7 +240,6 @@ def test_batch_never_overwrites_its_params_files(shot, which):
 
 # ============================================================================= class 6: FIFOs fail only their frame
 
-@PENDING
 def test_a_fifo_frame_fails_alone_and_does_not_block(shot):
     (shot / "depth.0002.exr").unlink()
     os.mkfifo(shot / "depth.0002.exr")
@@ -259,7 +251,6 @@ def test_a_fifo_frame_fails_alone_and_does_not_block(shot):
     assert stat.S_ISFIFO(os.lstat(shot / "depth.0002.exr").st_mode)
 
 
-@PENDING
 def test_a_fifo_camera_is_one_line_and_does_not_block(shot):
     os.mkfifo(shot / "cam.json")
     r = batch("--depth", shot / "depth.####.exr", "--camera", shot / "cam.json", "-o", shot / "out" / "ao.####.exr",
@@ -271,7 +262,6 @@ def test_a_fifo_camera_is_one_line_and_does_not_block(shot):
 
 # ============================================================================= class 8 and 9: bounded work
 
-@PENDING
 def test_workers_are_bounded_like_ao(shot):
     r = batch(*pattern(shot), "-o", shot / "out" / "ao.####.exr", "--workers", "1000000000", *FAST, timeout=60)
     one_line_error(r, "--workers")
@@ -285,7 +275,6 @@ def test_workers_are_bounded_like_ao(shot):
     assert "ValueError" in r.stdout and "workers" in r.stdout, (r.stdout, r.stderr)
 
 
-@PENDING
 def test_missing_frames_are_resolved_on_the_client_in_one_line(shot):
     r = batch(*pattern(shot), "-o", shot / "out" / "ao.####.exr", "--frames", "1-3000", "--workers", "1",
               "--directions", "2", "--steps", "2", "--no-blur", timeout=90)
@@ -296,7 +285,6 @@ def test_missing_frames_are_resolved_on_the_client_in_one_line(shot):
     assert any("4-3000" in ln for ln in lines), lines
 
 
-@PENDING
 def test_frames_are_bounded(shot):
     for frames in ("0-99999999", "1-" + "9" * 30, "9" * 5000):
         r = batch(*pattern(shot), "-o", shot / "out" / "ao.####.exr", "--frames", frames, "--workers", "1", *FAST,
@@ -317,7 +305,6 @@ def test_frames_are_bounded(shot):
 
 @pytest.mark.parametrize("address", ["ucx://127.0.0.1:1", "tls://127.0.0.1:1", "garbage", "inproc://nothing",
                                      "tcp://", "tcp://127.0.0.1:99999"])
-@PENDING
 def test_bad_scheduler_addresses_exit_2_naming_scheduler(shot, address):
     r = batch(*pattern(shot), "-o", shot / "out" / "ao.####.exr", "--scheduler", address, *FAST, timeout=90)
     one_line_error(r, "--scheduler")
@@ -374,7 +361,6 @@ def scheduler(procs):
     return f"tcp://127.0.0.1:{port}"
 
 
-@PENDING
 def test_a_scheduler_without_workers_times_out_naming_scheduler(shot):
     with processes() as procs:
         addr = scheduler(procs)
@@ -387,7 +373,6 @@ def test_a_scheduler_without_workers_times_out_naming_scheduler(shot):
     assert "--scheduler-timeout" in r.stdout
 
 
-@PENDING
 def test_a_nested_json_line_in_a_manifest_exits_2_naming_it(shot):
     out = shot / "out"
     args = [*pattern(shot), "-o", out / "ao.####.exr", "--workers", "1", *FAST]
@@ -420,7 +405,6 @@ def _wait_workers(addr, n, timeout=120):
         c.wait_for_workers(n, timeout=timeout)
 
 
-@PENDING
 def test_relative_paths_are_the_clients_not_the_workers(tmp_path):
     """A worker started in shotB, a batch run from shotA with relative patterns: shotA's frames, shotA's outputs."""
     a, b = make_frames(tmp_path / "shotA", seed=1), make_frames(tmp_path / "shotB", seed=2)
@@ -524,7 +508,6 @@ def test_the_cluster_recipe_with_workers_in_two_pid_namespaces(tmp_path):
 
 # ============================================================================= class 12: SIGTERM
 
-@PENDING
 def test_sigterm_is_handled_like_sigint(tmp_path):
     """SIGTERM mid-run: the run ends by SIGTERM, no temporary is left, no resource-tracker warning, no worker."""
     shot = make_frames(tmp_path / "shot", frames=tuple(range(1, 7)), shape=(120, 160))
@@ -568,7 +551,6 @@ def test_sigterm_is_handled_like_sigint(tmp_path):
 
 # ============================================================================= class 14: the smaller ones
 
-@PENDING
 def test_an_absurd_padding_names_the_option(shot):
     r = batch(*pattern(shot), "-o", str(shot / "out" / "a.%099999999999d.exr"), "--workers", "1", *FAST, timeout=60)
     one_line_error(r, "--output")
@@ -577,7 +559,6 @@ def test_an_absurd_padding_names_the_option(shot):
     one_line_error(r, "--png")
 
 
-@PENDING
 def test_threads_are_bounded_before_anything_runs(shot):
     r = batch(*pattern(shot), "-o", shot / "out" / "ao.####.exr", "--threads", "100000", "--workers", "1", *FAST,
               timeout=60)
@@ -586,7 +567,6 @@ def test_threads_are_bounded_before_anything_runs(shot):
     assert written(shot / "out") == []
 
 
-@PENDING
 def test_a_depth_without_a_frame_token_for_several_frames_is_refused(shot):
     r = batch("--depth", shot / "depth.0001.exr", "--fovy", "60", "--frames", "1-3", "-o",
               shot / "out" / "ao.####.exr", "--workers", "1", *FAST, timeout=60)
@@ -594,7 +574,6 @@ def test_a_depth_without_a_frame_token_for_several_frames_is_refused(shot):
     assert written(shot / "out") == []
 
 
-@PENDING
 def test_a_hash_sign_can_be_escaped(tmp_path):
     d = tmp_path / "take#2"
     make_frames(d, frames=(1, 2))
@@ -609,7 +588,6 @@ def test_a_hash_sign_can_be_escaped(tmp_path):
     assert frame_path("take\\#2/ao.####.exr", 7) == "take#2/ao.0007.exr"
 
 
-@PENDING
 def test_run_batch_validates_resolution_and_float32(shot):
     code = ("from hbao_ref.batch import run_batch\n"
             "for kw in (dict(resolution='quarter'), dict(float32='no'), dict(float32=2), dict(resolution=None)):\n"

@@ -30,8 +30,6 @@ def one_line_error(r, *needles):
     return lines[0]
 
 
-#: The fixes land with comparison's restructuring; both cases fail on 22ac552 and are run from then on.
-PENDING = pytest.mark.skip(reason="the compare reliability fixes are not in this commit yet")
 
 
 @pytest.fixture(scope="module")
@@ -46,14 +44,12 @@ def dumps(tmp_path_factory):
     return d
 
 
-@PENDING
 def test_half_against_full_resolution_dumps_is_one_line(dumps):
     for a, b in (("half", "full"), ("full", "half")):
         line = one_line_error(run("compare", dumps / a, dumps / b), "resolution")
         assert "broadcast" not in line
 
 
-@PENDING
 def test_dumps_without_any_ao_stage_do_not_pass(tmp_path):
     p = np.ones((4, 5, 3))
     write_stages(tmp_path / "a", {"positions": p, "normals": p / np.sqrt(3)})

@@ -61,15 +61,17 @@ from pathlib import Path
 
 import numpy as np
 
-from ._batch_frames import (BatchReport, FrameReport, discover_frames, frame_path, frame_task, has_frame_token,
-                            parse_frames, sha256_file)
-from ._batch_manifest import append_manifest, outputs_unchanged, read_manifest, rel, rewrite_manifest
+from ._batch_frames import (MAX_FRAMES, BatchReport, FrameReport, check_pattern, discover_frames, frame_list,
+                            frame_path, frame_task, has_frame_token, parse_frames, sha256_file)
+from ._batch_guards import absolute, check_scheduler, kind_of, regular_or_missing, sigterm_as_interrupt, sweep, verified
+from ._batch_manifest import append_manifest, check_manifest, outputs_unchanged, read_manifest, rel, rewrite_manifest
 from ._compat import moved_to_cli
 from .jobs import AOJob
 from .params import BlurParams, HBAOParams
 
 __all__ = ["FrameReport", "BatchReport", "run_batch", "run_job_batch", "frame_key", "converged_bands", "frame_path",
            "parse_frames", "has_frame_token", "discover_frames", "client_for", "MANIFEST_NAME", "MANIFEST_KEY_SCHEMA",
+           "SCHEDULER_TIMEOUT", "MAX_FRAMES",
            "INSTALL_HINT"]
 
 #: File name of the manifest in the output directory.
@@ -79,6 +81,10 @@ INSTALL_HINT = "pip install 'hbao-ref[distributed]'"
 #: Version of the manifest key's layout (:func:`frame_key`). Keys of another layout never match, so a
 #: manifest written before the key held every field of the job makes every frame recompute once.
 MANIFEST_KEY_SCHEMA = 2
+#: Seconds to wait for a scheduler to answer and for its first worker (``--scheduler-timeout``): Dask's own
+#: connect timeout is 30 s, and a worker that is starting joins within seconds; without a bound a
+#: scheduler with no worker made the batch wait for ever, printing nothing.
+SCHEDULER_TIMEOUT = 60.0
 
 # ----------------------------------------------------------------------------- clients
 
@@ -91,28 +97,47 @@ def _import_distributed():
 
 
 @contextlib.contextmanager
-def client_for(*, scheduler: str | None = None, workers: int | None = None):
-    """A ``distributed.Client``: connected to ``scheduler`` (``tcp://host:port``), or to a new
-    :class:`distributed.LocalCluster` of ``workers`` single-threaded worker processes (default: the
-    number of CPUs), shut down on exit."""
+def client_for(*, scheduler: str | None = None, workers: int | None = None, timeout: float = SCHEDULER_TIMEOUT):
+    """A ``distributed.Client``: connected to ``scheduler`` (``tcp://host:port``) once it has a worker, or to a
+    new :class:`distributed.LocalCluster` of ``workers`` single-threaded worker processes (default: the
+    number of CPUs, at most :data:`hbao_ref.parallel.MAX_WORKERS`), shut down on exit.
+
+    ``timeout`` bounds, in seconds, the wait for the scheduler to answer and for its first worker; past
+    it a ``ValueError`` names ``--scheduler``.
+    """
     distributed = _import_distributed()
     import logging
 
+    from ._validate import integer, number
+    from .parallel import MAX_WORKERS
+
     if scheduler is not None:
-        client = distributed.Client(scheduler)  # gives up after distributed.comm.timeouts.connect (30 s)
+        addr = check_scheduler(scheduler)
+        timeout = number("scheduler_timeout", timeout, lo=0, lo_open=True, hi=86400.0)
         try:
+            client = distributed.Client(addr, timeout=timeout)
+        except Exception as e:  # noqa: BLE001 - any failure to connect is the address's, named so
+            line = str(e).splitlines()[0] if str(e) else ""
+            raise ValueError(f"--scheduler {addr}: cannot connect: {type(e).__name__}: {line}"[:400]) from None
+        try:
+            try:
+                client.wait_for_workers(1, timeout=timeout)
+            except TimeoutError:
+                raise ValueError(f"--scheduler {addr}: no worker joined the scheduler within {timeout:g} s "
+                                 "(--scheduler-timeout)") from None
             yield client
         finally:
             client.close()
         return
-    n = workers if workers is not None else (os.cpu_count() or 1)
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    n = workers if workers is not None else min(os.cpu_count() or 1, MAX_WORKERS)
+    n = integer("workers", n, lo=1, hi=MAX_WORKERS)
     # No dashboard; the scheduler's small HTTP server (health, metrics) on a free port, not 8787,
-    # which another cluster on this machine may hold. Localhost only.
+    # which another cluster on this machine may hold. Localhost only. Dask's own logs only when critical:
+    # a frame's failure is reported by the batch in one line, and a cluster shut down mid-frame (SIGINT,
+    # SIGTERM) made the workers log heartbeat tracebacks at ERROR.
     with _no_malloc_trim():
         cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                           dashboard_address=None, silence_logs=logging.ERROR,
+                                           dashboard_address=None, silence_logs=logging.CRITICAL,
                                            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
         try:
             client = distributed.Client(cluster)
@@ -157,12 +182,16 @@ def _no_malloc_trim():
 
 # ----------------------------------------------------------------------------- the batch
 
-def _check_output_target(path: str, what: str, inputs: set) -> None:
-    p = Path(path)
-    parent = p.absolute().parent
+def _check_directory(path, what: str) -> None:
+    parent = Path(path).absolute().parent
     existing = next(a for a in (parent, *parent.parents) if os.path.lexists(a))
     if not existing.is_dir():  # a missing directory is made; one that cannot be is refused now
         raise ValueError(f"{what} {path}: cannot make its directory: {existing} is not a directory")
+
+
+def _check_output_target(path: str, what: str, inputs: set) -> None:
+    p = Path(path)
+    _check_directory(p, what)
     if os.path.lexists(p):
         if p.is_symlink():
             raise ValueError(f"{what} {path}: is a symbolic link; batch writes only regular files")
@@ -198,7 +227,7 @@ def run_batch(depth: str, output: str, *, frames=None, png: str | None = None, n
               normal_encoding: str | None = None, no_normals: bool = False, resolution: str = "full",
               float32: bool = False, threads: int = 1, client=None, scheduler: str | None = None,
               workers: int | None = None, manifest: str | None = None, progress: bool = False,
-              on_failure=None) -> BatchReport:
+              on_failure=None, scheduler_timeout: float = SCHEDULER_TIMEOUT) -> BatchReport:
     """AO of a frame sequence, one ``hbao-ref ao`` per frame, on a Dask cluster; resumable.
 
     The arguments make one :class:`~hbao_ref.jobs.AOJob` of frame patterns, run by
@@ -226,7 +255,7 @@ def run_batch(depth: str, output: str, *, frames=None, png: str | None = None, n
         :func:`hbao_ref.render`.
     depth_encoding, near, far, normal_encoding, no_normals, resolution, float32
         As ``hbao-ref ao``'s options of the same names (docs/io.md).
-    threads, client, scheduler, workers, manifest, progress, on_failure
+    threads, client, scheduler, workers, manifest, progress, on_failure, scheduler_timeout
         As for :func:`run_job_batch`.
 
     Returns
@@ -242,32 +271,34 @@ def run_batch(depth: str, output: str, *, frames=None, png: str | None = None, n
     ImportError
         ``distributed`` is not installed (:data:`INSTALL_HINT`).
     """
+    from ._validate import boolean
+
     job = AOJob(depth=depth, output=output, png=png, normals=normals, camera=camera, fovy=fovy,
                 ortho_height=ortho_height, params=HBAOParams() if params is None else params, blur=blur,
                 depth_encoding=depth_encoding, near=near, far=far, normal_encoding=normal_encoding,
-                no_normals=no_normals, resolution=resolution, dtype="float32" if float32 else "float64")
+                no_normals=no_normals, resolution=resolution,
+                dtype="float32" if boolean("float32", float32) else "float64")
     return run_job_batch(job, frames=frames, threads=threads, client=client, scheduler=scheduler, workers=workers,
-                         manifest=manifest, progress=progress, on_failure=on_failure)
+                         manifest=manifest, progress=progress, on_failure=on_failure,
+                         scheduler_timeout=scheduler_timeout)
 
 
 def _frame_list(job: AOJob, frames) -> list[int]:
     if frames is None:
-        frame_list = discover_frames(job.depth)
-        if not frame_list:
+        found = discover_frames(job.depth)
+        if not found:
             raise ValueError(f"--depth {job.depth}: no files match this frame pattern" if has_frame_token(job.depth)
                              else f"--depth {job.depth}: not a frame pattern (#### or %04d); give --frames")
-        return frame_list
-    if isinstance(frames, str):
-        return parse_frames(frames)
-    frame_list = sorted({int(f) for f in frames})
-    if not frame_list or frame_list[0] < 0:
-        raise ValueError("frames must be non-negative frame numbers (at least one)")
-    return frame_list
+        if len(found) > MAX_FRAMES:
+            raise ValueError(f"--depth {job.depth}: {len(found)} frames; a batch takes at most {MAX_FRAMES} "
+                             "(give --frames)")
+        return found
+    return frame_list(frames)
 
 
 def run_job_batch(job: AOJob, *, frames=None, threads: int = 1, client=None, scheduler: str | None = None,
                   workers: int | None = None, manifest: str | None = None, progress: bool = False,
-                  on_failure=None) -> BatchReport:
+                  on_failure=None, scheduler_timeout: float = SCHEDULER_TIMEOUT, inputs=()) -> BatchReport:
     """Run ``job`` once per frame on a Dask cluster, each frame's job its file patterns with the frame
     number put in (:func:`frame_path`); resumable.
 
@@ -297,6 +328,19 @@ def run_job_batch(job: AOJob, *, frames=None, threads: int = 1, client=None, sch
         A progress bar (frames done, rate, ETA) on standard error.
     on_failure : callable, optional
         Called with each failed :class:`FrameReport` as it fails.
+    scheduler_timeout : float
+        Seconds to wait for ``scheduler`` to answer and for its first worker (default
+        :data:`SCHEDULER_TIMEOUT`); past it a ``ValueError`` names ``--scheduler``.
+    inputs : iterable of str
+        Other files read to make ``job`` (``--params``, ``--blur-params``): no output and no manifest
+        may be one of them (docs/stability.md, "The file contract").
+
+    Every path is made absolute here, on the client, before anything is sent: a worker has its own
+    working directory. Frames asked for whose depth file does not exist are reported as ``"missing"``
+    and never sent. After a frame is written, the client hashes its outputs itself and records in the
+    manifest only what it sees; a worker that wrote elsewhere (another file system, another
+    directory) fails the frame. SIGTERM is handled like SIGINT: the cluster is shut down, temporaries
+    left by its workers are swept, and the process then ends by SIGTERM.
 
     Returns
     -------
@@ -306,37 +350,62 @@ def run_job_batch(job: AOJob, *, frames=None, threads: int = 1, client=None, sch
     Raises
     ------
     ValueError
-        Bad patterns, frames or output targets (before anything is computed); per-frame failures are
-        reported, not raised.
+        Bad patterns, frames, output targets, manifest or scheduler (before anything is computed);
+        per-frame failures are reported, not raised.
     ImportError
         ``distributed`` is not installed (:data:`INSTALL_HINT`).
     """
+    from ._validate import integer
+    from .parallel import MAX_WORKERS
+
     t_start = time.perf_counter()
     if not isinstance(job, AOJob):
         raise ValueError(f"job must be an AOJob, got {type(job).__name__}")
     if job.dump_stages is not None:
         raise ValueError("a batch writes no stage dumps (dump_stages must be None)")
-    frame_list = _frame_list(job, frames)
-    if len(frame_list) > 1:
-        for what, pat in job.outputs:
+    threads = integer("threads", threads, lo=1, hi=MAX_WORKERS)
+    if workers is not None:
+        workers = integer("workers", workers, lo=1, hi=MAX_WORKERS)
+    for what, pat in (*job.inputs, *job.outputs, *((("--manifest", manifest),) if manifest is not None else ())):
+        check_pattern(what, pat)
+    shown = job  # the patterns as given, for the report; the work uses absolute paths (the client's)
+    job = job.map_paths(absolute)
+    frames_ = _frame_list(job, frames)
+    if len(frames_) > 1:
+        for what, pat in (*job.outputs, *(("--depth", p) for w, p in job.inputs if w == "--depth"),
+                          *(("--normals", p) for w, p in job.inputs if w == "--normals")):
             if not has_frame_token(pat):
                 raise ValueError(f"{what} {pat}: has no frame token (#### or %04d) but there are "
-                                 f"{len(frame_list)} frames")
+                                 f"{len(frames_)} frames (every frame would {'read' if what != '--output' and what != '--png' else 'write'} "
+                                 "this one file)")
     if manifest is None:
         out_dir = os.path.dirname(job.output) or "."
         if has_frame_token(out_dir):
-            raise ValueError(f"--output {job.output}: the directory depends on the frame; give --manifest")
+            raise ValueError(f"--output {shown.output}: the directory depends on the frame; give --manifest")
         manifest_path = Path(out_dir) / MANIFEST_NAME
+        manifest_what = "manifest"
     else:
-        manifest_path = Path(manifest)
+        manifest_path = Path(absolute(os.fspath(manifest)))
+        manifest_what = "--manifest"
     base = manifest_path.parent
-    threads = int(threads)
-    if threads < 1:
-        raise ValueError(f"threads must be >= 1, got {threads}")
+    # Files read to make the job (--params, --blur-params), and files shared by every frame (a camera
+    # without a token): inputs too; the shared ones must be regular files, or every frame would fail.
+    read_files = [os.path.abspath(os.fspath(p)) for p in inputs if p is not None]
+    for what, p in job.inputs:
+        if not has_frame_token(p) and not regular_or_missing(p):
+            raise ValueError(f"{what} {p}: is {kind_of(p)}; only regular files are read")
 
-    # Per frame: its job, its input files and its outputs.
-    frame_jobs = {f: job.map_paths(lambda p, f=f: frame_path(p, f)) for f in frame_list}
+    # Per frame: its job, its input files and its outputs; frames without a depth file are missing.
+    frame_jobs, missing = {}, []
+    explicit = frames is not None
+    depth_pattern = dict(job.inputs)["--depth"]
+    for f in frames_:
+        if explicit and not os.path.lexists(frame_path(depth_pattern, f)):
+            missing.append(f)  # never sent: no job is made for it
+            continue
+        frame_jobs[f] = job.map_paths(lambda p, f=f: frame_path(p, f))
     all_inputs = {os.path.realpath(p) for j in frame_jobs.values() for p in _input_files(j) if os.path.exists(p)}
+    all_inputs |= {os.path.realpath(p) for p in read_files}
     seen = set()
     for j in frame_jobs.values():
         for what, p in j.outputs:
@@ -345,45 +414,53 @@ def run_job_batch(job: AOJob, *, frames=None, threads: int = 1, client=None, sch
             if rp in seen:
                 raise ValueError(f"{what} {p}: written twice (by two frames, or as both EXR and PNG)")
             seen.add(rp)
-    _check_output_target(str(manifest_path), "--manifest", set())
     if os.path.realpath(manifest_path) in seen | all_inputs:
-        raise ValueError(f"--manifest {manifest_path}: is an input or an output")
+        raise ValueError(f"{manifest_what} {manifest_path}: is an input or an output; refusing to overwrite it")
+    _check_directory(manifest_path, manifest_what)
+    check_manifest(manifest_path, manifest_what)
 
-    entries = read_manifest(manifest_path)
-    rewrite_manifest(manifest_path, entries)  # drops a torn last line and superseded entries
+    entries, must_rewrite = read_manifest(manifest_path, manifest_what)
+    if must_rewrite:  # a torn last line or superseded entries: the only case the manifest is rewritten
+        rewrite_manifest(manifest_path, entries)
 
-    reports = {}
+    shown_patterns = [p for _, p in shown.outputs]
+    reports = {f: FrameReport(f, "missing", tuple(frame_path(p, f) for p in shown_patterns)) for f in missing}
     todo = []
     for f, j in frame_jobs.items():
         digests = {}
         for p in _input_files(j):
+            if not regular_or_missing(p):
+                digests[p] = None  # a FIFO or device is never opened here: the frame reports it (ao's message)
+                continue
             try:
                 digests[p] = sha256_file(p)
             except OSError:
                 digests[p] = None  # the frame will report it (hbao-ref ao's message)
         key = frame_key(j, base, digests)
         outs = tuple(p for _, p in j.outputs)
+        shown_outs = tuple(p for _, p in shown.map_paths(lambda p, f=f: frame_path(p, f)).outputs)
         e = entries.get(rel(j.output, base))
         if (e is not None and e.get("key") == key and None not in digests.values()
                 and sorted(e["outputs"]) == sorted(rel(p, base) for p in outs) and outputs_unchanged(e, base)):
-            reports[f] = FrameReport(f, "skipped", outs)
+            reports[f] = FrameReport(f, "skipped", shown_outs)
             continue
-        todo.append((f, j, key, outs))
+        todo.append((f, j, key, outs, shown_outs))
 
     if todo:
         with contextlib.ExitStack() as stack:
+            stack.enter_context(sigterm_as_interrupt())
+            out_dirs = {manifest_path.parent, *(Path(p).parent for _, _, _, outs, _ in todo for p in outs)}
+            if client is None:
+                stack.callback(sweep, out_dirs)  # after the local cluster is gone: its workers' temporaries
             if client is None and scheduler is not None:
-                try:
-                    client = stack.enter_context(client_for(scheduler=scheduler))
-                except (OSError, TimeoutError) as e:
-                    raise ValueError(f"--scheduler {scheduler}: cannot connect: {str(e).splitlines()[0]}") from None
+                client = stack.enter_context(client_for(scheduler=scheduler, timeout=scheduler_timeout))
             elif client is None:
                 client = stack.enter_context(client_for(workers=workers))
             # the directories of the outputs and the manifest, made now that the frames will be written
-            for d in {manifest_path.parent, *(Path(p).parent for _, _, _, outs in todo for p in outs)}:
+            for d in out_dirs:
                 d.mkdir(parents=True, exist_ok=True)
             _run_frames(client, todo, threads, base, manifest_path, reports, progress, on_failure)
-    return BatchReport(tuple(reports[f] for f in frame_list), time.perf_counter() - t_start, str(manifest_path))
+    return BatchReport(tuple(reports[f] for f in frames_), time.perf_counter() - t_start, str(manifest_path))
 
 
 def _run_frames(client, todo, threads, base, manifest_path, reports, progress, on_failure):
@@ -396,14 +473,13 @@ def _run_frames(client, todo, threads, base, manifest_path, reports, progress, o
     info = {}
     futures = []
     try:
-        for f, j, key, outs in todo:
-            # absolute paths: a worker of a running cluster has its own working directory
-            fut = client.submit(frame_task, f, j.map_paths(os.path.abspath).to_json(), threads,
-                                key=f"hbao-frame-{f}-{key[:16]}", pure=False)
-            info[fut.key] = (f, key, outs)
+        for f, j, key, outs, shown_outs in todo:
+            # absolute paths (made on the client): a worker of a running cluster has its own working directory
+            fut = client.submit(frame_task, f, j.to_json(), threads, key=f"hbao-frame-{f}-{key[:16]}", pure=False)
+            info[fut.key] = (f, key, outs, shown_outs)
             futures.append(fut)
         for fut in distributed.as_completed(futures):
-            f, key, outs = info[fut.key]
+            f, key, outs, shown_outs = info[fut.key]
             try:
                 res = fut.result()
             except Exception as e:  # noqa: BLE001 - a crashed or killed task is a failed frame, not a crash
@@ -413,14 +489,16 @@ def _run_frames(client, todo, threads, base, manifest_path, reports, progress, o
             with contextlib.suppress(Exception):
                 worker = next(iter(client.who_has(fut).get(fut.key, ())), None)
             if res["error"] is None:
+                res = verified(res, outs, worker)
+            if res["error"] is None:
                 entry = {"frame": f, "exr": rel(outs[0], base), "key": key,
-                         "outputs": {rel(p, base): h for p, h in res["outputs"].items()},
                          "seconds": round(res["seconds"], 4), "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ",
                                                                                         time.gmtime())}
+                entry["outputs"] = {rel(p, base): h for p, h in res["seen"].items()}
                 append_manifest(manifest_path, entry)
-                reports[f] = FrameReport(f, "written", outs, seconds=res["seconds"], worker=worker)
+                reports[f] = FrameReport(f, "written", shown_outs, seconds=res["seconds"], worker=worker)
             else:
-                reports[f] = FrameReport(f, "failed", outs, error=res["error"], seconds=res["seconds"],
+                reports[f] = FrameReport(f, "failed", shown_outs, error=res["error"], seconds=res["seconds"],
                                          worker=worker)
                 if on_failure is not None:
                     on_failure(reports[f])

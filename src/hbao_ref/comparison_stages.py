@@ -42,6 +42,8 @@ __all__ = [
     "compare_stages",
 ]
 
+#: The stages that are the AO itself: a stage comparison passes only if one of them was compared.
+_AO_STAGES = ("ao", "raw_ao", "blurred_ao")
 #: Order of the stages in the algorithm (docs/stages.md): compare_stages reports the first that fails.
 STAGE_ORDER = ("depth_half", "normals_half", "positions", "normals", "radius_px", "steps", "rotation", "jitter",
                "sin_t", "sin_h", "a_max", "wao", "ao", "raw_ao", "blurred_ao")
@@ -467,9 +469,14 @@ def compare_stages(candidate_dir, reference_dir, *, tolerance: float | None = No
         rule = STAGE_RULES.get(n, default_rule)
         tol = (tolerances or {}).get(n, rule.tolerance if tol_all is None else tol_all)
         frac = rule.max_fraction if frac_all is None else frac_all
-        c, r = _scaled(rule, np.asarray(cand[n], np.float64), np.asarray(ref[n], np.float64))
+        c, r = np.asarray(cand[n], np.float64), np.asarray(ref[n], np.float64)
+        if c.shape[:2] != r.shape[:2]:  # before any arithmetic on the two: a half- against a full-resolution dump
+            raise InputError(f"stage {n!r}: the dumps differ in resolution ({c.shape[1]}x{c.shape[0]} in the candidate "
+                             f"'{os.fspath(candidate_dir)}', {r.shape[1]}x{r.shape[0]} in the reference); compare "
+                             "dumps of the same --resolution")
         if c.shape != r.shape:
             raise InputError(f"stage {n!r}: candidate and reference differ in shape: {c.shape} vs {r.shape}")
+        c, r = _scaled(rule, c, r)
         counts = _counts_mask(rule, ref, r.shape)
         if n == "normals" and _normals_unused(ref_meta):
             counts = np.zeros(r.shape, bool)
@@ -490,6 +497,12 @@ def compare_stages(candidate_dir, reference_dir, *, tolerance: float | None = No
             if counts is not None:
                 e = np.where(counts, e, 0.0)
             departing[n] = (e if e.ndim == 2 else np.max(e, axis=-1)) > tol
+    if not departing and not any(a in reports for a in _AO_STAGES):
+        # Every stage passed, but none of them is the AO: a pass would say nothing about the result.
+        raise InputError("nothing that determines the AO was compared: no AO stage (" + ", ".join(_AO_STAGES)
+                         + ") is in both dumps with pixels that count"
+                         + (f" (compared: {', '.join(reports)})" if reports else "")
+                         + (f"; skipped, no pixel counts: {', '.join(skipped)}" if skipped else ""))
     ao_name = next((a for a in ("ao", "raw_ao") if a in reports), None)
     ao_bad = departing.get(ao_name) if ao_name else None
     first, no_effect = None, []

@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import sys
 
-from ..batch import INSTALL_HINT, MANIFEST_NAME, run_job_batch
+from .._batch_frames import ranges
+from ..batch import INSTALL_HINT, MANIFEST_NAME, SCHEDULER_TIMEOUT, run_job_batch
+from ..parallel import MAX_WORKERS
 from ._args import (EXIT_BAD_INPUT, EXIT_OK, CLIError, add_blur_args, add_estimator_args, add_input_args,
                     add_precision_args, job_from_args)
 
@@ -24,8 +26,13 @@ def add_batch_arguments(p) -> None:
                    help="frames to compute (default: every frame whose depth file exists)")
     g.add_argument("--scheduler", metavar="ADDRESS",
                    help="a running Dask scheduler, e.g. tcp://host:8786 (default: start a local cluster)")
-    g.add_argument("--workers", type=int, help="worker processes of the local cluster (default: number of CPUs)")
-    g.add_argument("--threads", type=int, default=1, help="threads per frame (ao --workers; default 1)")
+    g.add_argument("--scheduler-timeout", type=float, default=SCHEDULER_TIMEOUT, metavar="SECONDS",
+                   help=f"with --scheduler: how long to wait for it to answer and for its first worker "
+                        f"(default {SCHEDULER_TIMEOUT:g})")
+    g.add_argument("--workers", type=int,
+                   help=f"worker processes of the local cluster, 1 to {MAX_WORKERS} (default: number of CPUs)")
+    g.add_argument("--threads", type=int, default=1,
+                   help=f"threads per frame (ao --workers), 1 to {MAX_WORKERS}; default 1")
     g.add_argument("--manifest", metavar="FILE",
                    help=f"manifest file (default OUTPUT_DIR/{MANIFEST_NAME}); its directory is made if missing")
     g.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
@@ -43,17 +50,27 @@ def cmd_batch(args) -> int:
     job = job_from_args(args, output=args.output, png=args.png)
     if args.scheduler is not None and args.workers is not None:
         raise CLIError("--workers starts a local cluster; with --scheduler the cluster's workers are used")
-    if args.workers is not None and args.workers < 1:
-        raise CLIError(f"--workers must be >= 1, got {args.workers}")
+    for opt, v in (("--workers", args.workers), ("--threads", args.threads)):
+        if v is not None and not 1 <= v <= MAX_WORKERS:
+            raise CLIError(f"{opt} must be an integer in [1, {MAX_WORKERS}], got {v}")
+    if not args.scheduler_timeout > 0 or args.scheduler_timeout > 86400:
+        raise CLIError(f"--scheduler-timeout must be in (0, 86400] seconds, got {args.scheduler_timeout:g}")
 
     def failed(r):
         print(f"hbao-ref batch: frame {r.frame}: {r.error}", file=sys.stderr)
 
     report = run_job_batch(job, frames=args.frames, threads=args.threads, manifest=args.manifest,
                            scheduler=args.scheduler, workers=args.workers, progress=not args.quiet,
-                           on_failure=failed)
+                           on_failure=failed, scheduler_timeout=args.scheduler_timeout,
+                           inputs=[p for p in (args.params, args.blur_params) if p is not None])
+    if report.missing:  # one line, however many
+        n = len(report.missing)
+        print(f"hbao-ref batch: {n} frame{'s' * (n != 1)} without a depth file ({args.depth}): "
+              f"{ranges(report.missing)}", file=sys.stderr)
     if not args.quiet:  # the per-frame report
         for r in report.frames:
+            if r.status == "missing":
+                continue
             where = f" on {r.worker}" if r.worker else ""
             detail = f"  {r.seconds:.2f} s{where}" if r.status == "written" else ""
             print(f"  frame {r.frame:>6}  {r.status:<8} {r.outputs[0]}{detail}"
