@@ -43,7 +43,7 @@ import numpy as np
 from .march import TileConstants
 from .params import HBAOParams
 
-__all__: list[str] = []
+__all__ = ["march_tile", "supported"]
 
 #: Blocks per doubling of the step (geometric blocks) and the longest block.
 PER_OCTAVE = 2
@@ -191,7 +191,7 @@ def _window_mins(base, ocol, orow, longest):
 
 
 def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOParams, m_limit,
-               stats=None) -> np.ndarray:
+               *, stats=None) -> np.ndarray:
     """``sum_k WAO_k`` of the tile's pixels (sorted by radius, descending), as the plain march computes it.
 
     ``m_limit(c, s, unit)``: the plain march's last step of a direction.

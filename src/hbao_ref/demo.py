@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import KW_ONLY, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -57,7 +57,7 @@ _LABEL_H = 36
 _GENERATED_RADIUS = 0.5
 
 
-def demo_params(scene: str = DEMO_SCENE) -> HBAOParams:
+def demo_params(scene: str) -> HBAOParams:
     """The demo's settings on ``scene``: :data:`DEMO_PARAMS` for the bunny; on another bundled scene the
     same at the radius of its committed truths (``data/<scene>/converged_b0.json``), so that the sheet
     can show them; 0.5 on the generated ``synthetic`` scene."""
@@ -85,6 +85,7 @@ class Panel:
 
     title: str
     image: np.ndarray
+    _: KW_ONLY
     seconds: float | None = None
     timing: str = ""
     rmse: float | None = None
@@ -100,6 +101,7 @@ class DemoResult:
     mean_accessibility: float
     foreground_pixels: int
     contrast: float
+    _: KW_ONLY
     outputs: list[Path] = field(default_factory=list)
     panels: list[Panel] = field(default_factory=list)
 
@@ -164,26 +166,26 @@ def sheet_panels(scene: str, depth, camera, normals, params: HBAOParams, *, blur
     blurred, t_blur = full if full is not None else _timed(lambda: render(depth, camera, params, blur=blur, **run))
     half, t_half = _timed(lambda: render(depth, camera, params, blur=blur, resolution="half", **run))
     n, s = params.directions, params.steps
-    panels = [Panel(f"{n}x{s} raw", raw, t_raw),
-              Panel(f"{n}x{s} + {2 * blur.radius_px + 1}x{2 * blur.radius_px + 1} blur", blurred, t_blur),
-              Panel(f"half res. + {2 * blur.radius_px + 1}x{2 * blur.radius_px + 1} blur", half, t_half)]
+    panels = [Panel(f"{n}x{s} raw", raw, seconds=t_raw),
+              Panel(f"{n}x{s} + {2 * blur.radius_px + 1}x{2 * blur.radius_px + 1} blur", blurred, seconds=t_blur),
+              Panel(f"half res. + {2 * blur.radius_px + 1}x{2 * blur.radius_px + 1} blur", half, seconds=t_half)]
 
     conv = None
     bias_name = f"converged_b{params.angle_bias_deg:g}"
     found = _truth(scene, bias_name) if float(params.angle_bias_deg).is_integer() else None
     if found is not None and _matches(found[1], params, bias=True):
         a, meta = found
-        conv = Panel(f"converged, {meta.get('directions', '?')} dirs", a, meta.get("seconds"), "recorded")
+        conv = Panel(f"converged, {meta.get('directions', '?')} dirs", a, seconds=meta.get("seconds"), timing="recorded")
     elif depth.size <= _CONVERGED_MAX_PIXELS:
         a, t = _timed(lambda: converged_hbao(depth, camera, params, directions=64, normals=normals,
                                              workers=workers))
-        conv = Panel("converged, 64 dirs", a, t)
+        conv = Panel("converged, 64 dirs", a, seconds=t)
     if conv is not None:
         panels.append(conv)
     found = _truth(scene, "truth_uniform")
     if found is not None and _matches(found[1], params, bias=False):
         a, meta = found
-        panels.append(Panel(f"ray-traced, {meta.get('samples', '?')} rays", a, meta.get("seconds"), "recorded"))
+        panels.append(Panel(f"ray-traced, {meta.get('samples', '?')} rays", a, seconds=meta.get("seconds"), timing="recorded"))
     if conv is not None:
         fg = _foreground(depth, params)
         ref = np.asarray(conv.image, dtype=np.float64)[fg]
@@ -223,7 +225,7 @@ def contact_sheet(panels: list[Panel], contrast: float) -> np.ndarray:
     return np.asarray(img)
 
 
-def run_demo(outdir: str | Path = "out", *, scene: str = DEMO_SCENE, params: HBAOParams | None = None,
+def run_demo(outdir: str | Path, *, scene: str = DEMO_SCENE, params: HBAOParams | None = None,
              blur: BlurParams | None = BlurParams(), resolution: str = "full", dtype=np.float64,
              workers: int | None = None, png_contrast: float | None = None, sheet: bool = True,
              progress: bool = False, outdir_name: str = "outdir") -> DemoResult:
@@ -286,4 +288,4 @@ def run_demo(outdir: str | Path = "out", *, scene: str = DEMO_SCENE, params: HBA
             write_png(sheet_png, contact_sheet(panels, k))
     fg = _foreground(depth, params)
     mean = float(ao[fg].mean()) if fg.any() else 1.0
-    return DemoResult(scene, params, ao, mean, int(fg.sum()), k, outputs, panels)
+    return DemoResult(scene, params, ao, mean, int(fg.sum()), k, outputs=outputs, panels=panels)
