@@ -24,6 +24,9 @@ exact zero), so leaving it out changes no bit. Per direction:
    on compacted copies of the pixels' constants: elementwise IEEE arithmetic
    does not depend on which other pixels share an array.
 
+A tile whose blocks mostly have to be marched (after two directions, more than
+:data:`NEED_LIMIT` of the samples judged; at a small bias every plane sits at its
+horizon) marches its other directions plainly, which is then cheaper.
 The horizon used to judge is the one after step 1 (it only grows, so a later one
 would skip more), less a margin (:data:`MARGIN64`) that covers the rounding of
 the sample's values against the bounds' exact arithmetic. tests/test_converged_skip.py
@@ -58,6 +61,10 @@ MARGIN32 = 1e-3
 #: view more grazingly than MIN_FACING, are never skipped (their bounds would be loose or ill-conditioned).
 MAX_TURN = 1e4
 MIN_FACING = 1e-3
+#: After two directions, a tile whose blocks had to be marched for more than this fraction of the
+#: samples judged marches its other directions plainly (break-even measured near bias 10 deg on
+#: bunny_1600: 33 % of the samples in blocks to march; bias 0: 54 %, bias 30: 14 %).
+NEED_LIMIT = 0.3
 
 _PER_PIXEL = ("idx", "col", "row", "dp", "kx", "ky", "nx", "ny", "nz", "vx", "vy", "vz", "c")
 
@@ -219,6 +226,7 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
     reach_y0, reach_y1 = int(row.min()) - ya - pad, int(row.max()) - ya + pad + 1
     reach_x0, reach_x1 = int(col.min()) - xa - pad, int(col.max()) - xa + pad + 1
     total = np.zeros(size, dt)
+    judged = [0, 0]  # samples judged by the block bounds, and those in blocks that had to be marched
     for k in range(N):
         theta = 2 * math.pi * k / N
         c, s = math.cos(theta), -math.sin(theta)
@@ -259,6 +267,12 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
                 a_max[sub] = am
                 wao[sub] = wa
 
+        if judged[1] > NEED_LIMIT * judged[0] and k >= 2:
+            # Most blocks had to be marched (a small bias: every plane is at its horizon): the plain
+            # march is cheaper than judging them, and gives the same bits.
+            plain(1, m_max + 1)
+            total += wao
+            continue
         first = min(FIRST, m_max + 1)
         plain(1, first)
         if first > m_max or counts[first - 1] == 0:
@@ -309,6 +323,8 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
             need = up > floor_a[:n]
             need |= last[:n] < m1 - 1
             sub = np.flatnonzero(need)
+            judged[0] += n * (m1 - m0)
+            judged[1] += sub.size * (m1 - m0)
             if stats is not None:
                 stats[0] += n * (m1 - m0)
                 stats[1] += sub.size * (m1 - m0)
