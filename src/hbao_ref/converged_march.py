@@ -19,7 +19,7 @@ exact zero), so leaving it out changes no bit. Per direction:
 3. in the blocks that remain, each sample's ``sin(phi)`` is computed with the
    sample's own arithmetic and compared with the same floor (at clamped
    texels, with the exact floor of the texel's own slice);
-4. the samples left (about 1 % of all on the bundled scenes) take the plain
+4. the samples left (1-3 % of all on bunny_1600 at bias 30 deg) take the plain
    sample update (:meth:`TileConstants.sample`), each pixel's in step order,
    on compacted copies of the pixels' constants: elementwise IEEE arithmetic
    does not depend on which other pixels share an array.
