@@ -47,17 +47,21 @@ def _cli():
     return [sys.executable, "-m", "hbao_ref"]
 
 
+#: The children import this checkout's hbao_ref.
+ENV = dict(os.environ, PYTHONPATH=str(ROOT / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""))
+
+
 def loop(out: Path) -> None:
     for i in range(1, FRAMES + 1):
         subprocess.run(_cli() + ["ao", "--depth", str(SEQ / f"render.{i:04d}.exr"), "--camera",
                                  str(SEQ / f"camera.{i:04d}.json"), "--radius", RADIUS, "-o",
-                                 str(out / f"ao.{i:04d}.exr")], check=True, capture_output=True)
+                                 str(out / f"ao.{i:04d}.exr")], check=True, capture_output=True, env=ENV)
 
 
 def batch(out: Path, workers: int) -> None:
     subprocess.run(_cli() + ["batch", "--depth", str(SEQ / "render.####.exr"), "--camera", str(SEQ / "camera.####.json"),
                              "--radius", RADIUS, "-o", str(out / "ao.####.exr"), "--workers", str(workers), "--quiet",
-                             "--manifest", str(out / "manifest.jsonl")], check=True, capture_output=True)
+                             "--manifest", str(out / "manifest.jsonl")], check=True, capture_output=True, env=ENV)
 
 
 def frames_equal(a: Path, b: Path) -> bool:
