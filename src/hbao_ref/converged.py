@@ -30,7 +30,7 @@ from .params import HBAOParams, check_params
 from .prepare import prepare_params
 from .tiles import check_pixels, descending, run_tiles, tile_pixels, tile_plan, tile_positions
 
-__all__ = ["converged_hbao", "CONVERGED_IGNORES", "CONVERGED_EDGE_LIMIT_PX"]
+__all__ = ["converged_hbao", "plain_march", "CONVERGED_IGNORES", "CONVERGED_EDGE_LIMIT_PX", "SKIP"]
 
 #: Skip the samples that cannot raise the horizon (:mod:`hbao_ref.converged_march`, the default).
 #: False marches every sample (:func:`plain_march`): the same result, bit for bit, about 2-3x slower;
@@ -211,6 +211,7 @@ def plain_march(prep, tc: TileConstants, r, N: int, dt, p: HBAOParams, m_limit):
     """``sum_k WAO_k`` of one tile (pixels sorted by radius, descending): every step of every direction.
 
     The plain converged march, the slow twin of :func:`hbao_ref.converged_march.march_tile`.
+    Conventions: docs/conventions.md.
     """
     size = tc.idx.size
     total = np.zeros(size, dt)

@@ -46,7 +46,7 @@ import numpy as np
 from .march import TileConstants
 from .params import HBAOParams
 
-__all__: list[str] = []
+__all__ = ["march_tile", "supported"]
 
 #: Blocks per doubling of the step (geometric blocks) and the longest block.
 PER_OCTAVE = 2
@@ -70,7 +70,10 @@ _PER_PIXEL = ("idx", "col", "row", "dp", "kx", "ky", "nx", "ny", "nz", "vx", "vy
 
 
 def supported(params: HBAOParams, camera) -> bool:
-    """Whether :func:`march_tile` has a bound for these settings (else the plain march runs)."""
+    """Whether :func:`march_tile` has a bound for these settings (else the plain march runs).
+
+    Conventions: docs/conventions.md.
+    """
     if params.offscreen == "edge_depth":
         return False
     if params.tangent != "direction" and params.angle_bias_mode == "tangent":
@@ -197,11 +200,11 @@ def _window_mins(base, ocol, orow, longest):
     return out
 
 
-def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOParams, m_limit,
+def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOParams, m_limit, *,
                stats=None) -> np.ndarray:
     """``sum_k WAO_k`` of the tile's pixels (sorted by radius, descending), as the plain march computes it.
 
-    ``m_limit(c, s, unit)``: the plain march's last step of a direction.
+    ``m_limit(c, s, unit)``: the plain march's last step of a direction. Conventions: docs/conventions.md.
     """
     cam = prep.camera
     H, W = cam.shape
