@@ -5,7 +5,11 @@ The truths below are the two shaders' blurs written out here from their source, 
 inside exp2, the sharpness times the absolute depth difference, the centre weighing 1, X then Y,
 clamp-to-edge) and HBAO+'s ``Blur_Common.hlsl`` without its depth slope (radius 2 or 4, sigma =
 (radius + 1) / 2). ``gl_ssao_blur()`` / ``hbao_plus_blur()`` run through ``cross_bilateral_blur``
-must give them to 1e-12 (float64).
+must give them to 1e-12 (float64). HBAO+'s sharpness profile (``GetSharpness``: the sharpness at the
+centre's depth, ``lerp(Sharpness * ForegroundSharpnessScale, Sharpness, saturate((z - ForegroundViewDepth)
+/ (BackgroundViewDepth - ForegroundViewDepth)))``) is written out here per pixel too, and
+``BlurParams``' ``range_profile_*`` fields are held equal to it, to the slow twin (tests/reference/blur.py)
+on every path, and to the independent GLSL port of tests/ports with ENABLE_SHARPNESS_PROFILE.
 """
 
 from __future__ import annotations
@@ -17,7 +21,16 @@ from hbao_ref import BlurParams, cross_bilateral_blur
 from hbao_ref.blur_units import gl_ssao_blur, hbao_plus_blur
 
 
-def _port_pass(ao, depth, axis, kernel_radius, blur_sigma, sharpness):
+def _get_sharpness(centre_depth, sharpness, profile):
+    """HBAO+'s GetSharpness with SetBlurConstants' constants (profile: scale, view depth 0, view depth 1)."""
+    if profile is None:
+        return sharpness
+    s0, d0, d1 = sharpness * profile[0], profile[1], profile[2]
+    f = min(max((centre_depth - d0) / (d1 - d0), 0.0), 1.0)
+    return s0 + (sharpness - s0) * f  # lerp(s0, s1, f)
+
+
+def _port_pass(ao, depth, axis, kernel_radius, blur_sigma, sharpness, profile=None):
     """One pass of the shaders' loop: c_total = centre, w_total = 1, then r = 1..K on each side."""
     h, w = ao.shape
     falloff = 1.0 / (2.0 * blur_sigma * blur_sigma)
@@ -25,12 +38,13 @@ def _port_pass(ao, depth, axis, kernel_radius, blur_sigma, sharpness):
     for i in range(h):
         for j in range(w):
             cd = float(depth[i, j])
+            sharp = _get_sharpness(cd, sharpness, profile)
             c_total, w_total = float(ao[i, j]), 1.0
             for sign in (1, -1):
                 for r in range(1, kernel_radius + 1):
                     ii, jj = (i, j + sign * r) if axis == 1 else (i + sign * r, j)
                     ii, jj = min(max(ii, 0), h - 1), min(max(jj, 0), w - 1)  # GL_CLAMP_TO_EDGE
-                    ddiff = (float(depth[ii, jj]) - cd) * sharpness
+                    ddiff = (float(depth[ii, jj]) - cd) * sharp
                     wt = 2.0 ** (-r * r * falloff - ddiff * ddiff)
                     w_total += wt
                     c_total += float(ao[ii, jj]) * wt
@@ -38,9 +52,9 @@ def _port_pass(ao, depth, axis, kernel_radius, blur_sigma, sharpness):
     return out
 
 
-def _port_blur(ao, depth, kernel_radius, blur_sigma, sharpness):
-    x = _port_pass(ao, depth, 1, kernel_radius, blur_sigma, sharpness)
-    return _port_pass(x, depth, 0, kernel_radius, blur_sigma, sharpness)
+def _port_blur(ao, depth, kernel_radius, blur_sigma, sharpness, profile=None):
+    x = _port_pass(ao, depth, 1, kernel_radius, blur_sigma, sharpness, profile)
+    return _port_pass(x, depth, 0, kernel_radius, blur_sigma, sharpness, profile)
 
 
 def _scene(shape=(15, 19), seed=0):
@@ -83,3 +97,121 @@ def test_port_blurs_check_their_arguments():
     with pytest.raises(ValueError, match="depth_slope"):
         hbao_plus_blur(sharpness=16.0, depth_slope="linear")
     assert hbao_plus_blur(sharpness=16.0, depth_slope="plane").range_reference == "plane"
+
+
+# --------------------------------------------------------------------------------------------------
+# HBAO+'s sharpness profile
+
+# the scene's depths span 3.0-3.1 left of the edge and 3.05-3.15 right of it: these ramps cut through them
+PROFILES = [(4.0, 3.02, 3.1), (0.25, 3.0, 3.2), (0.0, 3.04, 3.06), (4.0, 0.0, 1.0)]
+
+
+@pytest.mark.parametrize("radius", [2, 4])
+@pytest.mark.parametrize("profile", PROFILES)
+def test_hbao_plus_blur_with_its_sharpness_profile_is_its_shaders_formula(radius, profile):
+    ao, depth = _scene(seed=7 + radius)
+    want = _port_blur(ao, depth, radius, (radius + 1) * 0.5, 16.0 / 0.5, profile)
+    bp = hbao_plus_blur(sharpness=16.0, radius=radius, meters_to_view_space=0.5, sharpness_profile=profile)
+    assert (bp.range_profile_scale, bp.range_profile_near, bp.range_profile_far) == profile
+    got = cross_bilateral_blur(ao, depth, bp)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    # the profile matters where it ramps through the scene's depths (not behind 1, HBAO+'s default ramp)
+    off = cross_bilateral_blur(ao, depth, hbao_plus_blur(sharpness=16.0, radius=radius, meters_to_view_space=0.5))
+    assert (np.abs(off - want).max() > 1e-4) == (profile[2] > 3.0)
+
+
+def test_the_profile_at_scale_1_changes_no_bit_and_no_file():
+    ao, depth = _scene(seed=3)
+    depth[2, 3] = np.inf  # a background pixel
+    for kw in (dict(), dict(range_mode="absolute", sigma_range=0.02), dict(separable=False, radius_px=3)):
+        base = BlurParams(**kw)
+        same = base.replace(range_profile_scale=1.0, range_profile_near=3.0, range_profile_far=3.1)
+        assert cross_bilateral_blur(ao, depth, same).tobytes() == cross_bilateral_blur(ao, depth, base).tobytes()
+    assert "range_profile" not in BlurParams().to_json()
+    b = BlurParams(range_profile_scale=4.0, range_profile_near=0.5, range_profile_far=2.0)
+    assert BlurParams.from_json(b.to_json()) == b and "range_profile_scale" in b.to_dict()
+
+
+@pytest.mark.parametrize("bad, field", [(dict(range_profile_scale=-1.0), "range_profile_scale"),
+                                        (dict(range_profile_scale=float("inf")), "range_profile_scale"),
+                                        (dict(range_profile_near=-0.5), "range_profile_near"),
+                                        (dict(range_profile_far=0.0), "range_profile_far"),
+                                        (dict(range_profile_near=2.0, range_profile_far=2.0), "range_profile_far"),
+                                        (dict(range_profile_scale="4"), "range_profile_scale")])
+def test_the_profile_fields_are_checked(bad, field):
+    with pytest.raises(ValueError, match=field):
+        BlurParams(**bad)
+    with pytest.raises(ValueError, match="sharpness_profile"):
+        hbao_plus_blur(sharpness=16.0, sharpness_profile=(4.0, 1.0))
+
+
+def _twin_scene(shape, seed):
+    g = np.random.default_rng(seed)
+    depth = 1.0 + 0.3 * g.random(shape)
+    depth[g.random(shape) < 0.1] = np.inf
+    n = g.normal(size=shape + (3,))
+    n[..., 2] = np.abs(n[..., 2]) + 0.7
+    return g.random(shape), depth, n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+
+TWIN_PROFILES = [(4.0, 1.05, 1.2), (0.0, 1.1, 1.15)]
+
+
+@pytest.mark.parametrize("profile", TWIN_PROFILES)
+@pytest.mark.parametrize("mode, sr", [("relative", 0.06), ("absolute", 0.02)])
+@pytest.mark.parametrize("separable", [True, False], ids=["sep", "exact"])
+@pytest.mark.parametrize("geo", [{}, dict(normal_power=5.0, range_reference="plane")], ids=["depth", "plane"])
+def test_the_profile_matches_the_twin(profile, mode, sr, separable, geo):
+    from hbao_ref import Camera
+    from hbao_ref.blur import bilateral_upsample_blur, half_resolution_shape
+    from reference.blur import ref_blur, ref_upsample
+
+    pk = dict(range_profile_scale=profile[0], range_profile_near=profile[1], range_profile_far=profile[2])
+    tw = dict(normal_power=geo.get("normal_power", 0.0), reference=geo.get("range_reference", "depth"))
+    for shape, r, border in (((11, 9), 2, "nearest"), ((9, 8), 3, "skip"), ((5, 4), 7, "nearest")):
+        ao, depth, n = _twin_scene(shape, seed=r + separable)
+        cam = Camera.perspective(60.0, shape[1], shape[0])
+        extra = dict(normals=n, camera=cam) if geo else {}
+        p = BlurParams(radius_px=r, sigma_range=sr, range_mode=mode, separable=separable, border=border, **geo, **pk)
+        got = cross_bilateral_blur(ao, depth, p, **extra)
+        want = ref_blur(ao, depth, r=r, sigma_range=sr, mode=mode, separable=separable, border=border,
+                        profile=profile, **extra, **tw)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12, err_msg=f"blur r={r}")
+        plain = ref_blur(ao, depth, r=r, sigma_range=sr, mode=mode, separable=separable, border=border, **extra, **tw)
+        assert np.abs(plain - want).max() > 1e-6  # the profile acts on this scene
+        ao_h, depth_h, n_h = _twin_scene(half_resolution_shape(shape), seed=20 + r)
+        ex_h = dict(normals_full=n, normals_half=n_h, camera=cam) if geo else {}
+        for up in ("joint", "nearest_depth"):
+            got = bilateral_upsample_blur(ao_h, depth_h, depth, p.replace(upsample=up), **ex_h)
+            want = ref_upsample(ao_h, depth_h, depth, r=r, sigma_range=sr, mode=mode, separable=separable,
+                                border=border, upsample=up, profile=profile, **ex_h, **tw)
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-12, err_msg=f"{up} r={r}")
+
+
+def test_hbao_plus_port_with_its_sharpness_profile_is_blurparams():
+    """The independent GLSL port of HBAO+'s blur (tests/ports/hbao_plus_blur.frag, radius 4), compiled with
+    ENABLE_SHARPNESS_PROFILE and with its two other departures switched off (VARIANT_NO_DEPTH_SLOPE,
+    VARIANT_POINT_TAPS), run on llvmpipe over the bunny's HBAO+ AO, is ``hbao_plus_blur(sharpness=16,
+    radius=4, sharpness_profile=...)`` within the ports' rule (RMSE <= 3e-4, <= 0.1 % of the foreground
+    off by > 1e-2); the same blur without the profile is not."""
+    import os
+    import sys
+
+    from hbao_ref.ports.glsl import gl_available, gl_unavailable_reason
+
+    if not gl_available():
+        pytest.skip(f"no OpenGL 4.3 EGL context: {gl_unavailable_reason()}")
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "ports"))
+    import lineage
+
+    depth, cam, near, far = lineage.bunny_perspective()  # foreground depths 1.21-2.71
+    ao, _ = lineage.run_hbao_plus(depth, cam, radius=0.25, far=far, power=1.0)
+    variants = ("VARIANT_NO_DEPTH_SLOPE", "VARIANT_POINT_TAPS")
+    for profile in ((4.0, 1.4, 2.0), (0.25, 1.2, 2.7)):
+        port = lineage.hbao_plus_blur(ao, depth, far=far, variants=variants, profile=profile)
+        ref = cross_bilateral_blur(ao, depth, hbao_plus_blur(sharpness=16.0, radius=4, sharpness_profile=profile))
+        rmse, frac, _ = lineage.compare(port, ref, depth)
+        assert rmse <= 3e-4 and frac <= 1e-3, (profile, rmse, frac)
+        off = cross_bilateral_blur(ao, depth, hbao_plus_blur(sharpness=16.0, radius=4))
+        rmse, frac, _ = lineage.compare(port, off, depth)
+        assert rmse > 3e-4 or frac > 1e-3, (profile, rmse, frac)

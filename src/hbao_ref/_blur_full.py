@@ -8,7 +8,6 @@ checked and converted (:mod:`hbao_ref._blur_inputs`); :func:`hbao_ref.bilateral_
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
@@ -53,7 +52,7 @@ def separable_bands(a, b, z, valid, p, work):
             return
         lo, hi = max(0, r0 - r), min(h, r1 + r)
         zb, vb = z[lo:hi], valid[lo:hi]
-        rng = None if math.isinf(p.sigma_range) else Range(zb, vb, p.sigma_range, p.range_mode, work, zmax)
+        rng = Range.of(p, zb, vb, work, zmax)
         num, den = pass_1d(a[lo:hi], b[lo:hi], zb, rng, r, sigma, border, 1, work, workers=1, need=needed(vb))
         t = np.zeros(zb.shape, dtype=work)
         np.divide(num, den, out=t, where=vb)  # den >= 1 where valid (see cross_bilateral_blur's Notes)
@@ -82,9 +81,7 @@ def cross_bilateral(a, z, valid, p, work, geo=None):
     b = valid.astype(work)
     if p.separable and geo is None and r <= min(z.shape) - 1:
         return separable_bands(a, b, z, valid, p, work)
-    rng = None
-    if not math.isinf(p.sigma_range):
-        rng = Range(z, valid, p.sigma_range, p.range_mode, work, z.max(), None if geo is None else geo.slack)
+    rng = Range.of(p, z, valid, work, z.max(), None if geo is None else geo.slack)
 
     if p.separable:
         num, den = pass_1d(a, b, z, rng, r, sigma, p.border, 1, work, geo, need=needed(valid))

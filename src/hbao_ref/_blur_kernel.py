@@ -17,7 +17,7 @@ import numpy as np
 
 from .parallel import resolve_workers, run_parallel
 
-__all__ = ["T_MAX", "SKIP_BACKGROUND", "needed", "Range", "accumulate", "need_box", "pass_1d", "exact_2d", "finish", "pad_arrays", "pad_normals",
+__all__ = ["T_MAX", "SKIP_BACKGROUND", "needed", "Range", "profile_factor", "accumulate", "need_box", "pass_1d", "exact_2d", "finish", "pad_arrays", "pad_normals",
            "ln_spatial", "axis_taps"]
 
 # |dz| * k, with k = 1 / (sqrt(2) sigma_r), beyond which the range weight exp(-t^2) is exactly 0 in
@@ -36,7 +36,7 @@ class Range:
     otherwise ``dz`` is clamped to ``[-clip, clip]`` first, which changes no weight (see T_MAX).
     """
 
-    def __init__(self, zc, valid, sigma_range, mode, work, zmax, slack=None):
+    def __init__(self, zc, valid, sigma_range, mode, work, zmax, slack=None, profile=None):
         fi = np.finfo(work)
         lo, hi = float(fi.tiny), float(fi.max) / 1e3
         if mode == "absolute":
@@ -57,6 +57,9 @@ class Range:
                 sr = np.clip(z64 * sigma_range, lo, hi)
                 k[sl] = np.where(valid[sl], 1.0 / (math.sqrt(2.0) * sr), 0.0).astype(work)
             kmax = float(k.max())
+        if profile is not None:  # the sharpness profile scales k per centre (profile_factor)
+            k = np.where(valid, np.asarray(k, np.float64) * profile_factor(zc, *profile), 0.0).astype(work)
+            kmax = float(k.max())
         self.k = k
         bound = float(zmax) * kmax  # |t| <= |dz| k <= zmax * kmax (all depths used lie in [0, zmax])
         if slack is not None:  # the plane residual (Geometry): |e| <= zmax (1 + h_max o_max) + g_max o_max
@@ -69,6 +72,14 @@ class Range:
             self.clip = (np.asarray(T_MAX, dtype=work) / with_k).astype(work)
             self.neg_clip = -self.clip
 
+    @staticmethod
+    def of(p, zc, valid, work, zmax, slack=None):
+        """The :class:`Range` of ``BlurParams`` ``p`` over centres ``zc`` (``None``: no range term)."""
+        if math.isinf(p.sigma_range):
+            return None
+        prof = None if p.range_profile_scale == 1.0 else (p.range_profile_scale, p.range_profile_near, p.range_profile_far)
+        return Range(zc, valid, p.sigma_range, p.range_mode, work, zmax, slack, prof)
+
     def view(self, index):
         """The coefficients of a sub-grid ``zc[index]`` (used by the half-resolution classes)."""
         out = Range.__new__(Range)
@@ -80,6 +91,14 @@ class Range:
             out.neg_clip = -out.clip
         return out
 
+
+
+def profile_factor(zc, scale, near, far):
+    """HBAO+'s sharpness profile (``Blur_Common.hlsl``, ``GetSharpness``): the factor on the range term's
+    sharpness at centre depth ``zc``, ``scale + (1 - scale) clamp((zc - near) / (far - near), 0, 1)``
+    (float64)."""
+    t = np.clip((np.asarray(zc, np.float64) - near) / (far - near), 0.0, 1.0)
+    return scale + (1.0 - scale) * t
 
 
 def _clamped_offsets(n, k):

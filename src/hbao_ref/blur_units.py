@@ -174,7 +174,8 @@ def gl_ssao_blur(*, sharpness=40.0, meters_to_view_space=1.0) -> BlurParams:
                       separable=True)
 
 
-def hbao_plus_blur(*, sharpness, radius=2, meters_to_view_space=1.0, depth_slope="none") -> BlurParams:
+def hbao_plus_blur(*, sharpness, radius=2, meters_to_view_space=1.0, depth_slope="none",
+                   sharpness_profile=None) -> BlurParams:
     """The :class:`~hbao_ref.BlurParams` of HBAO+'s blur (NVIDIAGameWorks/HBAOPlus, ``Blur_Common.hlsl``).
 
     HBAO+ blurs in X, then in Y, over the taps ``R = 1..KERNEL_RADIUS`` on both sides
@@ -196,9 +197,15 @@ def hbao_plus_blur(*, sharpness, radius=2, meters_to_view_space=1.0, depth_slope
     * for ``radius=4``, the adaptive sampling (``USE_ADAPTIVE_SAMPLING``): the taps beyond
       ``R = 2`` are one bilinear sample at 3.5 px weighted as ``R = 3``; here they are the point
       taps 3 and 4;
-    * the sharpness profile (``SharpnessProfile``: the sharpness ramped from
-      ``ForegroundSharpnessScale`` times it at ``ForegroundViewDepth`` to it at
-      ``BackgroundViewDepth``, ``GetSharpness``): the profile off, as in HBAO+'s defaults.
+    * the bilinear tap is the one departure left: measured on the bunny against the independent
+      port of ``tests/ports`` it moves the image by 2.2e-3 RMSE (``docs/blur.md``).
+
+    The sharpness profile is modelled exactly (``GetSharpness``, ``ENABLE_SHARPNESS_PROFILE``;
+    ``GFSDK_SSAO_BlurSharpnessProfile``): ``sharpness_profile=(scale, near, far)`` gives
+    ``range_profile_scale=scale``, ``range_profile_near=near``, ``range_profile_far=far``: the
+    sharpness at centre depth ``z`` is ``lerp(Sharpness * scale, Sharpness, saturate((z - near) /
+    (far - near)))``. HBAO+'s host clamps ``scale`` and ``near`` to ``>= 0`` and ``far`` to at least
+    ``near + EPSILON`` (``SetBlurConstants``); here such values raise instead.
 
     Parameters
     ----------
@@ -210,6 +217,10 @@ def hbao_plus_blur(*, sharpness, radius=2, meters_to_view_space=1.0, depth_slope
         ``MetersToViewSpaceUnits`` (> 0).
     depth_slope : {"none", "plane"}
         See above.
+    sharpness_profile : tuple of 3 floats or None
+        ``(ForegroundSharpnessScale, ForegroundViewDepth, BackgroundViewDepth)`` of an enabled
+        ``SharpnessProfile`` (HBAO+'s defaults when enabled: ``(4, 0, 1)``), in view-space depth
+        units; ``None`` (default, HBAO+'s ``Enable = false``): off.
 
     Examples
     --------
@@ -226,6 +237,13 @@ def hbao_plus_blur(*, sharpness, radius=2, meters_to_view_space=1.0, depth_slope
         raise ValueError(f"radius must be 2 or 4 (HBAO+'s GFSDK_SSAO_BLUR_RADIUS_2/4), got {radius!r}")
     slope = _choice("depth_slope", depth_slope, ("none", "plane"))
     sigma_b = (radius + 1) / 2.0
+    prof = {}
+    if sharpness_profile is not None:
+        try:
+            scale, near, far = sharpness_profile
+        except (TypeError, ValueError):
+            raise ValueError(f"sharpness_profile must be (scale, near, far), got {sharpness_profile!r}") from None
+        prof = dict(range_profile_scale=scale, range_profile_near=near, range_profile_far=far)
     return BlurParams(radius_px=int(radius), sigma_spatial=sigma_spatial_from_blur_falloff(1.0 / (2.0 * sigma_b * sigma_b)),
                       sigma_range=sigma_range_from_sharpness(s), range_mode="absolute", border="nearest",
-                      separable=True, range_reference="plane" if slope == "plane" else "depth")
+                      separable=True, range_reference="plane" if slope == "plane" else "depth", **prof)

@@ -481,13 +481,10 @@ PRESETS = {
 class BlurParams(_JSONMixin):
     """Parameters of the cross bilateral blur (:func:`hbao_ref.cross_bilateral_blur`).
 
-    The default kernel is 3x3 (``radius_px = 1``, spatial sigma 1 pixel): chosen
-    from the seed-scale benchmark (issue 15; docs/benchmarks.md, "The defaults"),
-    where at 1600x1200 it brings 6x6 AO closer to converged HBAO than no blur in
-    both RMSE and FLIP, at full and at half resolution, on both seed-scale
-    scenes, while the seed's example, a 15x15 kernel (``BlurParams(radius_px=7)``,
-    every other field at its default), moves it further away in both. The
-    other defaults are the seed's.
+    The default kernel is 3x3 (``radius_px = 1``, spatial sigma 1 pixel): on the seed-scale
+    benchmark (docs/benchmarks.md, "The defaults") at 1600x1200 it brings 6x6 AO closer to
+    converged HBAO than no blur in RMSE and FLIP, at full and half resolution, on both scenes,
+    while a 15x15 kernel (``radius_px=7``) moves it further away. The other defaults are the seed's.
 
     Attributes
     ----------
@@ -510,9 +507,8 @@ class BlurParams(_JSONMixin):
         Taps outside the image: ``"nearest"`` repeats the edge pixel
         (scipy.ndimage's ``mode='nearest'``); ``"skip"`` drops them.
     normal_power : float
-        Exponent ``p`` of the normal term ``max(0, n_p . n_q)^p`` (SVGF's
-        ``sigma_n``; issue 15), in ``[0, 1e4]``; ``0`` (default) turns it off.
-        Needs the blur's ``normals=``.
+        Exponent ``p`` of the normal term ``max(0, n_p . n_q)^p`` (SVGF's ``sigma_n``), in
+        ``[0, 1e4]``; ``0`` (default) turns it off. Needs the blur's ``normals=``.
     range_reference : {"depth", "plane"}
         What the range term compares a tap's depth with: the centre's depth
         (``"depth"``, the seed's blur, default) or the depth predicted by the
@@ -525,9 +521,14 @@ class BlurParams(_JSONMixin):
         (bilinear where the four nearest half-resolution depths match the
         pixel's, else the nearest in depth), then runs the full-resolution blur.
 
-    Conventions: ``docs/conventions.md``. Every field is keyword-only. The three
-    fields of issue 15 are left out of ``to_dict``/``to_json`` while they are off, so
-    the settings files written before them (data/golden) stay byte-identical.
+    range_profile_scale, range_profile_near, range_profile_far : float
+        HBAO+'s sharpness profile: the range term's sharpness ``1 / sigma_r`` is multiplied by
+        ``lerp(scale, 1, clamp((z_p - near) / (far - near), 0, 1))``, ``z_p`` the centre's depth
+        (scale >= 0; 0 <= near < far, depth units). ``scale = 1`` (default) is off (docs/blur.md).
+
+    Conventions: ``docs/conventions.md``. Every field is keyword-only. The fields
+    after ``border`` are left out of ``to_dict``/``to_json`` at their defaults, so
+    the settings files without them (data/golden) stay byte-identical.
 
     >>> b = BlurParams(radius_px=4, separable=False)  # the exact 2-D filter
     >>> b.sigma_range, b.range_mode
@@ -547,10 +548,14 @@ class BlurParams(_JSONMixin):
     normal_power: float = 0.0
     range_reference: str = "depth"
     upsample: str = "joint"
+    range_profile_scale: float = 1.0
+    range_profile_near: float = 0.0
+    range_profile_far: float = 1.0
 
     _INF_FIELDS = ("sigma_range",)
     # Left out of to_dict() at these values (the seed's depth-only blur): older files stay byte-identical.
-    _OMIT_AT_DEFAULT = {"normal_power": 0.0, "range_reference": "depth", "upsample": "joint"}
+    _OMIT_AT_DEFAULT = {"normal_power": 0.0, "range_reference": "depth", "upsample": "joint",
+                        "range_profile_scale": 1.0, "range_profile_near": 0.0, "range_profile_far": 1.0}
 
     def __post_init__(self):
         s = object.__setattr__
@@ -564,6 +569,9 @@ class BlurParams(_JSONMixin):
         s(self, "normal_power", _v.number("normal_power", self.normal_power, lo=0.0, hi=MAX_NORMAL_POWER))
         s(self, "range_reference", _v.choice("range_reference", self.range_reference, RANGE_REFERENCES))
         s(self, "upsample", _v.choice("upsample", self.upsample, UPSAMPLINGS))
+        s(self, "range_profile_scale", _v.number("range_profile_scale", self.range_profile_scale, lo=0.0))
+        s(self, "range_profile_near", _v.number("range_profile_near", self.range_profile_near, lo=0.0))
+        s(self, "range_profile_far", _v.number("range_profile_far", self.range_profile_far, lo=self.range_profile_near, lo_open=True))
 
     def to_dict(self) -> dict:
         d = super().to_dict()

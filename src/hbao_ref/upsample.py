@@ -276,8 +276,7 @@ def _upsample(ah, zh, vh, zf, vf, p, work, geo=None, nh=None, camera=None):
         full_geo = None if geo is None else Geometry(geo.n, camera, vf.shape, vf, work, geo.power, geo.plane,
                                                      2 * r + 2)
         return cross_bilateral(np.where(vf, up, 0).astype(work), zf, vf, p, work, full_geo)
-    rng = None if math.isinf(p.sigma_range) else Range(zf, vf, p.sigma_range, p.range_mode, work, zmax,
-                                                        None if geo is None else geo.slack)
+    rng = Range.of(p, zf, vf, work, zmax, None if geo is None else geo.slack)
     # >= every |offset| of _tap_range, or of _half_taps where the footprint is wider than the image
     pad = (min((r + 2) // 2, hh), min((r + 2) // 2, wh))
 

@@ -9,8 +9,13 @@
 // weighs 1. u_pass 0 (BlurX) writes (AO, z_c); u_pass 1 (BlurY) writes pow(saturate(AO), PowExponent).
 // VARIANT_NO_DEPTH_SLOPE and VARIANT_POINT_TAPS (R = 3 and 4 point-sampled) switch HBAO+'s two
 // departures from a plain cross bilateral blur off, to measure each one's share.
+// ENABLE_SHARPNESS_PROFILE: GetSharpness's ramp of the sharpness in the centre's depth, from
+// u_sharpness0 at u_view_depth0 to u_sharpness at u_view_depth1 (SetBlurConstants' four constants).
 layout(binding = 0) uniform sampler2D u_aoz;     // (AO, z), read with texelFetch, clamped to the edge
 uniform float u_sharpness;
+uniform float u_sharpness0;
+uniform float u_view_depth0;
+uniform float u_view_depth1;
 uniform float u_pow_exponent;
 uniform int u_pass;
 layout(location = 0) out vec4 o_color;
@@ -22,6 +27,16 @@ vec2 fetch(ivec2 p)
     return texelFetch(u_aoz, clamp(p, ivec2(0), textureSize(u_aoz, 0) - ivec2(1)), 0).xy;
 }
 
+float sharpness_at(float zc)
+{
+#ifdef ENABLE_SHARPNESS_PROFILE
+    float f = clamp((zc - u_view_depth0) / (u_view_depth1 - u_view_depth0), 0.0, 1.0);
+    return mix(u_sharpness0, u_sharpness, f);
+#else
+    return u_sharpness;
+#endif
+}
+
 void accumulate(vec2 aoz, float r, float slope, float zc, inout float total, inout float wsum)
 {
     const float sigma = (KERNEL_RADIUS + 1.0) * 0.5;
@@ -29,7 +44,7 @@ void accumulate(vec2 aoz, float r, float slope, float zc, inout float total, ino
 #ifdef VARIANT_NO_DEPTH_SLOPE
     slope = 0.0;
 #endif
-    float dz = ((aoz.y - slope * r) - zc) * u_sharpness;
+    float dz = ((aoz.y - slope * r) - zc) * sharpness_at(zc);
     float w = exp2(-r * r * falloff - dz * dz);
     total += w * aoz.x;
     wsum += w;

@@ -353,12 +353,14 @@ def run_hbao_plus(depth, camera, *, radius, far, bias=0.1, power=2.0, small_scal
             r.release()
 
 
-def hbao_plus_blur(ao, depth, *, far, sharpness=16.0, power=1.0, fmt="f4", variants=()):
+def hbao_plus_blur(ao, depth, *, far, sharpness=16.0, power=1.0, fmt="f4", variants=(), profile=None):
     """HBAO+'s blur (``hbao_plus_blur.frag``) of an AO image over its view depth: the reinterleaved
     (AO, z) pairs (the host's R16G16_FLOAT is ``fmt="f2"``), BlurX into ``fmt``, then BlurY with
     ``pow(saturate(AO), power)`` (HBAO+ applies its PowExponent there when the blur is on). The
     host's sharpness is ``Sharpness / MetersToViewSpaceUnits`` (ConstantBuffers.cpp 34-35; default 16).
-    ``variants``: ``"VARIANT_NO_DEPTH_SLOPE"``, ``"VARIANT_POINT_TAPS"`` (hbao_plus_blur.frag)."""
+    ``variants``: ``"VARIANT_NO_DEPTH_SLOPE"``, ``"VARIANT_POINT_TAPS"`` (hbao_plus_blur.frag). ``profile``:
+    an enabled SharpnessProfile, ``(ForegroundSharpnessScale, ForegroundViewDepth, BackgroundViewDepth)``,
+    set up as SetBlurConstants does (ConstantBuffers.cpp 20-26) and compiled with ENABLE_SHARPNESS_PROFILE."""
     ctx = _context()
     H, W = depth.shape
     z = np.where(np.isfinite(depth) & (depth > 0), depth, far)
@@ -370,8 +372,15 @@ def hbao_plus_blur(ao, depth, *, far, sharpness=16.0, power=1.0, fmt="f4", varia
         t2 = _tex(ctx, (W, H), 2, "f4")
         f1, f2 = ctx.framebuffer([t1]), ctx.framebuffer([t2])
         res += [t0, t1, t2, f1, f2]
+        if profile is not None:
+            variants = (*variants, "ENABLE_SHARPNESS_PROFILE")
         prog = _program("hbao_plus_blur.frag", variants)
         _set(prog, "u_sharpness", float(sharpness))
+        if profile is not None:
+            d0 = max(float(profile[1]), 0.0)
+            _set(prog, "u_sharpness0", float(sharpness) * max(float(profile[0]), 0.0))
+            _set(prog, "u_view_depth0", d0)
+            _set(prog, "u_view_depth1", max(float(profile[2]), d0 + 1e-6))
         _set(prog, "u_pow_exponent", float(power))
         _set(prog, "u_pass", 0)
         t0.use(0)

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-__all__ = ["ref_blur", "ref_upsample", "ref_nearest_depth", "half_centre", "footprint", "Geometry"]
+__all__ = ["sharpness_of", "ref_blur", "ref_upsample", "ref_nearest_depth", "half_centre", "footprint", "Geometry"]
 
 
 
@@ -20,12 +20,23 @@ def _is_valid(z, bd=math.inf):
     return math.isfinite(z) and z > 0 and z < bd
 
 
-def _range_w(zq, zp, sigma_range, mode, dz=None):
+def sharpness_of(zp, profile):
+    """HBAO+'s GetSharpness as a factor on the sharpness (docs/blur.md, "The sharpness profile"):
+    lerp(scale, 1, saturate((zp - near) / (far - near))); ``profile`` (scale, near, far) or None (1)."""
+    if profile is None:
+        return 1.0
+    scale, near, far = profile
+    t = min(max((zp - near) / (far - near), 0.0), 1.0)
+    return scale * (1.0 - t) + 1.0 * t
+
+
+def _range_w(zq, zp, sigma_range, mode, dz=None, profile=None):
     if math.isinf(sigma_range):
         return 1.0
     sr = sigma_range * zp if mode == "relative" else sigma_range
     dz = zq - zp if dz is None else dz
-    return math.exp(-(dz ** 2) / (2.0 * sr * sr))
+    x = dz * sharpness_of(zp, profile) / sr  # the sharpness 1 / sr, scaled by the profile
+    return math.exp(-(x * x) / 2.0)
 
 
 class Geometry:
@@ -90,7 +101,8 @@ def _tap(i, n, border):
 
 
 def ref_blur(ao, depth, *, r, sigma_s=None, sigma_range=0.05, mode="relative", separable=True,
-             border="nearest", bd=math.inf, normals=None, camera=None, normal_power=0.0, reference="depth"):
+             border="nearest", bd=math.inf, normals=None, camera=None, normal_power=0.0, reference="depth",
+             profile=None):
     sigma = (r + 1) / 2 if sigma_s is None else sigma_s
     h, w = ao.shape
     z = [[float(depth[i, j]) for j in range(w)] for i in range(h)]
@@ -102,10 +114,10 @@ def ref_blur(ao, depth, *, r, sigma_s=None, sigma_range=0.05, mode="relative", s
     def weight(d2, zq, zp, q=None, p=None):
         """``q``, ``p``: the (row, col) of the sample read and of the centre (for the geometry terms)."""
         if not geo.on():
-            return _spatial_w(d2, sigma) * _range_w(zq, zp, sigma_range, mode)
+            return _spatial_w(d2, sigma) * _range_w(zq, zp, sigma_range, mode, profile=profile)
         (qi, qj), (pi, pj) = q, p
         e = geo.residual(zq, zp, qj + 0.5, qi + 0.5, pj + 0.5, pi + 0.5, normals[pi, pj])
-        return (_spatial_w(d2, sigma) * _range_w(zq, zp, sigma_range, mode, dz=e)
+        return (_spatial_w(d2, sigma) * _range_w(zq, zp, sigma_range, mode, dz=e, profile=profile)
                 * geo.normal_w(normals[pi, pj], normals[qi, qj]))
 
     if not separable:
@@ -215,14 +227,14 @@ def ref_nearest_depth(ao_h, depth_h, depth_f, *, sigma_range=0.05, mode="relativ
 
 def ref_upsample(ao_h, depth_h, depth_f, *, r, sigma_s=None, sigma_range=0.05, mode="relative",
                  separable=True, border="nearest", bd=math.inf, normals_full=None, normals_half=None, camera=None,
-                 normal_power=0.0, reference="depth", upsample="joint"):
+                 normal_power=0.0, reference="depth", upsample="joint", profile=None):
     if upsample == "nearest_depth":  # upsample, then the full-resolution blur
         up = ref_nearest_depth(ao_h, depth_h, depth_f, sigma_range=sigma_range, mode=mode, border=border, bd=bd)
         if r == 0:
             return up
         return ref_blur(up, depth_f, r=r, sigma_s=sigma_s, sigma_range=sigma_range, mode=mode, separable=separable,
                         border=border, bd=bd, normals=normals_full, camera=camera, normal_power=normal_power,
-                        reference=reference)
+                        reference=reference, profile=profile)
     sigma = (r + 1) / 2 if sigma_s is None else sigma_s
     h, w = depth_f.shape
     hh, wh = ao_h.shape
@@ -238,14 +250,14 @@ def ref_upsample(ao_h, depth_h, depth_f, *, r, sigma_s=None, sigma_range=0.05, m
     def weight(d2, zq, zp, q=None, p=None, half=True):
         """``q``: (row, col) of the sample read (half-res if ``half``), ``p``: the full-res centre."""
         if not geo.on():
-            return _spatial_w(d2, sigma) * _range_w(zq, zp, sigma_range, mode)
+            return _spatial_w(d2, sigma) * _range_w(zq, zp, sigma_range, mode, profile=profile)
         (qi, qj), (pi, pj) = q, p
         if half:  # a half-res sample lies at the centre of its block, (2b + 1, 2a + 1)
             xq, yq, n_q = half_centre(qj, w), half_centre(qi, h), None if normals_half is None else normals_half[qi, qj]
         else:
             xq, yq, n_q = qj + 0.5, qi + 0.5, normals_full[qi, qj]
         e = geo.residual(zq, zp, xq, yq, pj + 0.5, pi + 0.5, normals_full[pi, pj])
-        return (_spatial_w(d2, sigma) * _range_w(zq, zp, sigma_range, mode, dz=e)
+        return (_spatial_w(d2, sigma) * _range_w(zq, zp, sigma_range, mode, dz=e, profile=profile)
                 * geo.normal_w(normals_full[pi, pj], n_q))
 
     def fallback_dz(zq, ac, bc, i, j):

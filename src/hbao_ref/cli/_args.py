@@ -148,6 +148,13 @@ def add_blur_args(p: argparse.ArgumentParser):
     g.add_argument("--upsample", choices=UPSAMPLINGS,
                    help="half resolution: blur with half-res taps (joint), or NVIDIA's nearest-depth upsampling "
                         f"then the full-res blur (default {d.upsample}; docs/blur.md)")
+    g.add_argument("--range-profile-scale", type=float, metavar="S",
+                   help="HBAO+'s sharpness profile: the range sharpness times S at depth <= near, ramped to 1 at "
+                        f"far (default {d.range_profile_scale}: off; docs/blur.md)")
+    g.add_argument("--range-profile-near", type=float, metavar="Z",
+                   help=f"depth where the profile starts its ramp (default {d.range_profile_near})")
+    g.add_argument("--range-profile-far", type=float, metavar="Z",
+                   help=f"depth where the profile reaches 1 (default {d.range_profile_far})")
 
 
 def add_input_args(p: argparse.ArgumentParser, required=True):
