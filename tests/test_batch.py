@@ -495,6 +495,10 @@ CONTEXT = {"mip_footprint": ["--depth-mip", "nearest"], "upsample": ["--resoluti
 #: The fields of the N.V estimator act only with it (and large_scale_ao only beside small_scale_ao).
 CONTEXT.update({name: ["--estimator", "ndotv"] for name in NDOTV_FIELDS})
 CONTEXT["large_scale_ao"] = ["--estimator", "ndotv", "--small-scale-ao", "1"]
+#: The blur's sharpness profile acts only where its ramp meets the scene's depths (1.1-2.7 here).
+CHOSEN.update(range_profile_scale=4.0, range_profile_near=1.5, range_profile_far=3.0)
+CONTEXT.update(range_profile_scale=["--range-profile-far", "3"], range_profile_far=["--range-profile-scale", "4"],
+               range_profile_near=["--range-profile-scale", "4", "--range-profile-far", "3"])
 
 
 @pytest.fixture(scope="module")
