@@ -30,8 +30,10 @@ def _get_sharpness(centre_depth, sharpness, profile):
     return s0 + (sharpness - s0) * f  # lerp(s0, s1, f)
 
 
-def _port_pass(ao, depth, axis, kernel_radius, blur_sigma, sharpness, profile=None):
-    """One pass of the shaders' loop: c_total = centre, w_total = 1, then r = 1..K on each side."""
+def _port_pass(ao, depth, axis, kernel_radius, blur_sigma, sharpness, profile=None, slope=False):
+    """One pass of the shaders' loop: c_total = centre, w_total = 1, then r = 1..K on each side; with
+    ``slope``, HBAO+'s ProcessRadius1: each side's depth slope is its first tap's depth minus the centre's,
+    and tap r reads its depth minus slope * r."""
     h, w = ao.shape
     falloff = 1.0 / (2.0 * blur_sigma * blur_sigma)
     out = np.empty((h, w))
@@ -41,10 +43,13 @@ def _port_pass(ao, depth, axis, kernel_radius, blur_sigma, sharpness, profile=No
             sharp = _get_sharpness(cd, sharpness, profile)
             c_total, w_total = float(ao[i, j]), 1.0
             for sign in (1, -1):
+                s1 = 0.0
                 for r in range(1, kernel_radius + 1):
                     ii, jj = (i, j + sign * r) if axis == 1 else (i + sign * r, j)
                     ii, jj = min(max(ii, 0), h - 1), min(max(jj, 0), w - 1)  # GL_CLAMP_TO_EDGE
-                    ddiff = (float(depth[ii, jj]) - cd) * sharp
+                    if slope and r == 1:
+                        s1 = float(depth[ii, jj]) - cd
+                    ddiff = (float(depth[ii, jj]) - s1 * r - cd) * sharp
                     wt = 2.0 ** (-r * r * falloff - ddiff * ddiff)
                     w_total += wt
                     c_total += float(ao[ii, jj]) * wt
@@ -52,9 +57,9 @@ def _port_pass(ao, depth, axis, kernel_radius, blur_sigma, sharpness, profile=No
     return out
 
 
-def _port_blur(ao, depth, kernel_radius, blur_sigma, sharpness, profile=None):
-    x = _port_pass(ao, depth, 1, kernel_radius, blur_sigma, sharpness, profile)
-    return _port_pass(x, depth, 0, kernel_radius, blur_sigma, sharpness, profile)
+def _port_blur(ao, depth, kernel_radius, blur_sigma, sharpness, profile=None, slope=False):
+    x = _port_pass(ao, depth, 1, kernel_radius, blur_sigma, sharpness, profile, slope)
+    return _port_pass(x, depth, 0, kernel_radius, blur_sigma, sharpness, profile, slope)
 
 
 def _scene(shape=(15, 19), seed=0):
@@ -97,6 +102,7 @@ def test_port_blurs_check_their_arguments():
     with pytest.raises(ValueError, match="depth_slope"):
         hbao_plus_blur(sharpness=16.0, depth_slope="linear")
     assert hbao_plus_blur(sharpness=16.0, depth_slope="plane").range_reference == "plane"
+    assert hbao_plus_blur(sharpness=16.0, depth_slope="slope").range_reference == "slope"
 
 
 # --------------------------------------------------------------------------------------------------
@@ -214,4 +220,92 @@ def test_hbao_plus_port_with_its_sharpness_profile_is_blurparams():
         assert rmse <= 3e-4 and frac <= 1e-3, (profile, rmse, frac)
         off = cross_bilateral_blur(ao, depth, hbao_plus_blur(sharpness=16.0, radius=4))
         rmse, frac, _ = lineage.compare(port, off, depth)
+        assert rmse > 3e-4 or frac > 1e-3, (profile, rmse, frac)
+
+
+# --------------------------------------------------------------------------------------------------
+# HBAO+'s depth slope
+
+
+@pytest.mark.parametrize("radius", [2, 4])
+@pytest.mark.parametrize("profile", [None, PROFILES[0]])
+def test_hbao_plus_blur_with_its_depth_slope_is_its_shaders_formula(radius, profile):
+    ao, depth = _scene(seed=11 + radius)
+    want = _port_blur(ao, depth, radius, (radius + 1) * 0.5, 16.0 / 0.5, profile, slope=True)
+    bp = hbao_plus_blur(sharpness=16.0, radius=radius, meters_to_view_space=0.5, sharpness_profile=profile,
+                        depth_slope="slope")
+    np.testing.assert_allclose(cross_bilateral_blur(ao, depth, bp), want, rtol=0, atol=1e-12)
+    flat = cross_bilateral_blur(ao, depth, bp.replace(range_reference="depth"))
+    assert np.abs(flat - want).max() > 1e-4  # the slope matters
+
+
+@pytest.mark.parametrize("mode, sr", [("relative", 0.06), ("absolute", 0.02)])
+@pytest.mark.parametrize("border", ["nearest", "skip"])
+@pytest.mark.parametrize("extra", [{}, dict(normal_power=5.0), dict(range_profile_scale=4.0, range_profile_near=1.05,
+                                                                     range_profile_far=1.2)],
+                         ids=["slope", "slope+normals", "slope+profile"])
+def test_the_depth_slope_matches_the_twin(mode, sr, border, extra):
+    from hbao_ref.blur import bilateral_upsample_blur, half_resolution_shape
+    from reference.blur import ref_blur, ref_upsample
+
+    prof = None if not extra.get("range_profile_scale") else (4.0, 1.05, 1.2)
+    tw = dict(normal_power=extra.get("normal_power", 0.0), profile=prof)
+    for shape, r in (((11, 9), 2), ((9, 8), 4), ((5, 4), 7)):  # 7: the kernel is wider than the image
+        ao, depth, n = _twin_scene(shape, seed=30 + r)
+        kw = dict(normals=n) if "normal_power" in extra else {}
+        p = BlurParams(radius_px=r, sigma_range=sr, range_mode=mode, border=border, range_reference="slope", **extra)
+        want = ref_blur(ao, depth, r=r, sigma_range=sr, mode=mode, border=border, reference="slope", **kw, **tw)
+        np.testing.assert_allclose(cross_bilateral_blur(ao, depth, p, **kw), want, rtol=0, atol=1e-12,
+                                   err_msg=f"r={r}")
+        flat = ref_blur(ao, depth, r=r, sigma_range=sr, mode=mode, border=border, **kw, **tw)
+        assert np.abs(flat - want).max() > 1e-6
+        ao_h, depth_h, n_h = _twin_scene(half_resolution_shape(shape), seed=40 + r)
+        kh = dict(normals_full=n, normals_half=n_h) if kw else {}
+        got = bilateral_upsample_blur(ao_h, depth_h, depth, p.replace(upsample="nearest_depth"), **kh)
+        want = ref_upsample(ao_h, depth_h, depth, r=r, sigma_range=sr, mode=mode, border=border, reference="slope",
+                            upsample="nearest_depth", **kh, **tw)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12, err_msg=f"nearest_depth r={r}")
+
+
+def test_the_depth_slope_needs_separable_full_resolution_passes():
+    from hbao_ref.blur import bilateral_upsample_blur
+
+    ao, depth = _scene(seed=1)
+    with pytest.raises(ValueError, match="range_reference='slope'.*separable"):
+        cross_bilateral_blur(ao, depth, BlurParams(range_reference="slope", separable=False))
+    with pytest.raises(ValueError, match="range_reference='slope'.*nearest_depth"):
+        bilateral_upsample_blur(ao[::2, ::2], depth[::2, ::2], depth, BlurParams(range_reference="slope"))
+
+
+def test_hbao_plus_port_with_its_depth_slope_is_blurparams():
+    """The GLSL port of HBAO+'s blur with its depth slope on (as in HBAO+) and only its bilinear tap
+    switched off (VARIANT_POINT_TAPS), with and without the sharpness profile, is ``hbao_plus_blur(...,
+    depth_slope="slope")`` within the ports' rule away from the silhouettes (the foreground pixels 4 px or
+    more from any background: measured 9.6e-8 RMSE); the same without the slope is not. At a silhouette
+    HBAO+'s first tap on the background side always passes its range test (its residual is 0 by the
+    slope's construction) and brings the background's AO in; hbao-ref's background has no AO and drops
+    that side (docs/blur.md, "The depth slope"; measured over the whole foreground: 5.5e-4 RMSE)."""
+    import os
+    import sys
+
+    from scipy.ndimage import binary_erosion
+
+    from hbao_ref.ports.glsl import gl_available, gl_unavailable_reason
+
+    if not gl_available():
+        pytest.skip(f"no OpenGL 4.3 EGL context: {gl_unavailable_reason()}")
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "ports"))
+    import lineage
+
+    depth, cam, near, far = lineage.bunny_perspective()
+    ao, _ = lineage.run_hbao_plus(depth, cam, radius=0.25, far=far, power=1.0)
+    inner = binary_erosion(np.isfinite(depth) & (depth > 0), np.ones((9, 9), bool))
+    inner_depth = np.where(inner, depth, np.inf)
+    for profile in (None, (4.0, 1.4, 2.0)):
+        port = lineage.hbao_plus_blur(ao, depth, far=far, variants=("VARIANT_POINT_TAPS",), profile=profile)
+        bp = hbao_plus_blur(sharpness=16.0, radius=4, sharpness_profile=profile, depth_slope="slope")
+        rmse, frac, _ = lineage.compare(port, cross_bilateral_blur(ao, depth, bp), inner_depth)
+        assert rmse <= 3e-4 and frac <= 1e-3, (profile, rmse, frac)
+        flat = cross_bilateral_blur(ao, depth, bp.replace(range_reference="depth"))
+        rmse, frac, _ = lineage.compare(port, flat, inner_depth)
         assert rmse > 3e-4 or frac > 1e-3, (profile, rmse, frac)

@@ -79,15 +79,17 @@ def cross_bilateral(a, z, valid, p, work, geo=None):
     """
     r, sigma = p.radius_px, p.effective_sigma_spatial
     b = valid.astype(work)
-    if p.separable and geo is None and r <= min(z.shape) - 1:
+    slope = p.range_reference == "slope"  # separable (checked by _blur_inputs)
+    if p.separable and geo is None and r <= min(z.shape) - 1 and not slope:
         return separable_bands(a, b, z, valid, p, work)
-    rng = Range.of(p, z, valid, work, z.max(), None if geo is None else geo.slack)
+    # the slope's residual z_q - z_p - s R lies in [-zmax (1 + r), zmax (1 + r)]: the plane's slack form
+    rng = Range.of(p, z, valid, work, z.max(), (float(r), 0.0) if slope else None if geo is None else geo.slack)
 
     if p.separable:
-        num, den = pass_1d(a, b, z, rng, r, sigma, p.border, 1, work, geo, need=needed(valid))
+        num, den = pass_1d(a, b, z, rng, r, sigma, p.border, 1, work, geo, need=needed(valid), slope=slope)
         t = np.zeros(z.shape, dtype=work)
         np.divide(num, den, out=t, where=valid)  # den >= 1 where valid (see Notes; >= 0.99 with normals)
-        num, den = pass_1d(t, b, z, rng, r, sigma, p.border, 0, work, geo, need=needed(valid))
+        num, den = pass_1d(t, b, z, rng, r, sigma, p.border, 0, work, geo, need=needed(valid), slope=slope)
     else:
         num, den = exact_2d(a, b, z, rng, r, sigma, p.border, work, geo, need=needed(valid))
     return finish(num, den, valid, work)

@@ -21,7 +21,7 @@ from .params import BlurParams
 __all__ = ["options", "working_dtype", "depth_image", "ao_image", "normals_image"]
 
 
-def options(params, deprecated, background_depth):
+def options(params, deprecated, background_depth, half=False):
     """The validated ``BlurParams`` and background depth of a call.
 
     ``deprecated`` holds the pre-0.2 keyword form (the fields of ``BlurParams`` as keywords): it is
@@ -43,6 +43,9 @@ def options(params, deprecated, background_depth):
         params = BlurParams()
     if not isinstance(params, BlurParams):
         raise ValueError(f"params must be a BlurParams or None, got {type(params).__name__}")
+    if params.range_reference == "slope" and (not params.separable or (half and params.upsample == "joint")):
+        raise ValueError("range_reference='slope' (HBAO+'s depth slope, per side of a 1-D pass) needs separable=True"
+                         + (" and upsample='nearest_depth'" if half else ""))
     return params, _number("background_depth", background_depth, lo=0.0, lo_open=True, allow_inf=True)
 
 

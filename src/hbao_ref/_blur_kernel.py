@@ -391,12 +391,18 @@ def axis_taps(lo, hi, n, border, ln):
     return out
 
 
-def pass_1d(a, b, z, rng, r, sigma, border, axis, work, geo=None, workers=None, need=None):
+def pass_1d(a, b, z, rng, r, sigma, border, axis, work, geo=None, workers=None, need=None, slope=False):
     """One separable pass along ``axis`` (1 = X, 0 = Y) over the full-resolution grid (``need``: see
-    :func:`accumulate`)."""
+    :func:`accumulate`). ``slope``: HBAO+'s depth slope (``Blur_Common.hlsl``, ``USE_DEPTH_SLOPE``):
+    tap ``k`` reads the depth ``z_q - s |k|``, ``s`` the depth step to the first tap on its side
+    (``z_{+-1} - z_p``); where that first tap is background (HBAO+: a slope to the far plane) or
+    outside a ``"skip"`` border, every tap of that side weighs 0."""
     h, w = a.shape
     n = w if axis == 1 else h
-    if r <= n - 1:
+    if slope:  # every offset keeps its own R: no merging of the taps beyond the image
+        ln_s = ln_spatial(np.arange(-r, r + 1), sigma)
+        ks = [(k, float(ln_s[k + r])) for k in range(-r, r + 1)]
+    elif r <= n - 1:
         ln_s = ln_spatial(np.arange(-r, r + 1), sigma)
         ks = [(k, float(ln_s[k + r])) for k in range(-r, r + 1)]
     else:  # the kernel is wider than the image: the taps that can matter (axis_taps)
@@ -407,15 +413,29 @@ def pass_1d(a, b, z, rng, r, sigma, border, axis, work, geo=None, workers=None, 
     if geo is not None:
         npad = pad_normals(geo.n if geo.power > 0 else None, pw, border)
 
+    def cut(k):
+        return (slice(None), slice(e + k, e + k + w)) if axis == 1 else (slice(e + k, e + k + h), slice(None))
+
+    if slope and r > 0:
+        side, keep = {}, {}
+        for s in (1, -1):
+            sl = cut(s)
+            keep[s] = (bp[sl] > 0).astype(work)
+            side[s] = np.where(keep[s] > 0, zp[sl] - z, 0).astype(work)
+
     def taps():
         for k, ln_w in ks:
-            sl = (slice(None), slice(e + k, e + k + w)) if axis == 1 else (slice(e + k, e + k + h), slice(None))
+            sl = cut(k)
+            aq, bq, zq = ap[sl], bp[sl], zp[sl]
+            if slope and k != 0:
+                s = 1 if k > 0 else -1
+                aq, bq, zq = aq * keep[s], bq * keep[s], (zq - side[s] * abs(k)).astype(work)
             if geo is None:
-                yield ln_w, ap[sl], bp[sl], zp[sl]
+                yield ln_w, aq, bq, zq
                 continue
             o = _clamped_offsets(n, k).astype(work)  # to the sample read (the edge one beyond the border)
             off = (o[None, :], 0.0) if axis == 1 else (0.0, o[:, None])
-            yield ln_w, ap[sl], bp[sl], zp[sl], off, None if npad is None else tuple(c[sl] for c in npad)
+            yield ln_w, aq, bq, zq, off, None if npad is None else tuple(c[sl] for c in npad)
 
     return accumulate(taps(), z, rng, a.shape, work, geo, workers, need)
 

@@ -189,11 +189,12 @@ def hbao_plus_blur(*, sharpness, radius=2, meters_to_view_space=1.0, depth_slope
     ``sigma_range = sigma_range_from_sharpness(Sharpness)``, ``range_mode="absolute"``,
     ``border="nearest"``. What is not modelled, and how far it is from this:
 
-    * the depth slope (``USE_DEPTH_SLOPE``, always on): each side's taps are compared with the
-      centre's depth extrapolated linearly from the first tap of that side. ``depth_slope="plane"``
-      gives ``range_reference="plane"`` instead, the same idea made exact from the normal and the
-      camera (``docs/blur.md``, "Geometry terms"; it needs ``normals=`` and ``camera=``);
-      ``"none"`` (default) compares with the centre's depth;
+    * the depth slope (``USE_DEPTH_SLOPE``, always on in HBAO+): each side's taps are compared with
+      the centre's depth extrapolated linearly from the first tap of that side, ``SampleDepth -=
+      DepthSlope * R`` (``CrossBilateralWeight``, ``ProcessRadius1``). ``depth_slope="slope"`` gives
+      ``range_reference="slope"``, exactly that; ``"plane"`` gives ``range_reference="plane"``, the
+      same idea made exact from the normal and the camera (``docs/blur.md``, "Geometry terms"; it
+      needs ``normals=`` and ``camera=``); ``"none"`` (default) compares with the centre's depth;
     * for ``radius=4``, the adaptive sampling (``USE_ADAPTIVE_SAMPLING``): the taps beyond
       ``R = 2`` are one bilinear sample at 3.5 px weighted as ``R = 3``; here they are the point
       taps 3 and 4;
@@ -215,8 +216,8 @@ def hbao_plus_blur(*, sharpness, radius=2, meters_to_view_space=1.0, depth_slope
         ``KERNEL_RADIUS``.
     meters_to_view_space : float
         ``MetersToViewSpaceUnits`` (> 0).
-    depth_slope : {"none", "plane"}
-        See above.
+    depth_slope : {"none", "slope", "plane"}
+        See above (``"slope"`` is HBAO+'s own).
     sharpness_profile : tuple of 3 floats or None
         ``(ForegroundSharpnessScale, ForegroundViewDepth, BackgroundViewDepth)`` of an enabled
         ``SharpnessProfile`` (HBAO+'s defaults when enabled: ``(4, 0, 1)``), in view-space depth
@@ -235,7 +236,7 @@ def hbao_plus_blur(*, sharpness, radius=2, meters_to_view_space=1.0, depth_slope
     s = _port_sharpness(sharpness, meters_to_view_space)
     if radius not in (2, 4) or isinstance(radius, bool):
         raise ValueError(f"radius must be 2 or 4 (HBAO+'s GFSDK_SSAO_BLUR_RADIUS_2/4), got {radius!r}")
-    slope = _choice("depth_slope", depth_slope, ("none", "plane"))
+    slope = _choice("depth_slope", depth_slope, ("none", "slope", "plane"))
     sigma_b = (radius + 1) / 2.0
     prof = {}
     if sharpness_profile is not None:
@@ -246,4 +247,4 @@ def hbao_plus_blur(*, sharpness, radius=2, meters_to_view_space=1.0, depth_slope
         prof = dict(range_profile_scale=scale, range_profile_near=near, range_profile_far=far)
     return BlurParams(radius_px=int(radius), sigma_spatial=sigma_spatial_from_blur_falloff(1.0 / (2.0 * sigma_b * sigma_b)),
                       sigma_range=sigma_range_from_sharpness(s), range_mode="absolute", border="nearest",
-                      separable=True, range_reference="plane" if slope == "plane" else "depth", **prof)
+                      separable=True, range_reference="depth" if slope == "none" else slope, **prof)

@@ -32,7 +32,7 @@ SNAPPINGS = ("sample", "step")
 STEP_COUNTS = ("floor", "sdk", "fixed")
 NOISE = ("texture", "none")
 BORDERS = ("nearest", "skip")
-RANGE_REFERENCES = ("depth", "plane")
+RANGE_REFERENCES = ("depth", "plane", "slope")
 UPSAMPLINGS = ("joint", "nearest_depth")
 JITTERS = ("pixel", "direction", "step")
 DEPTH_MIPS = ("none", "nearest")
@@ -509,11 +509,11 @@ class BlurParams(_JSONMixin):
     normal_power : float
         Exponent ``p`` of the normal term ``max(0, n_p . n_q)^p`` (SVGF's ``sigma_n``), in
         ``[0, 1e4]``; ``0`` (default) turns it off. Needs the blur's ``normals=``.
-    range_reference : {"depth", "plane"}
-        What the range term compares a tap's depth with: the centre's depth
-        (``"depth"``, the seed's blur, default) or the depth predicted by the
-        centre pixel's tangent plane (``"plane"``, HBAO+'s depth slope made
-        exact; needs ``normals=`` and ``camera=``). See ``docs/blur.md``.
+    range_reference : {"depth", "plane", "slope"}
+        What the range term compares a tap's depth with: the centre's depth (``"depth"``, default),
+        its tangent plane (``"plane"``; needs ``normals=`` and ``camera=``), or HBAO+'s depth slope
+        (``"slope"``: the centre's depth extrapolated from each side's first tap; separable passes
+        at full resolution only). See ``docs/blur.md``.
     upsample : {"joint", "nearest_depth"}
         Half resolution only (:func:`hbao_ref.bilateral_upsample_blur`):
         ``"joint"`` (default, the seed's) blurs with half-resolution taps;

@@ -229,7 +229,7 @@ def bilateral_upsample_blur(ao_half, depth_half, depth_full, params: BlurParams 
     ----------
     Seed digest, "Filtering and resolution" (docs/algorithm.md, "Blur"); Kopf et al. 2007.
     """
-    p, bd = options(params, deprecated, background_depth)
+    p, bd = options(params, deprecated, background_depth, half=True)
     ao_arr = np.asarray(ao_half)
     work = working_dtype(ao_arr.dtype, dtype)
     zf, vf = depth_image("depth_full", depth_full, work, bd)

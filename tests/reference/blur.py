@@ -137,6 +137,17 @@ def ref_blur(ao, depth, *, r, sigma_s=None, sigma_range=0.05, mode="relative", s
                 out[i, j] = min(max(num / den, 0.0), 1.0)
         return out
 
+    def slope_shift(i, j, di, dj, d):
+        """HBAO+'s depth slope (reference="slope"): the tap at distance d on the side (di, dj) reads
+        its depth minus d times the step to the first tap on that side; None (the tap is dropped) if
+        that first tap is background or outside a "skip" border."""
+        if reference != "slope" or d == 0:
+            return 0.0
+        ni, nj = _tap(i + di, h, border), _tap(j + dj, w, border)
+        if ni is None or nj is None or not valid[ni][nj]:
+            return None
+        return (z[ni][nj] - z[i][j]) * d
+
     t = [[0.0] * w for _ in range(h)]
     for i in range(h):  # X pass
         for j in range(w):
@@ -147,7 +158,11 @@ def ref_blur(ao, depth, *, r, sigma_s=None, sigma_range=0.05, mode="relative", s
                 qj = _tap(j + dx, w, border)
                 if qj is None or not valid[i][qj]:
                     continue
-                wt = weight(dx * dx, z[i][qj], z[i][j], (i, qj), (i, j))
+                shift = slope_shift(i, j, 0, 1 if dx > 0 else -1, abs(dx))
+                if shift is None:
+                    continue
+                zq = z[i][qj] - shift
+                wt = weight(dx * dx, zq, z[i][j], (i, qj), (i, j))
                 num += wt * a[i][qj]
                 den += wt
             t[i][j] = num / den
@@ -160,7 +175,11 @@ def ref_blur(ao, depth, *, r, sigma_s=None, sigma_range=0.05, mode="relative", s
                 qi = _tap(i + dy, h, border)
                 if qi is None or not valid[qi][j]:
                     continue
-                wt = weight(dy * dy, z[qi][j], z[i][j], (qi, j), (i, j))
+                shift = slope_shift(i, j, 1 if dy > 0 else -1, 0, abs(dy))
+                if shift is None:
+                    continue
+                zq = z[qi][j] - shift
+                wt = weight(dy * dy, zq, z[i][j], (qi, j), (i, j))
                 num += wt * t[qi][j]
                 den += wt
             out[i, j] = min(max(num / den, 0.0), 1.0)
