@@ -142,7 +142,8 @@ def test_the_profile_at_scale_1_changes_no_bit_and_no_file():
                                         (dict(range_profile_scale=float("inf")), "range_profile_scale"),
                                         (dict(range_profile_near=-0.5), "range_profile_near"),
                                         (dict(range_profile_far=0.0), "range_profile_far"),
-                                        (dict(range_profile_near=2.0, range_profile_far=2.0), "range_profile_far"),
+                                        (dict(range_profile_near=2.0, range_profile_far=2.0), "range_profile_near"),
+                                        (dict(range_profile_scale=2e4), "range_profile_scale"),
                                         (dict(range_profile_scale="4"), "range_profile_scale")])
 def test_the_profile_fields_are_checked(bad, field):
     with pytest.raises(ValueError, match=field):

@@ -97,7 +97,8 @@ def profile_factor(zc, scale, near, far):
     """HBAO+'s sharpness profile (``Blur_Common.hlsl``, ``GetSharpness``): the factor on the range term's
     sharpness at centre depth ``zc``, ``scale + (1 - scale) clamp((zc - near) / (far - near), 0, 1)``
     (float64)."""
-    t = np.clip((np.asarray(zc, np.float64) - near) / (far - near), 0.0, 1.0)
+    with np.errstate(over="ignore"):  # a ramp narrower than a depth's ulp: the step, clipped to [0, 1]
+        t = np.clip((np.asarray(zc, np.float64) - near) / (far - near), 0.0, 1.0)
     return scale + (1.0 - scale) * t
 
 

@@ -524,7 +524,7 @@ class BlurParams(_JSONMixin):
     range_profile_scale, range_profile_near, range_profile_far : float
         HBAO+'s sharpness profile: the range term's sharpness ``1 / sigma_r`` is multiplied by
         ``lerp(scale, 1, clamp((z_p - near) / (far - near), 0, 1))``, ``z_p`` the centre's depth
-        (scale >= 0; 0 <= near < far, depth units). ``scale = 1`` (default) is off (docs/blur.md).
+        (scale in [0, 1e4]; 0 <= near < far, depth units). ``scale = 1`` (default) is off (docs/blur.md).
 
     Conventions: ``docs/conventions.md``. Every field is keyword-only. The fields
     after ``border`` are left out of ``to_dict``/``to_json`` at their defaults, so
@@ -569,9 +569,9 @@ class BlurParams(_JSONMixin):
         s(self, "normal_power", _v.number("normal_power", self.normal_power, lo=0.0, hi=MAX_NORMAL_POWER))
         s(self, "range_reference", _v.choice("range_reference", self.range_reference, RANGE_REFERENCES))
         s(self, "upsample", _v.choice("upsample", self.upsample, UPSAMPLINGS))
-        s(self, "range_profile_scale", _v.number("range_profile_scale", self.range_profile_scale, lo=0.0))
-        s(self, "range_profile_near", _v.number("range_profile_near", self.range_profile_near, lo=0.0))
-        s(self, "range_profile_far", _v.number("range_profile_far", self.range_profile_far, lo=self.range_profile_near, lo_open=True))
+        s(self, "range_profile_scale", _v.number("range_profile_scale", self.range_profile_scale, lo=0.0, hi=1e4))
+        s(self, "range_profile_far", _v.number("range_profile_far", self.range_profile_far, lo=0.0, lo_open=True))
+        s(self, "range_profile_near", _v.number("range_profile_near", self.range_profile_near, lo=0.0, hi=self.range_profile_far, hi_open=True))
 
     def to_dict(self) -> dict:
         d = super().to_dict()
