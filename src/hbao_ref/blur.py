@@ -113,7 +113,7 @@ def cross_bilateral_blur(ao, depth, params: BlurParams | None = None, *, normals
         outside the image: ``"nearest"`` repeats the edge pixel, value, depth and background status,
         scipy.ndimage's ``mode='nearest'``, at its virtual position so its spatial weight uses the
         offset; ``"skip"`` drops them and the weights are renormalised over the rest).
-        The geometry terms (issue 15; ``docs/blur.md``), both off by default (then the output is
+        The geometry terms (``docs/blur.md``), both off by default (then the output is
         the seed's depth-only blur bit for bit): ``normal_power = p > 0`` multiplies ``w`` by
         ``min(1, max(0, n_p . n_q))^p`` (SVGF's normal weight); ``range_reference="plane"``
         replaces ``z_q - z_p`` in the range term by the plane residual
@@ -121,7 +121,9 @@ def cross_bilateral_blur(ao, depth, params: BlurParams | None = None, *, normals
         plane, in depth units (0 for every tap on that plane; for a perspective camera
         ``e = (z_q - z_pred) z_p / z_pred``, ``z_pred`` the depth the plane predicts at the tap).
         ``P_q`` is the eye-space point of the sample the tap reads (with ``border="nearest"``
-        beyond the edge: the edge pixel, at its own position).
+        beyond the edge: the edge pixel, at its own position). ``range_reference="slope"`` is
+        HBAO+'s depth slope (separable only: tap ``k`` reads ``z_q - (z_{sign k} - z_p) |k|``) and
+        ``range_profile_*`` HBAO+'s sharpness profile (``docs/blur.md``, "The blurs of gl_ssao and HBAO+").
     normals : (H, W, 3) array_like, optional
         Eye-space normals (``docs/conventions.md``; normalised here, finite and non-zero where
         depth is valid), needed by either geometry term.

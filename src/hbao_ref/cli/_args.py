@@ -143,7 +143,7 @@ def add_blur_args(p: argparse.ArgumentParser):
     g.add_argument("--normal-power", type=float, metavar="P",
                    help=f"normal term max(0, n.n')^P, 0 = off (default {d.normal_power}; docs/blur.md)")
     g.add_argument("--range-reference", choices=RANGE_REFERENCES,
-                   help="range term against the centre's depth, or against its tangent plane "
+                   help="range term against the centre's depth, its tangent plane, or HBAO+'s depth slope "
                         f"(default {d.range_reference}; docs/blur.md)")
     g.add_argument("--upsample", choices=UPSAMPLINGS,
                    help="half resolution: blur with half-res taps (joint), or NVIDIA's nearest-depth upsampling "
