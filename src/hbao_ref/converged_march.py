@@ -19,11 +19,14 @@ exact zero), so leaving it out changes no bit. Per direction:
 3. in the blocks that remain, each sample's ``sin(phi)`` is computed with the
    sample's own arithmetic and compared with the same floor (at clamped
    texels, with the exact floor of the texel's own slice);
-4. the samples left (about 1 % of all on the bundled scenes) take the plain
+4. the samples left (1-3 % of all on bunny_1600 at bias 30 deg) take the plain
    sample update (:meth:`TileConstants.sample`), each pixel's in step order,
    on compacted copies of the pixels' constants: elementwise IEEE arithmetic
    does not depend on which other pixels share an array.
 
+A tile whose blocks mostly have to be marched (after two directions, more than
+:data:`NEED_LIMIT` of the samples judged; at a small bias every plane sits at its
+horizon) marches its other directions plainly, which is then cheaper.
 The horizon used to judge is the one after step 1 (it only grows, so a later one
 would skip more), less a margin (:data:`MARGIN64`) that covers the rounding of
 the sample's values against the bounds' exact arithmetic. tests/test_converged_skip.py
@@ -43,7 +46,7 @@ import numpy as np
 from .march import TileConstants
 from .params import HBAOParams
 
-__all__: list[str] = []
+__all__ = ["march_tile", "supported"]
 
 #: Blocks per doubling of the step (geometric blocks) and the longest block.
 PER_OCTAVE = 2
@@ -58,12 +61,19 @@ MARGIN32 = 1e-3
 #: view more grazingly than MIN_FACING, are never skipped (their bounds would be loose or ill-conditioned).
 MAX_TURN = 1e4
 MIN_FACING = 1e-3
+#: After two directions, a tile whose blocks had to be marched for more than this fraction of the
+#: samples judged marches its other directions plainly (break-even measured near bias 10 deg on
+#: bunny_1600: 33 % of the samples in blocks to march; bias 0: 54 %, bias 30: 14 %).
+NEED_LIMIT = 0.3
 
 _PER_PIXEL = ("idx", "col", "row", "dp", "kx", "ky", "nx", "ny", "nz", "vx", "vy", "vz", "c")
 
 
 def supported(params: HBAOParams, camera) -> bool:
-    """Whether :func:`march_tile` has a bound for these settings (else the plain march runs)."""
+    """Whether :func:`march_tile` has a bound for these settings (else the plain march runs).
+
+    Conventions: docs/conventions.md.
+    """
     if params.offscreen == "edge_depth":
         return False
     if params.tangent != "direction" and params.angle_bias_mode == "tangent":
@@ -190,11 +200,11 @@ def _window_mins(base, ocol, orow, longest):
     return out
 
 
-def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOParams, m_limit,
+def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOParams, m_limit, *,
                stats=None) -> np.ndarray:
     """``sum_k WAO_k`` of the tile's pixels (sorted by radius, descending), as the plain march computes it.
 
-    ``m_limit(c, s, unit)``: the plain march's last step of a direction.
+    ``m_limit(c, s, unit)``: the plain march's last step of a direction. Conventions: docs/conventions.md.
     """
     cam = prep.camera
     H, W = cam.shape
@@ -219,6 +229,7 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
     reach_y0, reach_y1 = int(row.min()) - ya - pad, int(row.max()) - ya + pad + 1
     reach_x0, reach_x1 = int(col.min()) - xa - pad, int(col.max()) - xa + pad + 1
     total = np.zeros(size, dt)
+    judged = [0, 0]  # samples judged by the block bounds, and those in blocks that had to be marched
     for k in range(N):
         theta = 2 * math.pi * k / N
         c, s = math.cos(theta), -math.sin(theta)
@@ -259,6 +270,12 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
                 a_max[sub] = am
                 wao[sub] = wa
 
+        if judged[1] > NEED_LIMIT * judged[0] and k >= 2:
+            # Most blocks had to be marched (a small bias: every plane is at its horizon): the plain
+            # march is cheaper than judging them, and gives the same bits.
+            plain(1, m_max + 1)
+            total += wao
+            continue
         first = min(FIRST, m_max + 1)
         plain(1, first)
         if first > m_max or counts[first - 1] == 0:
@@ -309,6 +326,8 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
             need = up > floor_a[:n]
             need |= last[:n] < m1 - 1
             sub = np.flatnonzero(need)
+            judged[0] += n * (m1 - m0)
+            judged[1] += sub.size * (m1 - m0)
             if stats is not None:
                 stats[0] += n * (m1 - m0)
                 stats[1] += sub.size * (m1 - m0)
