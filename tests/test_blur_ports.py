@@ -9,7 +9,10 @@ must give them to 1e-12 (float64). HBAO+'s sharpness profile (``GetSharpness``: 
 centre's depth, ``lerp(Sharpness * ForegroundSharpnessScale, Sharpness, saturate((z - ForegroundViewDepth)
 / (BackgroundViewDepth - ForegroundViewDepth)))``) is written out here per pixel too, and
 ``BlurParams``' ``range_profile_*`` fields are held equal to it, to the slow twin (tests/reference/blur.py)
-on every path, and to the independent GLSL port of tests/ports with ENABLE_SHARPNESS_PROFILE.
+on every path, and to the independent GLSL port of tests/ports with ENABLE_SHARPNESS_PROFILE. HBAO+'s
+depth slope (``ProcessRadius1``: each side's taps read their depth minus ``(z_1 - z_c) R``) is held the same
+way through ``range_reference="slope"``; the port with only its bilinear tap switched off must then pass
+the ports' rule away from silhouettes (docs/blur.md, "The depth slope").
 """
 
 from __future__ import annotations
