@@ -174,7 +174,8 @@ def gl_ssao_blur(*, sharpness=40.0, meters_to_view_space=1.0) -> BlurParams:
                       separable=True)
 
 
-def hbao_plus_blur(*, sharpness, radius=2, meters_to_view_space=1.0, depth_slope="none") -> BlurParams:
+def hbao_plus_blur(*, sharpness, radius=2, meters_to_view_space=1.0, depth_slope="none",
+                   sharpness_profile=None) -> BlurParams:
     """The :class:`~hbao_ref.BlurParams` of HBAO+'s blur (NVIDIAGameWorks/HBAOPlus, ``Blur_Common.hlsl``).
 
     HBAO+ blurs in X, then in Y, over the taps ``R = 1..KERNEL_RADIUS`` on both sides
@@ -188,17 +189,24 @@ def hbao_plus_blur(*, sharpness, radius=2, meters_to_view_space=1.0, depth_slope
     ``sigma_range = sigma_range_from_sharpness(Sharpness)``, ``range_mode="absolute"``,
     ``border="nearest"``. What is not modelled, and how far it is from this:
 
-    * the depth slope (``USE_DEPTH_SLOPE``, always on): each side's taps are compared with the
-      centre's depth extrapolated linearly from the first tap of that side. ``depth_slope="plane"``
-      gives ``range_reference="plane"`` instead, the same idea made exact from the normal and the
-      camera (``docs/blur.md``, "Geometry terms"; it needs ``normals=`` and ``camera=``);
-      ``"none"`` (default) compares with the centre's depth;
+    * the depth slope (``USE_DEPTH_SLOPE``, always on in HBAO+): each side's taps are compared with
+      the centre's depth extrapolated linearly from the first tap of that side, ``SampleDepth -=
+      DepthSlope * R`` (``CrossBilateralWeight``, ``ProcessRadius1``). ``depth_slope="slope"`` gives
+      ``range_reference="slope"``, exactly that; ``"plane"`` gives ``range_reference="plane"``, the
+      same idea made exact from the normal and the camera (``docs/blur.md``, "Geometry terms"; it
+      needs ``normals=`` and ``camera=``); ``"none"`` (default) compares with the centre's depth;
     * for ``radius=4``, the adaptive sampling (``USE_ADAPTIVE_SAMPLING``): the taps beyond
       ``R = 2`` are one bilinear sample at 3.5 px weighted as ``R = 3``; here they are the point
       taps 3 and 4;
-    * the sharpness profile (``SharpnessProfile``: the sharpness ramped from
-      ``ForegroundSharpnessScale`` times it at ``ForegroundViewDepth`` to it at
-      ``BackgroundViewDepth``, ``GetSharpness``): the profile off, as in HBAO+'s defaults.
+    * the bilinear tap is the one departure left: measured on the bunny against the independent
+      port of ``tests/ports`` it moves the image by 2.2e-3 RMSE (``docs/blur.md``).
+
+    The sharpness profile is modelled exactly (``GetSharpness``, ``ENABLE_SHARPNESS_PROFILE``;
+    ``GFSDK_SSAO_BlurSharpnessProfile``): ``sharpness_profile=(scale, near, far)`` gives
+    ``range_profile_scale=scale``, ``range_profile_near=near``, ``range_profile_far=far``: the
+    sharpness at centre depth ``z`` is ``lerp(Sharpness * scale, Sharpness, saturate((z - near) /
+    (far - near)))``. HBAO+'s host clamps ``scale`` and ``near`` to ``>= 0`` and ``far`` to at least
+    ``near + EPSILON`` (``SetBlurConstants``); here such values raise instead.
 
     Parameters
     ----------
@@ -208,8 +216,12 @@ def hbao_plus_blur(*, sharpness, radius=2, meters_to_view_space=1.0, depth_slope
         ``KERNEL_RADIUS``.
     meters_to_view_space : float
         ``MetersToViewSpaceUnits`` (> 0).
-    depth_slope : {"none", "plane"}
-        See above.
+    depth_slope : {"none", "slope", "plane"}
+        See above (``"slope"`` is HBAO+'s own).
+    sharpness_profile : tuple of 3 floats or None
+        ``(ForegroundSharpnessScale, ForegroundViewDepth, BackgroundViewDepth)`` of an enabled
+        ``SharpnessProfile`` (HBAO+'s defaults when enabled: ``(4, 0, 1)``), in view-space depth
+        units; ``None`` (default, HBAO+'s ``Enable = false``): off.
 
     Examples
     --------
@@ -224,8 +236,15 @@ def hbao_plus_blur(*, sharpness, radius=2, meters_to_view_space=1.0, depth_slope
     s = _port_sharpness(sharpness, meters_to_view_space)
     if radius not in (2, 4) or isinstance(radius, bool):
         raise ValueError(f"radius must be 2 or 4 (HBAO+'s GFSDK_SSAO_BLUR_RADIUS_2/4), got {radius!r}")
-    slope = _choice("depth_slope", depth_slope, ("none", "plane"))
+    slope = _choice("depth_slope", depth_slope, ("none", "slope", "plane"))
     sigma_b = (radius + 1) / 2.0
+    prof = {}
+    if sharpness_profile is not None:
+        try:
+            scale, near, far = sharpness_profile
+        except (TypeError, ValueError):
+            raise ValueError(f"sharpness_profile must be (scale, near, far), got {sharpness_profile!r}") from None
+        prof = dict(range_profile_scale=scale, range_profile_near=near, range_profile_far=far)
     return BlurParams(radius_px=int(radius), sigma_spatial=sigma_spatial_from_blur_falloff(1.0 / (2.0 * sigma_b * sigma_b)),
                       sigma_range=sigma_range_from_sharpness(s), range_mode="absolute", border="nearest",
-                      separable=True, range_reference="plane" if slope == "plane" else "depth")
+                      separable=True, range_reference="depth" if slope == "none" else slope, **prof)
