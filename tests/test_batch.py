@@ -180,7 +180,8 @@ def test_cluster_frames_equal_single_frame_ao(seq, tmp_path, cluster, reference)
         assert f"frame {f:>6}  written " in r.stdout
     assert r.stdout.count("on tcp://127.0.0.1:") == 4
     # the manifest: one line per frame with the key and the outputs' hashes
-    lines = [json.loads(x) for x in (out / MANIFEST_NAME).read_text().splitlines()]
+    header, *lines = [json.loads(x) for x in (out / MANIFEST_NAME).read_text().splitlines()]
+    assert header == {"hbao-ref": "batch manifest", "version": 1}
     assert sorted(e["frame"] for e in lines) == FRAMES
     assert all(set(e["outputs"]) == {f"ao.{e['frame']:04d}.exr", f"ao.{e['frame']:04d}.png"} for e in lines)
 
@@ -494,6 +495,10 @@ CONTEXT = {"mip_footprint": ["--depth-mip", "nearest"], "upsample": ["--resoluti
 #: The fields of the N.V estimator act only with it (and large_scale_ao only beside small_scale_ao).
 CONTEXT.update({name: ["--estimator", "ndotv"] for name in NDOTV_FIELDS})
 CONTEXT["large_scale_ao"] = ["--estimator", "ndotv", "--small-scale-ao", "1"]
+#: The blur's sharpness profile acts only where its ramp meets the scene's depths (1.1-2.7 here).
+CHOSEN.update(range_profile_scale=4.0, range_profile_near=1.5, range_profile_far=3.0)
+CONTEXT.update(range_profile_scale=["--range-profile-far", "3"], range_profile_far=["--range-profile-scale", "4"],
+               range_profile_near=["--range-profile-scale", "4", "--range-profile-far", "3"])
 
 
 @pytest.fixture(scope="module")
@@ -666,8 +671,7 @@ def test_every_field_batch_equals_ao_and_a_change_recomputes(kind, name, blender
     assert f"{n} frames: {n} written, 0 skipped" in text, f"{kind}.{name}: a changed field must recompute: {text}"
     _assert_batch_is_ao(out, want, f"{kind}.{name} {argv}")
     # the value acts: `ao` with it differs from `ao` without it (else the comparison above could not fail)
-    if want == ao_bytes(base):
-        pytest.xfail(f"{kind}.{name}: {argv} gives the same AO as {base}: hbao_ref.render ignores it")
+    assert want != ao_bytes(base), f"{kind}.{name}: {argv} gives the same AO as {base} on these frames"
 
 
 def _options(argv):
