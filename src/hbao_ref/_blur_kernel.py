@@ -17,7 +17,7 @@ import numpy as np
 
 from .parallel import resolve_workers, run_parallel
 
-__all__ = ["T_MAX", "SKIP_BACKGROUND", "needed", "Range", "accumulate", "need_box", "pass_1d", "exact_2d", "finish", "pad_arrays", "pad_normals",
+__all__ = ["T_MAX", "SKIP_BACKGROUND", "needed", "Range", "profile_factor", "accumulate", "need_box", "pass_1d", "exact_2d", "finish", "pad_arrays", "pad_normals",
            "ln_spatial", "axis_taps"]
 
 # |dz| * k, with k = 1 / (sqrt(2) sigma_r), beyond which the range weight exp(-t^2) is exactly 0 in
@@ -36,7 +36,7 @@ class Range:
     otherwise ``dz`` is clamped to ``[-clip, clip]`` first, which changes no weight (see T_MAX).
     """
 
-    def __init__(self, zc, valid, sigma_range, mode, work, zmax, slack=None):
+    def __init__(self, zc, valid, sigma_range, mode, work, zmax, slack=None, profile=None):
         fi = np.finfo(work)
         lo, hi = float(fi.tiny), float(fi.max) / 1e3
         if mode == "absolute":
@@ -57,6 +57,9 @@ class Range:
                 sr = np.clip(z64 * sigma_range, lo, hi)
                 k[sl] = np.where(valid[sl], 1.0 / (math.sqrt(2.0) * sr), 0.0).astype(work)
             kmax = float(k.max())
+        if profile is not None:  # the sharpness profile scales k per centre (profile_factor)
+            k = np.where(valid, np.asarray(k, np.float64) * profile_factor(zc, *profile), 0.0).astype(work)
+            kmax = float(k.max())
         self.k = k
         bound = float(zmax) * kmax  # |t| <= |dz| k <= zmax * kmax (all depths used lie in [0, zmax])
         if slack is not None:  # the plane residual (Geometry): |e| <= zmax (1 + h_max o_max) + g_max o_max
@@ -69,6 +72,14 @@ class Range:
             self.clip = (np.asarray(T_MAX, dtype=work) / with_k).astype(work)
             self.neg_clip = -self.clip
 
+    @staticmethod
+    def of(p, zc, valid, work, zmax, slack=None):
+        """The :class:`Range` of ``BlurParams`` ``p`` over centres ``zc`` (``None``: no range term)."""
+        if math.isinf(p.sigma_range):
+            return None
+        prof = None if p.range_profile_scale == 1.0 else (p.range_profile_scale, p.range_profile_near, p.range_profile_far)
+        return Range(zc, valid, p.sigma_range, p.range_mode, work, zmax, slack, prof)
+
     def view(self, index):
         """The coefficients of a sub-grid ``zc[index]`` (used by the half-resolution classes)."""
         out = Range.__new__(Range)
@@ -80,6 +91,15 @@ class Range:
             out.neg_clip = -out.clip
         return out
 
+
+
+def profile_factor(zc, scale, near, far):
+    """HBAO+'s sharpness profile (``Blur_Common.hlsl``, ``GetSharpness``): the factor on the range term's
+    sharpness at centre depth ``zc``, ``scale + (1 - scale) clamp((zc - near) / (far - near), 0, 1)``
+    (float64)."""
+    with np.errstate(over="ignore"):  # a ramp narrower than a depth's ulp: the step, clipped to [0, 1]
+        t = np.clip((np.asarray(zc, np.float64) - near) / (far - near), 0.0, 1.0)
+    return scale + (1.0 - scale) * t
 
 
 def _clamped_offsets(n, k):
@@ -372,12 +392,18 @@ def axis_taps(lo, hi, n, border, ln):
     return out
 
 
-def pass_1d(a, b, z, rng, r, sigma, border, axis, work, geo=None, workers=None, need=None):
+def pass_1d(a, b, z, rng, r, sigma, border, axis, work, geo=None, workers=None, need=None, slope=False):
     """One separable pass along ``axis`` (1 = X, 0 = Y) over the full-resolution grid (``need``: see
-    :func:`accumulate`)."""
+    :func:`accumulate`). ``slope``: HBAO+'s depth slope (``Blur_Common.hlsl``, ``USE_DEPTH_SLOPE``):
+    tap ``k`` reads the depth ``z_q - s |k|``, ``s`` the depth step to the first tap on its side
+    (``z_{+-1} - z_p``); where that first tap is background (HBAO+: a slope to the far plane) or
+    outside a ``"skip"`` border, every tap of that side weighs 0."""
     h, w = a.shape
     n = w if axis == 1 else h
-    if r <= n - 1:
+    if slope:  # every offset keeps its own R: no merging of the taps beyond the image
+        ln_s = ln_spatial(np.arange(-r, r + 1), sigma)
+        ks = [(k, float(ln_s[k + r])) for k in range(-r, r + 1)]
+    elif r <= n - 1:
         ln_s = ln_spatial(np.arange(-r, r + 1), sigma)
         ks = [(k, float(ln_s[k + r])) for k in range(-r, r + 1)]
     else:  # the kernel is wider than the image: the taps that can matter (axis_taps)
@@ -388,15 +414,29 @@ def pass_1d(a, b, z, rng, r, sigma, border, axis, work, geo=None, workers=None, 
     if geo is not None:
         npad = pad_normals(geo.n if geo.power > 0 else None, pw, border)
 
+    def cut(k):
+        return (slice(None), slice(e + k, e + k + w)) if axis == 1 else (slice(e + k, e + k + h), slice(None))
+
+    if slope and r > 0:
+        side, keep = {}, {}
+        for s in (1, -1):
+            sl = cut(s)
+            keep[s] = (bp[sl] > 0).astype(work)
+            side[s] = np.where(keep[s] > 0, zp[sl] - z, 0).astype(work)
+
     def taps():
         for k, ln_w in ks:
-            sl = (slice(None), slice(e + k, e + k + w)) if axis == 1 else (slice(e + k, e + k + h), slice(None))
+            sl = cut(k)
+            aq, bq, zq = ap[sl], bp[sl], zp[sl]
+            if slope and k != 0:
+                s = 1 if k > 0 else -1
+                aq, bq, zq = aq * keep[s], bq * keep[s], (zq - side[s] * abs(k)).astype(work)
             if geo is None:
-                yield ln_w, ap[sl], bp[sl], zp[sl]
+                yield ln_w, aq, bq, zq
                 continue
             o = _clamped_offsets(n, k).astype(work)  # to the sample read (the edge one beyond the border)
             off = (o[None, :], 0.0) if axis == 1 else (0.0, o[:, None])
-            yield ln_w, ap[sl], bp[sl], zp[sl], off, None if npad is None else tuple(c[sl] for c in npad)
+            yield ln_w, aq, bq, zq, off, None if npad is None else tuple(c[sl] for c in npad)
 
     return accumulate(taps(), z, rng, a.shape, work, geo, workers, need)
 
