@@ -1,4 +1,4 @@
-"""The library's own floating-point error state (issue 14, "No silent wrong answers").
+"""The library's own floating-point error state.
 
 NumPy's error state (``np.errstate``, ``np.seterr``) belongs to the caller, and the library must
 not depend on it: under ``np.errstate(all="raise")`` a gradual underflow such as ``exp(-800)``

@@ -1,4 +1,5 @@
-"""Where the samples of a direction go, under the sampling options of issue 19 (docs/algorithm.md, "Sample placement").
+"""Where the samples of a direction go, under the sampling options ``spacing_power``, ``jitter`` and
+``depth_mip`` (docs/algorithm.md, "Sample placement").
 
 The seed puts sample ``j`` of a direction at ``(j + 1 + s) step`` pixels, ``s``
 the pixel's jitter; the tile loop of :mod:`hbao_ref.estimator` keeps that

@@ -1,4 +1,4 @@
-"""One place for the checks at the library's boundary (issue 17, "One validation module").
+"""One place for the checks at the library's boundary.
 
 Every function raises ``ValueError`` whose message starts with the parameter's name, so the
 command line can print it as its one line (exit 2, ``docs/stability.md``). In the manner of

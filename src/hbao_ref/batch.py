@@ -155,7 +155,7 @@ _MALLOC_TRIM = "MALLOC_TRIM_THRESHOLD_"
 
 @contextlib.contextmanager
 def _no_malloc_trim():
-    """Start the local cluster's workers without ``MALLOC_TRIM_THRESHOLD_`` (docs/performance.md, "batch").
+    """Start the local cluster's workers without ``MALLOC_TRIM_THRESHOLD_`` (docs/performance.md, "Batch").
 
     Dask's nanny sets ``MALLOC_TRIM_THRESHOLD_=65536`` in each worker process before spawning it. Any
     value of that variable turns off glibc's dynamic mmap threshold, so each of the estimator's large

@@ -46,7 +46,7 @@ for fast global illumination filtering. HPG.
 Schied, C., et al. (2017). Spatiotemporal variance-guided filtering. HPG (SVGF).
 NVIDIA HBAO+ (NVIDIAGameWorks/HBAOPlus), src/shaders/src/Blur_Common.hlsl: the depth-slope blur.
 
-Geometry terms (issue 15, off by default; ``docs/blur.md``): a normal term
+Geometry terms (off by default; ``docs/blur.md``): a normal term
 ``max(0, n_p . n_q)^p`` and a range term measured against the centre pixel's tangent plane
 instead of its depth (``BlurParams.normal_power``, ``BlurParams.range_reference``).
 """

@@ -96,7 +96,7 @@ def converged_hbao(depth, camera: Camera, params: HBAOParams | None = None, *, d
       (``noise``, ``noise_size``, ``seed``), ``snapping`` (the march above
       defines where the samples are) and ``step_count`` (``"sdk"`` only changes
       how a finite number of steps is chosen; the limit marches to ``R_px``),
-      and the sample placement of issue 19: ``spacing_power`` and ``jitter``
+      and the sample placement: ``spacing_power`` and ``jitter``
       (every texel is visited, so no spacing or jitter is left to choose) and
       ``depth_mip``, ``mip_footprint`` (samples one texel apart stand for a
       footprint of half-width 1/2 texel: level 0, the texel itself).

@@ -1,4 +1,4 @@
-"""A nearest-surface depth pyramid at full resolution (issue 19; docs/algorithm.md, "Sample placement").
+"""A nearest-surface depth pyramid at full resolution (docs/algorithm.md, "Sample placement").
 
 Level ``L`` holds, for every texel, the flat index of the *nearest* texel (least
 depth) of the square of half-width ``2^L - 1`` texels centred on it, clipped to

@@ -166,7 +166,7 @@ class TileConstants:
 
         The sample's arithmetic writes into these (``out=``) instead of allocating about 40
         temporaries per sample; the same operations in the same order, so the same bits
-        (docs/performance.md, "Where the time goes").
+        (docs/performance.md, "Why the march is written as it is").
         """
         if self._scratch is None:
             size = self.idx.size

@@ -6,7 +6,7 @@ GIL and serialises them (two threads gave only 1.06-1.34x over one on this
 project's 2-core machine). :func:`run_processes` runs the items in forked
 worker processes instead: they inherit the inputs (copy on write, nothing is
 copied or pickled) and write into an output in shared memory
-(:func:`shared_ones`). Measured in docs/performance.md ("Past the GIL").
+(:func:`shared_ones`). Measured in docs/performance.md ("Cores").
 Items write disjoint parts of the output and do not depend on each other, so
 the result is the same, bit for bit, for any number of workers, threads or
 processes.

@@ -41,7 +41,7 @@ MARCH_STARTS = ("step", "pixel")
 DEINTERLEAVES = (1, 4)
 
 
-# The checks live in hbao_ref._validate (issue 17); these names stay importable from here for the
+# The checks live in hbao_ref._validate; these names stay importable from here for the
 # modules that still use them (io, comparison) until they switch over.
 is_real_dtype = _v.is_real_dtype
 _number = _v.number
@@ -80,7 +80,7 @@ MAX_SKY_DEPTH = 1e30
 #: ``|n|^2`` within about 1e-7 of 1, so the centre tap's normal weight ``(n.n)^p`` stays above 0.99
 #: for every ``p`` up to this bound (the weight sums stay >= 0.99 and never vanish).
 MAX_NORMAL_POWER = 1e4
-#: Bounds of ``HBAOParams.spacing_power`` (issue 19): beyond 4 the first of 6 samples sits at
+#: Bounds of ``HBAOParams.spacing_power``: beyond 4 the first of 6 samples sits at
 #: 0.04 % of R_px (inside the centre texel at any radius below 2500 px); below 1/4 the samples bunch
 #: at the rim, where the falloff weighs them least.
 SPACING_POWER_BOUNDS = (0.25, 4.0)
@@ -210,7 +210,7 @@ class HBAOParams(_JSONMixin):
         Output ``clamp(1 - contrast (1 - A), 0, 1)`` (>= 0; the SDK's
         ``1 - ao Contrast``); 1 leaves ``A`` as it is.
     spacing_power : float
-        Where the samples go along a direction (issue 19), in ``[0.25, 4]``:
+        Where the samples go along a direction, in ``[0.25, 4]``:
         sample ``j`` of ``n`` at ``(n + 1) step ((j + 1 + s) / (n + 1))^p``
         pixels (XeGTAO's ``SampleDistributionPower``); 1, the default, is the
         seed's uniform ``(j + 1 + s) step``.
@@ -394,7 +394,7 @@ class HBAOParams(_JSONMixin):
 
     @property
     def placed(self) -> bool:
-        """True when a sampling option of issue 19 moves the samples off the seed's uniform places."""
+        """True when a sampling option (spacing, jitter, depth MIP) moves the samples off the seed's places."""
         return self.spacing_power != 1.0 or self.jitter != "pixel" or self.depth_mip != "none"
 
     @classmethod
@@ -404,7 +404,7 @@ class HBAOParams(_JSONMixin):
         ``"sdk_normal"``: the DX10 SDK sample's normal mode; ``"sdk_quality"``:
         its quality mode (the tangent recomputed at each snapped sample);
         ``"dx11"``: the DX11 HBAO sample; ``"low_bias"`` (not a port): the
-        sample placement of issue 19 (power-law spacing, 6 directions x 7 steps),
+        sample placement (power-law spacing, 6 directions x 7 steps),
         which cuts the bias of the seed's 6x6 against converged HBAO by 31-45 %
         at 1.09-1.12x its time. Which switch each sets, and why:
         docs/porting.md. Unknown names raise ``ValueError`` listing the known ones.
@@ -441,7 +441,8 @@ PRESETS = {
                        snapping="step", offscreen="edge_depth", step_count="sdk", noise_size=4, contrast=1.0),
     },
     "low_bias": {
-        "source": "issue 19 (docs/benchmarks.md, 'issue 19'; not a port): XeGTAO's power-law sample spacing "
+        "source": "not a port: the sample placement of docs/algorithm.md (measured in docs/benchmarks.md, "
+                  "'Sample placement'): XeGTAO's power-law sample spacing "
                   "(XeGTAO.hlsli, s = pow(s, SampleDistributionPower); its default 2 measured within noise of 1.75) "
                   "and a 7th step, 1.09-1.12x the time of the seed's 6x6 (measured at 1600x1200)",
         "params": dict(spacing_power=1.75, steps=7),

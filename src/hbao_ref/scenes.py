@@ -17,7 +17,7 @@ __all__ = ["SCENES", "SEED_SCALE_SCENES", "data_dir", "load_scene", "load_truth"
 #: tests loop over).
 SCENES = ("bunny", "dragon", "armadillo", "blender", "synthetic")
 
-#: The seed-scale scenes (issue 15): 1600 x 1200, 25x the pixels of SCENES, so kept out of that list.
+#: The seed-scale scenes: 1600 x 1200, 25x the pixels of SCENES, so kept out of that list.
 #: ``bunny_1600`` is ``bunny`` at the seed's size; ``blender_1600`` a Cycles render of ``blender``'s scene.
 SEED_SCALE_SCENES = ("bunny_1600", "blender_1600")
 

@@ -48,7 +48,7 @@ def tile_plan(shape, sel, tile: int, *, workers: int = 1):
     ``BLOCK_W`` pixels wide (so that a block's samples stay near it in the depth buffer). Every
     stage of a tile (step counts, compaction, the sort, the march) runs inside the tile, in the
     worker threads, on tile-sized arrays: no pass over the whole image is left but
-    :func:`hbao_ref.prepare.prepare`'s (docs/performance.md, "Whole-image passes and image size").
+    :func:`hbao_ref.prepare.prepare`'s (docs/performance.md, "Image size").
     """
     if sel is not None:
         return [(start, min(start + tile, sel.size)) for start in range(0, sel.size, tile)]

@@ -9,7 +9,7 @@ whose taps are half-resolution pixels; it is re-exported from
 :mod:`hbao_ref.blur`. Grid and pixel conventions: ``docs/conventions.md``;
 design notes: ``docs/blur.md``; the slow twin is ``tests/reference/blur.py``.
 
-``BlurParams.upsample="nearest_depth"`` (issue 15) upsamples by NVIDIA's nearest-depth rule first,
+``BlurParams.upsample="nearest_depth"`` upsamples by NVIDIA's nearest-depth rule first,
 then runs the full-resolution blur.
 
 References
@@ -146,7 +146,7 @@ def bilateral_upsample_blur(ao_half, depth_half, depth_full, params: BlurParams 
     of the normalised spatial weights of ``-0.112`` px (``+0.112`` for odd rows/columns) with the
     default sigma; see ``docs/blur.md``.
 
-    ``params.upsample="nearest_depth"`` (issue 15; default ``"joint"``, everything described here)
+    ``params.upsample="nearest_depth"`` (default ``"joint"``, everything described here)
     replaces all this by NVIDIA's nearest-depth upsampling to full resolution followed by
     :func:`cross_bilateral_blur` with the same params (``docs/blur.md``, "Half resolution"): per
     full-res pixel, the four half-res samples of its bilinear footprint (centres ``2q + 1``),

@@ -12,7 +12,7 @@
 // write the final result (1 at background and wherever the weight sum is 0, clamped to [0, 1]).
 // Depth and AO are numpy row-major uploads: texelFetch(ivec2(col, row)) is image[row, col].
 //
-// Geometry terms (issue 15; docs/blur.md, "Geometry terms"), off unless set:
+// Geometry terms (docs/blur.md, "Geometry terms"), off unless set:
 //   u_use_normal: w *= pow(clamp(dot(n_p, n_q), 0, 1), u_normal_power)   (SVGF's normal weight)
 //   u_use_plane:  t = e k, e = (z_q - z_p) + z_q (hx ox + hy oy) + (gx ox + gy oy), the tap's distance
 //                 to the centre's tangent plane n_p . (P_q - P_p) / A_p, A_p = n_p . dP/dd (|A_p| >= 1e-6),

@@ -25,7 +25,7 @@ The switches of ``HBAOParams`` (docs/algorithm.md, "Port conventions"):
 - ``step_count``: ``"floor"`` or ``"sdk"`` (the SDK's ComputeSteps);
 - ``sky_depth``: background texels read as geometry at that depth;
 - ``contrast``: the output clamp(1 - contrast (1 - A), 0, 1);
-- the sample placement of issue 19 (docs/algorithm.md, "Sample placement"):
+- the sample placement (docs/algorithm.md, "Sample placement"):
   ``spacing_power`` p, sample m at (n + 1) step ((m + 1 + s) / (n + 1))^p;
   ``jitter`` "direction" s_k = frac(s + frac(k phi)), "step"
   s_km = frac(s + frac((k + m N) phi)); ``depth_mip="nearest"``: an on-screen
@@ -366,7 +366,7 @@ def _nearest_in_footprint(depth, params, row, col, half):
 
 
 def placed_texel(depth, params, i, j, m, nsteps, step, s, k, dx, dy):
-    """(row, col) of sample m of direction k with snapping="sample", every sampling option of issue 19."""
+    """(row, col) of sample m of direction k with snapping="sample", every sampling option (spacing, jitter, depth MIP)."""
     sk = _jitter(params, s, k, m)
     p, n1 = params.spacing_power, nsteps + 1
     dist = (m + 1 + sk) * step if p == 1.0 else n1 * ((m + 1 + sk) / n1) ** p * step
