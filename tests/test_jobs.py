@@ -54,7 +54,7 @@ def test_every_field_survives_json():
     from hbao_ref.params import NDOTV_FIELDS
 
     chosen = {"sigma_spatial": 0.7, "max_radius_px": 4.0, "sky_depth": 3.0, "background_depth": 2.0,
-              "ndotv_bias": 0.2, "march_radius_scale": 0.5, "small_scale_ao": 1.0}
+              "ndotv_bias": 0.2, "march_radius_scale": 0.5, "small_scale_ao": 1.0, "range_profile_near": 0.5}
     for cls, name in [(HBAOParams, "params"), (BlurParams, "blur")]:
         for f in dataclasses.fields(cls):
             d = getattr(cls(), f.name)
