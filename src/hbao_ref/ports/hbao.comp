@@ -118,7 +118,7 @@ ivec2 edge_texel(ivec2 q) {
 #endif
 }
 
-// What a fetch of texel q sees (tests/reference/estimator.py _fetch): inside the image its depth
+// What a fetch of texel q sees (hbao_ref/reference/estimator.py, _fetch): inside the image its depth
 // (background: sky_depth, or not usable); outside, with offscreen "edge_depth", the depth of the
 // clamped edge texel (q keeps its own off-screen centre for the unprojection); else not usable.
 bool fetch_depth(ivec2 q, out float dq) {
