@@ -42,14 +42,18 @@ import numpy as np
 from ..params import HBAOParams
 
 __all__ = ["hbao_pixel", "hbao_loop", "reconstructed_normal", "used_normal", "direction_tangents", "projected_radius",
-           "step_plan", "biased_horizon", "sample_term", "placed_texel", "PHI"]
+           "step_plan", "biased_horizon", "sample_term", "placed_texel", "PHI", "is_background", "unproject",
+           "sample_jitter"]
 
 
-def _is_background(d, background_depth):
+def is_background(d, background_depth):
+    """The foreground rule of docs/conventions.md for one depth value: background is not finite, <= 0,
+    or at or beyond ``background_depth``."""
     return not math.isfinite(d) or d <= 0 or d >= background_depth
 
 
-def _unproject(cam, i, j, d):
+def unproject(cam, i, j, d):
+    """Step 1 at the centre of texel (i, j) (which may lie off the image) with depth d."""
     x, y = j + 0.5, i + 0.5
     if cam.ortho:
         return ((x - cam.cx) / cam.fx, -(y - cam.cy) / cam.fy, -d)
@@ -87,11 +91,11 @@ def _pos(depth, cam, i, j, background_depth, sky_depth=None):
     if not (0 <= i < H and 0 <= j < W):
         return None
     d = float(depth[i, j])
-    if _is_background(d, background_depth):
+    if is_background(d, background_depth):
         if sky_depth is None:
             return None
         d = sky_depth
-    return _unproject(cam, i, j, d)
+    return unproject(cam, i, j, d)
 
 
 def _fetch_depth(depth, cam, i, j, params):
@@ -108,7 +112,7 @@ def _fetch_depth(depth, cam, i, j, params):
             return None
         i, j = min(max(i, 0), H - 1), min(max(j, 0), W - 1)
     d = float(depth[i, j])
-    if _is_background(d, bgd):
+    if is_background(d, bgd):
         return sky  # None without sky_depth
     return d
 
@@ -116,7 +120,7 @@ def _fetch_depth(depth, cam, i, j, params):
 def _fetch(depth, cam, i, j, params):
     """The point a fetch of texel (i, j) sees (its own centre, at :func:`_fetch_depth`), or None."""
     d = _fetch_depth(depth, cam, i, j, params)
-    return None if d is None else _unproject(cam, i, j, d)
+    return None if d is None else unproject(cam, i, j, d)
 
 
 def _diff(cam, i, j, d, di, dj, g):
@@ -339,7 +343,7 @@ def _sample_texel(depth, cam, params, row, col):
 PHI = 0.6180339887498948482  # the R1 sequence's step (XeGTAO.hlsli)
 
 
-def _jitter(params, s, k, m):
+def sample_jitter(params, s, k, m):
     """The jitter of sample m of direction k (``params.jitter``)."""
     if params.jitter == "pixel":
         return s
@@ -357,7 +361,7 @@ def _nearest_in_footprint(depth, params, row, col, half):
     for r in range(max(0, row - h), min(H, row + h + 1)):
         for c in range(max(0, col - h), min(W, col + h + 1)):
             d = float(depth[r, c])
-            if _is_background(d, params.background_depth):
+            if is_background(d, params.background_depth):
                 d = math.inf if sky is None else sky
             key = (d / params.radius, r * W + c)
             if best is None or key < best:
@@ -367,7 +371,7 @@ def _nearest_in_footprint(depth, params, row, col, half):
 
 def placed_texel(depth, params, i, j, m, nsteps, step, s, k, dx, dy):
     """(row, col) of sample m of direction k with snapping="sample", every sampling option (spacing, jitter, depth MIP)."""
-    sk = _jitter(params, s, k, m)
+    sk = sample_jitter(params, s, k, m)
     p, n1 = params.spacing_power, nsteps + 1
     dist = (m + 1 + sk) * step if p == 1.0 else n1 * ((m + 1 + sk) / n1) ** p * step
     row, col = math.floor(i + 0.5 + dist * dy), math.floor(j + 0.5 + dist * dx)
@@ -387,9 +391,9 @@ def hbao_pixel(depth, cam, params, i, j, *, normals=None, noise=None):
                          "hbao_ref.reference.ndotv's (or call hbao_ref.reference.accessibility)")
     bgd = params.background_depth
     d = float(depth[i, j])
-    if _is_background(d, bgd):
+    if is_background(d, bgd):
         return 1.0
-    P = _unproject(cam, i, j, d)  # step 1
+    P = unproject(cam, i, j, d)  # step 1
     n = used_normal(depth, cam, i, j, normals, background_depth=bgd, params=params)  # step 2
     V = _view(cam, P)
     max_r = params.max_radius_px if params.step_count == "floor" else None  # "sdk" cuts the steps instead

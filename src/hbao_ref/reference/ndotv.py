@@ -28,41 +28,21 @@ import math
 
 import numpy as np
 
-from .estimator import PHI, used_normal
+from .estimator import is_background, sample_jitter, unproject, used_normal
 
 __all__ = ["ndotv_pixel", "ndotv_loop", "converged_pixel", "march_radius", "plan", "sample_point", "term", "weight"]
 
 MAX_RADIUS_PX = 1e15  # step 3: the projected radius is capped here
 
 
-def _is_background(d, background_depth):
-    return not math.isfinite(d) or d <= 0 or d >= background_depth
-
-
-def _unproject(cam, i, j, d):
-    """Step 1 at the centre of texel (i, j) (which may lie off the image) with depth d."""
-    x, y = j + 0.5, i + 0.5
-    if cam.ortho:
-        return ((x - cam.cx) / cam.fx, -(y - cam.cy) / cam.fy, -d)
-    return ((x - cam.cx) * d / cam.fx, -(y - cam.cy) * d / cam.fy, -d)
-
-
 def _pos(depth, cam, i, j, background_depth, sky_depth):
     """The point of on-screen texel (i, j): None at a background texel, unless sky_depth."""
     d = float(depth[i, j])
-    if _is_background(d, background_depth):
+    if is_background(d, background_depth):
         if sky_depth is None:
             return None
         d = sky_depth
-    return _unproject(cam, i, j, d)
-
-
-def _jitter(params, s, k, m):
-    """The jitter of sample m of direction k (step 4'': ``params.jitter``)."""
-    if params.jitter == "pixel":
-        return s
-    shift = (k * PHI) % 1.0 if params.jitter == "direction" else ((k + m * params.directions) * PHI) % 1.0
-    return (s + shift) % 1.0
+    return unproject(cam, i, j, d)
 
 
 def march_radius(cam, params, d):
@@ -117,11 +97,11 @@ def sample_point(depth, cam, params, row, col):
     if params.offscreen == "clamp":
         return _pos(depth, cam, cr, cc, bgd, sky)
     d = float(depth[cr, cc])  # "edge_depth": the off-screen texel's own centre, the layer's edge depth
-    if _is_background(d, bgd):
+    if is_background(d, bgd):
         if sky is None:
             return None
         d = sky
-    return _unproject(cam, row, col, d)
+    return unproject(cam, row, col, d)
 
 
 def term(P, n, S, params):
@@ -156,9 +136,9 @@ def ndotv_pixel(depth, cam, params, i, j, *, normals=None, noise=None, record=No
     """
     bgd = params.background_depth
     d = float(depth[i, j])
-    if _is_background(d, bgd):
+    if is_background(d, bgd):
         return 1.0
-    P = _unproject(cam, i, j, d)
+    P = unproject(cam, i, j, d)
     n = used_normal(depth, cam, i, j, normals, background_depth=bgd, params=params)
     G = params.deinterleave
     R_m = march_radius(cam, params, d)
@@ -180,7 +160,7 @@ def ndotv_pixel(depth, cam, params, i, j, *, normals=None, noise=None, record=No
         dx, dy = math.cos(theta), -math.sin(theta)
         wsum = 0.0
         for m in range(nsteps):
-            sk = _jitter(params, s, k, m)
+            sk = sample_jitter(params, s, k, m)
             t = (m + 1 + sk) * step if params.march_start == "step" else 1 + (m + sk) * step
             o_col, o_row = math.floor(t * dx + 0.5), math.floor(t * dy + 0.5)
             S = sample_point(depth, cam, params, i + G * o_row, j + G * o_col)
@@ -212,9 +192,9 @@ def converged_pixel(depth, cam, params, i, j, *, normals=None, directions=256):
     """
     bgd = params.background_depth
     d = float(depth[i, j])
-    if _is_background(d, bgd):
+    if is_background(d, bgd):
         return 1.0
-    P = _unproject(cam, i, j, d)
+    P = unproject(cam, i, j, d)
     n = used_normal(depth, cam, i, j, normals, background_depth=bgd, params=params)
     r = params.radius * cam.fy if cam.ortho else params.radius * cam.fy / d
     r = params.march_radius_scale * min(r, MAX_RADIUS_PX)
