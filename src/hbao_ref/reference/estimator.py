@@ -43,7 +43,7 @@ from ..params import HBAOParams
 
 __all__ = ["hbao_pixel", "hbao_loop", "reconstructed_normal", "used_normal", "direction_tangents", "projected_radius",
            "step_plan", "biased_horizon", "sample_term", "placed_texel", "PHI", "is_background", "unproject",
-           "sample_jitter"]
+           "sample_jitter", "pixel_loop"]
 
 
 def is_background(d, background_depth):
@@ -481,11 +481,16 @@ def _direction_sdk(depth, cam, params, i, j, P, tu, tv, nsteps, step, s, dx, dy,
     return wao
 
 
-def hbao_loop(depth, cam, params, *, normals=None, noise=None):
-    """:func:`hbao_pixel` at every pixel: the accessibility image, ``(H, W)`` float64."""
+def pixel_loop(pixel, depth, cam, params, *, normals=None, noise=None):
+    """``pixel(depth, cam, params, i, j, normals=..., noise=...)`` at every pixel: an ``(H, W)`` float64 image."""
     depth = np.asarray(depth, dtype=np.float64)
     out = np.empty(depth.shape)
     for i in range(depth.shape[0]):
         for j in range(depth.shape[1]):
-            out[i, j] = hbao_pixel(depth, cam, params, i, j, normals=normals, noise=noise)
+            out[i, j] = pixel(depth, cam, params, i, j, normals=normals, noise=noise)
     return out
+
+
+def hbao_loop(depth, cam, params, *, normals=None, noise=None):
+    """:func:`hbao_pixel` at every pixel: the accessibility image, ``(H, W)`` float64."""
+    return pixel_loop(hbao_pixel, depth, cam, params, normals=normals, noise=noise)

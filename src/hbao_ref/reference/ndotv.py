@@ -26,9 +26,8 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 
-from .estimator import is_background, sample_jitter, unproject, used_normal
+from .estimator import is_background, pixel_loop, sample_jitter, unproject, used_normal
 
 __all__ = ["ndotv_pixel", "ndotv_loop", "converged_pixel", "march_radius", "plan", "sample_point", "term", "weight"]
 
@@ -175,12 +174,7 @@ def ndotv_pixel(depth, cam, params, i, j, *, normals=None, noise=None, record=No
 
 def ndotv_loop(depth, cam, params, *, normals=None, noise=None):
     """:func:`ndotv_pixel` at every pixel: the accessibility image, ``(H, W)`` float64."""
-    depth = np.asarray(depth, dtype=np.float64)
-    out = np.empty(depth.shape)
-    for i in range(depth.shape[0]):
-        for j in range(depth.shape[1]):
-            out[i, j] = ndotv_pixel(depth, cam, params, i, j, normals=normals, noise=noise)
-    return out
+    return pixel_loop(ndotv_pixel, depth, cam, params, normals=normals, noise=noise)
 
 
 def converged_pixel(depth, cam, params, i, j, *, normals=None, directions=256):
