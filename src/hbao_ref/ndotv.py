@@ -31,6 +31,7 @@ References
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -119,6 +120,47 @@ def _noise_at(noise_tile, rows, cols, G):
     return tile_noise(noise_tile, rows, cols)
 
 
+@dataclass(frozen=True)
+class _TermConstants:
+    """N1's per-image constants (the unprojection over R, the bias, the falloff) and the term of a batch
+    of samples, for the estimator and its converged limit alike."""
+
+    ax: np.floating
+    ay: np.floating
+    bx: np.floating
+    by: np.floating
+    tiny: np.floating
+    bias: np.floating
+    quadratic: bool
+    dtype: type
+
+    @classmethod
+    def of(cls, camera, R, params: HBAOParams, dt):
+        ax, bx, ay, by = camera.unproject_coefficients()
+        return cls(dt(ax), dt(ay), dt(bx / R), dt(by / R), dt(np.finfo(dt).tiny), dt(params.ndotv_bias),
+                   params.falloff == "quadratic", dt)
+
+    def term(self, dp, g, dcol, drow, kx, ky, nx, ny, nz, *, bound: bool):
+        """N1 for samples at texel offsets (dcol, drow) with depth g from pixels at depth dp (in units of R).
+
+        ``bound``: clip V's x and y to COORD_BOUND first. An off-screen texel kept at its own centre
+        (``offscreen="edge_depth"``) can lie up to R_px (1e15 px) away, |V.x| up to 1e34, whose square
+        overflows float32; beyond COORD_BOUND the sample is far outside the radius (W = 0), so the
+        bound changes no term.
+        """
+        Dz = dp - g
+        Dx = dcol * (self.ax * g + self.bx) - kx * Dz
+        Dy = -drow * (self.ay * g + self.by) + ky * Dz
+        if bound:
+            np.clip(Dx, -COORD_BOUND, COORD_BOUND, out=Dx)
+            np.clip(Dy, -COORD_BOUND, COORD_BOUND, out=Dy)
+        vv = Dx * Dx + Dy * Dy + Dz * Dz
+        ndv = (nx * Dx + ny * Dy + nz * Dz) / np.sqrt(vv + self.tiny)
+        a = np.clip(ndv - self.bias, 0, 1)
+        w = np.clip(1 - vv, 0, 1) if self.quadratic else (vv < 1).astype(self.dtype)
+        return a * w
+
+
 def _ndotv_prepared(prep, params: HBAOParams, noise_tile, dt, sel=None, stages=None, workers=1) -> np.ndarray:
     """N1-N6 for the flat pixel indices ``sel`` (default: all) of a prepared image; returns a flat array.
 
@@ -133,11 +175,8 @@ def _ndotv_prepared(prep, params: HBAOParams, noise_tile, dt, sel=None, stages=N
     size = H * W if sel is None else sel.size
     out = np.ones(size, dtype=dt)
     rpx_all = march_radius_px(prep.radius_px.reshape(-1), params)
-    ax, bx, ay, by = cam.unproject_coefficients()
-    ax_, ay_, bx_, by_ = dt(ax), dt(ay), dt(bx / R), dt(by / R)
-    tiny = dt(np.finfo(dt).tiny)
-    bias = dt(params.ndotv_bias)
-    quadratic = params.falloff == "quadratic"
+    ax, ay = cam.unproject_coefficients()[::2]
+    n1 = _TermConstants.of(cam, R, params, dt)
     skip, edge = params.offscreen == "skip", params.offscreen == "edge_depth"
     if params.small_scale_ao is None:
         w_first = w_rest = None
@@ -186,22 +225,8 @@ def _ndotv_prepared(prep, params: HBAOParams, noise_tile, dt, sel=None, stages=N
                 r_f, c_f = _in_layer(r_s, H, G), _in_layer(c_s, W, G)  # the texel fetched
                 if not edge:  # "clamp": the fetched texel's own point; "skip" masks the off-screen ones
                     r_s, c_s = r_f, c_f
-                g = depth_r[r_f * W + c_f]
-                Dz = dp - g
                 dcol, drow = (c_s - cols).astype(dt), (r_s - rows).astype(dt)
-                Dx = dcol * (ax_ * g + bx_) - kx * Dz
-                Dy = -drow * (ay_ * g + by_) + ky * Dz
-                if edge:
-                    # An off-screen texel keeps its own centre, up to R_px (1e15 px) away: |D'x| up to 1e34,
-                    # whose square overflows float32. Beyond COORD_BOUND the sample is far outside the
-                    # radius (W = 0), so bounding it there changes no term.
-                    np.clip(Dx, -COORD_BOUND, COORD_BOUND, out=Dx)
-                    np.clip(Dy, -COORD_BOUND, COORD_BOUND, out=Dy)
-                vv = Dx * Dx + Dy * Dy + Dz * Dz
-                ndv = (nx * Dx + ny * Dy + nz * Dz) / np.sqrt(vv + tiny)
-                a = np.clip(ndv - bias, 0, 1)
-                w = np.clip(1 - vv, 0, 1) if quadratic else (vv < 1).astype(dt)
-                term = a * w
+                term = n1.term(dp, depth_r[r_f * W + c_f], dcol, drow, kx, ky, nx, ny, nz, bound=edge)
                 if skip:
                     term = np.where(inside, term, dt(0))
                 if ns.min() <= m:
@@ -329,11 +354,8 @@ def converged_ndotv(depth, camera, params: HBAOParams, *, directions: int = 256,
     out = np.ones(size, dtype=dt)
     N = directions
     R = prep.radius
-    ax, bx, ay, by = camera.unproject_coefficients()
-    ax_, ay_, bx_, by_ = dt(ax), dt(ay), dt(bx / R), dt(by / R)
-    tiny = dt(np.finfo(dt).tiny)
-    bias = dt(params.ndotv_bias)
-    quadratic = params.falloff == "quadratic"
+    ax, ay = camera.unproject_coefficients()[::2]
+    n1 = _TermConstants.of(camera, R, params, dt)
     skip, edge = params.offscreen == "skip", params.offscreen == "edge_depth"
     weight = 1.0 if params.small_scale_ao is None else params.large_scale_ao
     depth_r = prep.depth_r
@@ -368,14 +390,8 @@ def converged_ndotv(depth, camera, params: HBAOParams, *, directions: int = 256,
                 r_f, c_f = np.clip(r_s, 0, H - 1), np.clip(c_s, 0, W - 1)
                 if not edge:
                     r_s, c_s = r_f, c_f
-                g = depth_r[r_f * W + c_f]
-                Dz = dp - g
                 dcol, drow = (c_s - cols).astype(dt), (r_s - rows).astype(dt)
-                Dx = dcol * (ax_ * g + bx_) - kx * Dz
-                Dy = -drow * (ay_ * g + by_) + ky * Dz
-                vv = Dx * Dx + Dy * Dy + Dz * Dz
-                ndv = (nx * Dx + ny * Dy + nz * Dz) / np.sqrt(vv + tiny)
-                term = np.clip(ndv - bias, 0, 1) * (np.clip(1 - vv, 0, 1) if quadratic else (vv < 1).astype(dt))
+                term = n1.term(dp, depth_r[r_f * W + c_f], dcol, drow, kx, ky, nx, ny, nz, bound=False)
                 live = dist <= r
                 if skip:
                     live &= inside
