@@ -49,7 +49,7 @@ from .._errstate import own_errstate
 from ..camera import Camera
 from ..estimator import MAX_RADIUS_PX as _MAX_RADIUS_PX  # the estimator's cap on R_px
 from ..noise import check_noise, noise_texture
-from ..params import BlurParams, HBAOParams
+from ..params import BlurParams, HBAOParams, check_params
 
 __all__ = ["gl_available", "gl_unavailable_reason", "gl_renderer", "run_glsl_hbao", "run_glsl_blur", "shader_source",
            "GLSLHBAO", "BUGS"]
@@ -176,9 +176,7 @@ class GLSLHBAO:
 
     def run(self, depth, camera: Camera, params: HBAOParams | None = None, *, normals=None, noise=None,
             stages: bool = False):
-        params = HBAOParams() if params is None else params
-        if not isinstance(params, HBAOParams):
-            raise ValueError(f"params must be an HBAOParams, got {type(params).__name__}")
+        params = check_params(params)
         if not isinstance(camera, Camera):
             raise ValueError(f"camera must be a hbao_ref.Camera, got {type(camera).__name__}")
         d = np.asarray(depth)
