@@ -149,3 +149,23 @@ def test_blur_params_json_round_trip_and_defaults():
                       (dict(range_mode="rel"), "range_mode"), (dict(separable="yes"), "separable")]:
         with pytest.raises(ValueError, match=name):
             BlurParams(**bad)
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (2, 2), (5, 7), (6, 9), (31, 40), (33, 1)])
+def test_downsample_comparisons_equal_their_argmin_twin(shape):
+    # Ties (few distinct depths), background of every kind, odd sizes, a finite background depth and
+    # float32 normals: the strided comparisons pick the argmin twin's texel, bit for bit.
+    from hbao_ref.resolution import downsample_blocks, downsample_depth_unchecked
+
+    rng = np.random.default_rng(sum(shape))
+    d = rng.choice([1.0, 2.0, 2.0, 3.5, np.inf, np.nan, -1.0, 0.0, 9.0], size=shape)
+    n = rng.normal(size=shape + (3,)).astype(np.float32)
+    for bd in (np.inf, 3.0):
+        fast = downsample_depth_unchecked(d, normals=n, background_depth=bd)
+        slow = downsample_blocks(d, normals=n, background_depth=bd)
+        np.testing.assert_array_equal(fast[0], slow[0])
+        np.testing.assert_array_equal(fast[1], slow[1])
+        assert fast[1].dtype == np.float64
+        assert downsample_depth_unchecked(d, normals=None, background_depth=bd)[1] is None
+    # not vacuous: some block picks a texel other than its first
+    assert d.size < 100 or np.any(fast[0] != np.where(np.isfinite(d) & (d > 0) & (d < 3.0), d, np.inf)[0::2, 0::2])

@@ -33,7 +33,7 @@ from ._errstate import own_errstate
 from .camera import Camera
 from .geometry import background_mask, check_depth
 
-__all__ = ["half_camera", "downsample_depth", "downsample_depth_unchecked"]
+__all__ = ["half_camera", "downsample_depth", "downsample_depth_unchecked", "downsample_blocks", "FAST"]
 
 
 @own_errstate
@@ -86,10 +86,54 @@ def downsample_depth(depth, *, normals=None, background_depth: float = np.inf):
     return downsample_depth_unchecked(check_depth(depth), normals=normals, background_depth=background_depth)
 
 
+#: The first-minimum picks by comparisons of the four strided views of the blocks (the default), or
+#: by ``argmin`` over a copy of the blocks (:func:`downsample_blocks`, the slow twin). The same result,
+#: bit for bit (tests/test_pipeline.py); 1600x1200 with normals: 17 ms against 56-57 ms (medians of 5).
+FAST = True
+
+
 @own_errstate
 def downsample_depth_unchecked(d: np.ndarray, *, normals, background_depth: float):
     """:func:`downsample_depth` of :func:`hbao_ref.geometry.check_depth`'s float64 array ``d``, trusted
     (not checked nor copied again); ``normals`` are checked here. Conventions: ``docs/conventions.md``."""
+    if not FAST:
+        return downsample_blocks(d, normals=normals, background_depth=background_depth)
+    H, W = d.shape
+    h, w = (H + 1) // 2, (W + 1) // 2
+    key = np.where(background_mask(d, background_depth=background_depth), np.inf, d)
+    if (2 * h, 2 * w) != (H, W):  # pad odd sizes with background so that every block is 2x2
+        pad = np.full((2 * h, 2 * w), np.inf)
+        pad[:H, :W] = key
+        key = pad
+    # The block's texels in row-major order; a later one wins only if strictly nearer: argmin's first
+    # minimum (key holds no NaN: background is +inf). A pick other than the first is a finite depth,
+    # so it is never in the padding.
+    dh = key[0::2, 0::2].copy()
+    pick = np.zeros((h, w), np.intp)
+    for k, (i, j) in enumerate(((0, 1), (1, 0), (1, 1)), 1):
+        v = key[i::2, j::2]
+        nearer = v < dh
+        np.copyto(dh, v, where=nearer)
+        pick[nearer] = k
+    if normals is None:
+        return dh, None
+    n = np.asarray(normals)
+    if n.shape != (H, W, 3):
+        raise ValueError(f"normals must have shape {(H, W, 3)} to match depth, got {n.shape}")
+    # The flat index of each picked texel, gathered as rows of the (H*W, 3) normals (2.6x faster
+    # than indexing with a row and a column array).
+    flat = 2 * W * np.arange(h)[:, None] + 2 * np.arange(w)[None, :]
+    flat += (pick >> 1) * W
+    flat += pick & 1
+    nh = np.take(n.reshape(H * W, 3), flat.reshape(-1), axis=0).reshape(h, w, 3)
+    return dh, np.asarray(nh, dtype=np.float64)
+
+
+def downsample_blocks(d: np.ndarray, *, normals, background_depth: float):
+    """The slow twin of :func:`downsample_depth_unchecked`: ``argmin`` over a copy of the 2x2 blocks.
+
+    Conventions: ``docs/conventions.md``.
+    """
     H, W = d.shape
     h, w = (H + 1) // 2, (W + 1) // 2
     bg = background_mask(d, background_depth=background_depth)
