@@ -408,3 +408,69 @@ def test_float32_addresses_every_texel_of_a_large_image():
     diff = np.abs(a32 - truth)
     assert np.mean(diff < 1e-4) > 0.9, diff
     assert np.max(diff) < 0.2
+
+
+def _tangent_paths(prep, idx, P, n):
+    from hbao_ref import pixels
+
+    old = pixels.FAST_TANGENTS
+    try:
+        pixels.FAST_TANGENTS = True
+        fast = prep.tangents_at(idx, n, P)
+        pixels.FAST_TANGENTS = False
+        slow = prep.tangents_at(idx, n, P)
+    finally:
+        pixels.FAST_TANGENTS = old
+    return fast, slow
+
+
+@pytest.mark.parametrize("name", ["bunny", "dragon", "armadillo", "blender", "synthetic", "bunny_1600"])
+def test_facing_plane_tangents_equal_the_general_path(name):
+    # The shared-term form of dPdu, dPdv (given normals, perspective) against the general path, every
+    # value equal, on every foreground pixel of a bundled scene; and the estimator's output unchanged.
+    from hbao_ref import pixels
+    from hbao_ref.prepare import prepare_params
+    from hbao_ref.scenes import load_scene
+
+    d, cam, nrm = load_scene(name)
+    if cam.ortho:
+        pytest.skip("the shared-term form is the perspective camera's")
+    p = HBAOParams(radius=0.1, angle_bias_mode="tangent", tangent="direction")
+    prep = prepare_params(np.ascontiguousarray(d, dtype=np.float64), cam, p, nrm, np.float64)
+    idx = np.flatnonzero(~prep.background)
+    P, _, n = prep.geometry_at(idx)
+    called = []
+    real = pixels._facing_plane_tangents
+    pixels._facing_plane_tangents = lambda *a: called.append(1) or real(*a)
+    try:
+        fast, slow = _tangent_paths(prep, idx, P, n)
+    finally:
+        pixels._facing_plane_tangents = real
+    assert called and real(cam, *np.divmod(idx, cam.width), -P[2], n) is not None  # the fast form ran
+    for u, v in zip(fast, slow):
+        for a, b in zip(u, v):
+            np.testing.assert_array_equal(a, b)
+    # Normals turned away from some rays (A >= 0 there): the fast form declines, the general path answers.
+    rng = np.random.default_rng(3)
+    sub = idx[rng.choice(idx.size, 2000)]
+    P, _, _ = prep.geometry_at(sub)
+    bent = tuple(rng.normal(size=sub.size) for _ in range(3))
+    length = np.sqrt(sum(c * c for c in bent))
+    bent = tuple(c / length for c in bent)
+    assert real(cam, *np.divmod(sub, cam.width), -P[2], bent) is None
+    fast, slow = _tangent_paths(prep, sub, P, bent)
+    for u, v in zip(fast, slow):
+        for a, b in zip(u, v):
+            np.testing.assert_array_equal(a, b)
+    H, W = cam.shape
+    pix = np.stack([rng.integers(0, H, 4000), rng.integers(0, W, 4000)], axis=1)
+    old = pixels.FAST_TANGENTS
+    try:
+        outs = []
+        for flag in (True, False):
+            pixels.FAST_TANGENTS = flag
+            outs.append(hbao(d, cam, p, normals=nrm, pixels=pix, workers=1, dtype=np.float32))
+    finally:
+        pixels.FAST_TANGENTS = old
+    np.testing.assert_array_equal(outs[0], outs[1])
+    assert np.any(outs[1] < 0.99)

@@ -230,10 +230,11 @@ def _min_diff(fwd, bwd, *, scale=True):
     overflow or underflow (exact, so ties stay ties; the direction of a normal built from them is
     unchanged). Tangents whose lengths matter (``T = dx dPdu + dy dPdv``) are not rescaled.
     """
-    m = _absmax(fwd, bwd)
     f, b = fwd, bwd
-    if scale and _needs_scaling(m):
-        f, b = _scale([fwd, bwd], m)
+    if scale:
+        m = _absmax(fwd, bwd)
+        if _needs_scaling(m):
+            f, b = _scale([fwd, bwd], m)
     l_f = _dot(f, f)
     l_b = _dot(b, b)
     ok_f = np.isfinite(l_f)
@@ -288,7 +289,9 @@ def _face_camera(n, V, P):
     flip = _dot(n, V) < 0
     sign = np.where(flip, -1.0, 1.0)
     bg = ~np.isfinite(P[2])
-    return tuple(np.where(bg, np.nan, c * sign + 0.0) for c in n)  # + 0.0: no -0 components
+    if not bg.any():  # the estimator's tiles: foreground only
+        return tuple(c * sign + 0.0 for c in n)  # + 0.0: no -0 components
+    return tuple(np.where(bg, np.nan, c * sign + 0.0) for c in n)
 
 
 @own_errstate
@@ -310,18 +313,22 @@ def normals_at(depth, background, camera: Camera, idx, *, normals=None, P=None, 
     if normals is None:
         return reconstructed_normals_at(depth, background, camera, idx, P=P, V=V, **rules)
     flat = np.asarray(normals).reshape(-1, 3)
-    a = tuple(flat[idx, k].astype(np.float64) for k in range(3))
+    rows3 = np.take(flat, idx, axis=0)  # one gather of whole rows (3x faster than three column gathers)
+    a = tuple(rows3[:, k].astype(np.float64) for k in range(3))
     finite = np.isfinite(a[0]) & np.isfinite(a[1]) & np.isfinite(a[2])
-    a = tuple(np.where(finite, c, 0.0) for c in a)
+    if not finite.all():
+        a = tuple(np.where(finite, c, 0.0) for c in a)
     m = _absmax(a)
     q = a
-    e = np.zeros(idx.shape, dtype=np.int64)
     if _needs_scaling(m):
         e = _exponent(m)
         q = tuple(np.ldexp(c, -e) for c in a)
-    qlen = np.sqrt(_dot(q, q))
-    # |n| = 2**e |q| >= MIN_NORMAL_LENGTH, tested without overflow
-    good = finite & (m > 0) & (np.ldexp(qlen, np.minimum(e, 0)) >= MIN_NORMAL_LENGTH)
+        qlen = np.sqrt(_dot(q, q))
+        # |n| = 2**e |q| >= MIN_NORMAL_LENGTH, tested without overflow
+        good = finite & (m > 0) & (np.ldexp(qlen, np.minimum(e, 0)) >= MIN_NORMAL_LENGTH)
+    else:  # e = 0: |n| = |q|
+        qlen = np.sqrt(_dot(q, q))
+        good = finite & (m > 0) & (qlen >= MIN_NORMAL_LENGTH)
     safe = np.where(good, qlen, 1.0)
     n = tuple(c / safe for c in q)
     if not good.all():
@@ -336,6 +343,60 @@ def normals_at(depth, background, camera: Camera, idx, *, normals=None, P=None, 
 
 def _neg(v):
     return tuple(-c for c in v)
+
+
+#: With given normals and a perspective camera, :func:`direction_tangents_at` first tries
+#: :func:`_facing_plane_tangents`, the same arithmetic with the terms the four neighbours share formed
+#: once (every value equal to the general path's, tests/test_estimator.py; 1600x1200 seed formulation,
+#: one tile of 65536 pixels: 3.6 ms against 8.7 ms). False: the general path only (the twin).
+FAST_TANGENTS = True
+
+
+def _facing_plane_tangents(camera: Camera, rows, cols, dP, n):
+    """``(dPdu, dPdv)`` of given normals ``n`` when every neighbour's ray faces its plane, else None.
+
+    The usual case of :func:`direction_tangents_at` with given normals, for a perspective camera
+    (``bx = by = 0``): :func:`_plane_offset_diff` of the four neighbours, then ``min_diff``, with
+    the same operations on the same values (a zero's sign aside), but the ray, ``n . ray`` and
+    ``dP (n . o_r)`` formed once instead of once per neighbour. None (the caller takes the general
+    path) where a ray does not face its plane, or a difference or its square is not finite.
+    """
+    ax, _, ay, _ = camera.unproject_coefficients()
+    kx = cols + 0.5 - camera.cx
+    ky = rows + 0.5 - camera.cy
+    r0 = kx * ax
+    r1 = -ky * ay
+    n0, n1, n2 = n
+    n0r0, n1r1 = n0 * r0, n1 * r1
+    # dP (n . o_r): o_r = (dc ax, -dr ay, 0); left and down are the exact negatives of right and up.
+    Xn = dP * (n0 * ax)
+    Yn = dP * (n1 * ay)
+    out = []
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        for horizontal in (True, False):
+            sides = []
+            for sign in (1.0, -1.0):  # right, left / up, down
+                if horizontal:
+                    A = n0 * (r0 + sign * ax) + n1r1 - n2
+                    t = (-sign * Xn) / A
+                else:
+                    A = n0r0 + n1 * (r1 + sign * ay) - n2
+                    t = (-sign * Yn) / A
+                if not (A < 0).all():
+                    return None
+                dt = dP + t
+                if horizontal:
+                    v = (t * r0 + dt * (sign * ax), t * r1, -t)
+                else:
+                    v = (t * r0, t * r1 + dt * (sign * ay), -t)
+                sides.append(v)
+            f, b = sides[0], tuple(-c for c in sides[1])
+            l_f, l_b = _dot(f, f), _dot(b, b)
+            if not (np.isfinite(l_f).all() and np.isfinite(l_b).all()):
+                return None  # also catches a non-finite t or difference
+            use_f = l_f < l_b
+            out.append(tuple(np.where(use_f, u, w) for u, w in zip(f, b)))
+    return out[0], out[1]
 
 
 def direction_tangents_at(depth, background, camera: Camera, idx, n, P, *, given: bool, edge_depth=False,
@@ -354,6 +415,10 @@ def direction_tangents_at(depth, background, camera: Camera, idx, n, P, *, given
     """
     rows, cols = np.divmod(np.asarray(idx), camera.width)
     dP = -P[2]
+    if given and FAST_TANGENTS and not camera.ortho:
+        fast = _facing_plane_tangents(camera, rows, cols, dP, n)
+        if fast is not None:
+            return fast
     planar = [_plane_offset_diff(camera, rows, cols, dP, dr, dc, n) for dr, dc in _NEIGHBOURS]  # Q - P
     if given and all(np.isfinite(q[2]).all() for q in planar):
         # Every ray faces its plane (the usual case): the fetched points would not be used.
