@@ -474,3 +474,21 @@ def test_facing_plane_tangents_equal_the_general_path(name):
         pixels.FAST_TANGENTS = old
     np.testing.assert_array_equal(outs[0], outs[1])
     assert np.any(outs[1] < 0.99)
+
+
+@pytest.mark.parametrize("th, tw", [(1, 1), (4, 4), (3, 5), (8, 2), (6, 64)])
+def test_tile_noise_reads_the_tiled_texel(th, tw):
+    # The flat-index gather against the definition: texel (row mod th, col mod tw), every pixel.
+    from hbao_ref.noise import tile_noise
+
+    rng = np.random.default_rng(th * 100 + tw)
+    tex = rng.random((th, tw, 2))
+    rows = rng.integers(-50, 3000, size=(37, 11))
+    cols = rng.integers(-50, 3000, size=(37, 11))
+    u, s = tile_noise(tex, rows, cols)
+    i, j = np.mod(rows, th), np.mod(cols, tw)
+    np.testing.assert_array_equal(u, tex[i, j, 0])
+    np.testing.assert_array_equal(s, tex[i, j, 1])
+    u, s = tile_noise(tex, np.arange(5)[:, None], np.arange(7)[None, :])  # broadcasting grids
+    assert u.shape == (5, 7)
+    np.testing.assert_array_equal(s, tex[np.arange(5)[:, None] % th, np.arange(7)[None, :] % tw, 1])
