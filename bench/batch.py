@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Benchmark of ``hbao-ref batch`` (issue 16): frames per second on Dask vs the threaded single-process loop.
+"""Benchmark of ``hbao-ref batch``: frames per second on Dask vs the threaded single-process loop.
 
     .venv/bin/python bench/batch.py [--repeats 3] [--out bench/results/batch.json]
 
@@ -52,7 +52,7 @@ SEQ = common.DATA / "blender_seq"
 DEPTH, CAMERA = str(SEQ / "render.####.exr"), str(SEQ / "camera.####.json")
 FRAMES = list(range(1, 9))
 PARAMS = HBAOParams(radius=0.5)
-BLUR = BlurParams(radius_px=7)  # the seed's 15x15, as measured in docs/batch.md (BlurParams() is 5x5 since issue 15)
+BLUR = BlurParams(radius_px=7)  # the seed's 15x15, as measured in docs/batch.md (BlurParams() is 3x3)
 WORKERS = (1, 2, 4)
 
 
@@ -90,7 +90,7 @@ def main(argv=None):
 
     load_before = common.load1()
     tmp = Path(tempfile.mkdtemp(prefix="hbao-bench-batch-"))
-    res = {"what": "bench/batch.py (issue 16)", "sequence": "data/blender_seq, 8 frames, 320x240",
+    res = {"what": "bench/batch.py", "sequence": "data/blender_seq, 8 frames, 320x240",
            "params": PARAMS.to_dict(), "blur": BLUR.to_dict(), "repeats": a.repeats,
            "dask": dask.__version__, "distributed": distributed.__version__}
     run = 0

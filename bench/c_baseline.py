@@ -5,7 +5,7 @@ Run:  python bench/c_baseline.py [--runs 5] [--out bench/results/c_baseline.json
 Builds bench/c_baseline/hbao_c.c with the system C compiler (gcc -O3, no -ffast-math, no
 threads), checks on the benchmark scene that it computes what hbao_ref computes (AO and the
 blurred result against hbao_ref in float64), then times it beside hbao_ref's float32 pipeline on
-the same machine, alternating, median of ``--runs`` after a warm-up. Issue 7's targets were set
+the same machine, alternating, median of ``--runs`` after a warm-up. The targets were set
 against such a loop ("about 1.3-1.5 s" full resolution on its machine class); this measures the
 loop on whatever machine runs the benchmark. Results in docs/performance.md.
 """
@@ -44,7 +44,7 @@ OPENMP = ["-fopenmp"]
 FORMULATIONS = {"default": ({}, 0), "seed": ({"angle_bias_mode": "tangent", "tangent": "direction"}, 1)}
 
 
-#: The double loop's compiler flags (issue 7): -O3 only.
+#: The double loop's compiler flags: -O3 only.
 CFLAGS = ["-O3"]
 
 
@@ -188,7 +188,7 @@ def main(argv=None):
     W, H = (int(v) for v in args.size.split("x"))
     d, cam, n = sphere_scene(W, H)
     p = HBAOParams(radius=RADIUS)
-    blur = BlurParams(radius_px=7)  # the seed's 15x15 (BlurParams() is 5x5 since issue 15)
+    blur = BlurParams(radius_px=7)  # the seed's 15x15 (BlurParams() is 3x3)
     with tempfile.TemporaryDirectory() as tmp:
         lib, cmd, cc = build(Path(tmp))
         c_ao, c_blur, ao_c, out_c = c_pipeline(lib, d, cam, n, p, blur)

@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Issue 19: where the samples go along a direction, against converged HBAO and the ray-traced truth.
+"""Where the samples go along a direction, against converged HBAO and the ray-traced truth.
 
 For every configuration (the seed's uniform spacing and each sampling option of
 ``HBAOParams``, at 6x6 and at neighbouring directions x steps for the time-error
@@ -14,7 +14,7 @@ Pareto front) and every scene (1600x1200), three measurements:
    pixels' points from ``scene.npz``):
 
    - ``bias``: RMS of (mean over the K seeds - truth), the error that
-     averaging over noise cannot remove (issue 15's split); ``bias_corr``:
+     averaging over noise cannot remove (the split of bench/seed_scale.py); ``bias_corr``:
      ``sqrt(max(bias^2 - var / K, 0))``, the same with the noise left in a
      mean of K images taken out;
    - ``std``: sqrt of the mean over pixels of the variance over seeds (ddof 1);

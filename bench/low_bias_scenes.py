@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""The 1600x1200 scenes bench/low_bias.py measured before the seed-scale scenes of issue 15 landed.
+"""The 1600x1200 scenes bench/low_bias.py measured before the seed-scale scenes existed.
 
 ``scripts/make_scenes.py``'s ray cast of the bundled bunny and armadillo (same meshes, cameras and fields of
 view), at 1600 x 1200 instead of its 320 x 240, written to ``OUT/<name>/`` (depth.exr, normals.exr,

@@ -1,4 +1,4 @@
-"""Performance benchmark of the estimator and the pipeline (issue 7; results in docs/performance.md).
+"""Performance benchmark of the estimator and the pipeline (results in docs/performance.md).
 
 Run:  python bench/perf.py [--quick] [--out bench/results/perf.json]
 
@@ -116,7 +116,7 @@ def paired(name, rounds, num, den):
 
 
 def paired_c(name, rounds, c_fn, np_fn, **info):
-    """``np_fn() / c_fn()`` over ``rounds`` pairs, called C, NumPy, C, NumPy, ... (issue 18): wall and CPU."""
+    """``np_fn() / c_fn()`` over ``rounds`` pairs, called C, NumPy, C, NumPy, ...: wall and CPU."""
     c_fn(), np_fn()  # warm-up
     rw, tc, tn, cc, cn = [], [], [], [], []
     load0 = os.getloadavg()[0]
@@ -137,7 +137,7 @@ def paired_c(name, rounds, c_fn, np_fn, **info):
 
 
 def c_loop_ratios(d, cam, n, p, blur, rounds):
-    """Issue 18's targets: hbao_ref's float32 pipeline / the float32 C loop of the same formulation.
+    """The one-thread yardstick: hbao_ref's float32 pipeline / the float32 C loop of the same formulation.
 
     The C loop (bench/c_baseline/hbao_c32.c, gcc -O3 -march=native, one thread) and hbao_ref
     (its defaults: ``workers=None``) are called alternately, one pair after another; each ratio is
@@ -510,7 +510,7 @@ def main(argv=None):
     runs = 3 if args.quick else 5
     rows = []
     p = HBAOParams(radius=RADIUS)
-    blur = BlurParams(radius_px=7)  # the seed's 15x15, issue 18's targets (BlurParams() is 5x5 since issue 15)
+    blur = BlurParams(radius_px=7)  # the seed's 15x15, as the targets name it (BlurParams() is 3x3)
     info = machine()
     print(json.dumps(info))
 

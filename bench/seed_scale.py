@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""The benchmark at the seed's scale (issue 15): 1600 x 1200 scenes, time against RMSE and FLIP, bias and noise.
+"""The benchmark at the seed's scale: 1600 x 1200 scenes, time against RMSE and FLIP, bias and noise.
 
 One command (repository root, project venv with the ``truth`` and ``bench`` extras)::
 
@@ -79,7 +79,7 @@ BLUR_FIELDS = {f.name for f in dataclasses.fields(BlurParams)}
 
 
 def seed_blur() -> BlurParams:
-    """The seed's 15x15 depth-only blur, every field named (BlurParams' defaults changed in issue 15)."""
+    """The seed's 15x15 depth-only blur, every field named (BlurParams' defaults are not the seed's)."""
     return BlurParams(radius_px=7, **{k: v for k, v in SEED_FIELDS.items() if k in BLUR_FIELDS})
 
 
@@ -113,8 +113,8 @@ def blurs(quick=False) -> dict:
 
 
 def sigma_sweep() -> dict:
-    """``--sigma-sweep``: the depth-only 5x5 (``BlurParams()``) against its range and spatial sigmas, with
-    no blur and the seed's 15x15 for reference (issue 15: "take the kernel radius and sigmas into the grid")."""
+    """``--sigma-sweep``: the depth-only 5x5 (``BlurParams(radius_px=2)``) against its range and spatial sigmas, with
+    no blur and the seed's 15x15 for reference (the kernel radius and sigmas are in the grid)."""
     seed = seed_blur()
     out = {"off": None, "depth 15x15 (seed)": seed, "depth 5x5": seed.replace(radius_px=2)}
     for sr in (0.02, 0.1, 0.2):
@@ -397,7 +397,7 @@ def fronts(rows, scenes) -> dict:
 
 
 def targets(rows, scenes) -> dict:
-    """Issue 15's targets, from the rows: which blur at 6x6 beats "off" in RMSE *and* FLIP on every scene
+    """The targets, from the rows: which blur at 6x6 beats "off" in RMSE *and* FLIP on every scene
     (at each resolution), the one of them with the lowest worst-scene FLIP (the candidate default), and
     whether a blurred and a half-resolution configuration lie on the time-FLIP front."""
     pool = pooled(rows, scenes)

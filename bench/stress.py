@@ -1,4 +1,4 @@
-"""Stress report for hbao-ref (issue 6): every robustness scenario, its worst case, pass/fail.
+"""Stress report for hbao-ref: every robustness scenario, its worst case, pass/fail.
 
     .venv/bin/python bench/stress.py            # full report (80 s on 2 cores)
     .venv/bin/python bench/stress.py --quick    # fewer fuzz cases and scales

@@ -6,7 +6,7 @@ Run from the repository root with a separate venv that has Blender as a module
 
     python3 -m venv .venv-bpy && .venv-bpy/bin/pip install bpy OpenEXR numpy
     .venv-bpy/bin/python scripts/make_blender_scene.py
-    # the seed-scale scene data/blender_1600/ (issue 15):
+    # the seed-scale scene data/blender_1600/:
     .venv-bpy/bin/python scripts/make_blender_scene.py --width 1600 --height 1200 --samples 128 \
         --ao-distance 0.1 --out data/blender_1600 --lean
 
@@ -28,7 +28,7 @@ for sky to show above them), renders it with Cycles on the CPU and writes
 * ``preview.png`` 8-bit picture: the Normal pass (turned to eye space) and the
   AO pass side by side (not with ``--lean``).
 
-``--lean`` (the seed-scale ``data/blender_1600/``, issue 15) drops the Combined
+``--lean`` (the seed-scale ``data/blender_1600/``) drops the Combined
 part from ``render.exr`` and stores the AO part (a cross-check only) as half;
 Depth and Normal stay Blender's float32 pixels.
 
@@ -224,7 +224,7 @@ def read_exr(path):
 
 
 def lean_copy(src, dst):
-    """``dst``: Blender's multilayer EXR ``src`` without its Combined part (``--lean``, issue 15).
+    """``dst``: Blender's multilayer EXR ``src`` without its Combined part (``--lean``).
 
     The Depth and Normal parts keep Blender's float32 pixels bit for bit; the
     Ambient Occlusion part (a cross-check only) is stored as half. Part and

@@ -143,7 +143,7 @@ def cameras():
 # =============================================================================================
 
 #: Case 09's blur, ``BlurParams()`` as it was when the case was made (the seed's depth-only 15x15), every
-#: field named so that the cases do not follow later changes of the defaults (issue 15) and stay
+#: field named so that the cases do not follow later changes of the defaults and stay
 #: bit-identical; the other cases' blurs are this one with some fields changed.
 SEED_BLUR = BlurParams(radius_px=7, sigma_spatial=None, sigma_range=0.05, range_mode="relative", separable=True,
                        border="nearest", normal_power=0.0, range_reference="depth", upsample="joint")
@@ -180,7 +180,7 @@ def cases():
                          f"{res} resolution, blur {'on' if blur else 'off'}, {nrm} normals",
                          proj, params, blur=BLUR if blur else None, resolution=res, normals=nrm))
     out.append(_case("09_defaults", "HBAOParams() (6 directions, 6 steps, bias 30) and the seed's 15x15 blur "
-                     "(BlurParams(radius_px=7), BlurParams() until issue 15 made it 5x5), perspective, given "
+                     "(BlurParams(radius_px=7); BlurParams() is 3x3), perspective, given "
                      "normals", "perspective", HBAOParams(), blur=SEED_BLUR))
     out.append(_case("10_nonoise_maxradius_dir8", "noise 'none', max_radius_px 4 (clamps), 8 directions x 5 steps, "
                      "exact 2-D blur with absolute range sigma and border 'skip', reconstructed normals",
@@ -211,7 +211,7 @@ def cases():
                      "sky_depth 6.5, orthographic, reconstructed normals, no blur", "orthographic",
                      HBAOParams.preset("dx11", radius=r_o, max_radius_px=4.0, sky_depth=6.5), blur=None,
                      normals="reconstructed"))
-    out.append(_case("16_preset_low_bias", "HBAOParams.preset('low_bias'): issue 19's sample placement (power-law "
+    out.append(_case("16_preset_low_bias", "HBAOParams.preset('low_bias'): the low-bias sample placement (power-law "
                      "spacing, spacing_power 1.75, 6 directions x 7 steps), given normals, no blur", "perspective",
                      HBAOParams.preset("low_bias", radius=r_p), blur=None))
     # One case per preset of the HBAO+ lineage (the N.V estimator, docs/algorithm.md N1-N6), the sky at
@@ -246,7 +246,7 @@ def _write_json(path: Path, obj) -> None:
     path.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n", encoding="utf-8")
 
 
-#: The port-convention switches of issue 13, with their defaults. A case at these defaults writes its
+#: The port-convention switches, with their defaults. A case at these defaults writes its
 #: params.json without them, so the files written before the switches existed stay byte for byte
 #: (HBAOParams.from_json fills the defaults back in).
 _SWITCH_DEFAULTS = dict(angle_bias_mode="angle", tangent="slice", snapping="sample", step_count="floor",

@@ -5,7 +5,7 @@ Run from the repository root with the project venv::
 
     .venv/bin/python scripts/make_scenes.py            # all scenes
     .venv/bin/python scripts/make_scenes.py bunny      # one scene
-    .venv/bin/python scripts/make_scenes.py --seed-scale   # bunny_1600 (1600 x 1200, issue 15)
+    .venv/bin/python scripts/make_scenes.py --seed-scale   # bunny_1600 (1600 x 1200)
 
 Needs the Debian package ``libcgal-demo`` (``apt-get install libcgal-demo``),
 whose ``/usr/share/doc/libcgal-dev/data.tar.gz`` holds the meshes, and the
@@ -135,7 +135,7 @@ SCENES = {
 }
 
 
-#: Seed-scale scenes (issue 15): the same geometry and camera at the seed's 1600 x 1200, where a
+#: Seed-scale scenes: the same geometry and camera at the seed's 1600 x 1200, where a
 #: 15 x 15 blur covers 1 % of the width as in the seed. Not in the default list: 25x the pixels.
 SEED_SCALE_SCENES = {
     "bunny_1600": dict(SCENES["bunny"], image_size=(1600, 1200),
@@ -451,7 +451,7 @@ def make_scene(name: str, cfg: dict, root: Path = DATA) -> None:
         world_to_eye=w2e,
         camera_to_world=c2w,
     )
-    if "image_size" not in cfg:  # the seed-scale scenes keep only what the benchmark reads (issue 15)
+    if "image_size" not in cfg:  # the seed-scale scenes keep only what the benchmark reads
         iio.imwrite(out / "preview.png", preview_png(nrm, hit))
     stats = verify(name, out, tri_eye32, cfg["fovy_deg"], np.random.default_rng(0), (width, height))
     lab = np.where(hit, labels[np.maximum(prim, 0)], 255)

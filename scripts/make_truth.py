@@ -35,7 +35,7 @@ The radius is the one the benchmark uses (``bench/run_bench.py`` reads it
 back from these JSON files).  ``R = 0.25`` eye units projects to 15-49 px
 (median 27-34 px) on these 320 x 240 scenes, 1.2-4 units deep.
 
-Seed-scale scenes (issue 15; ``SEED_SCALE``: ``bunny_1600``, ``blender_1600``, 1600 x 1200) are not in
+Seed-scale scenes (``SEED_SCALE``: ``bunny_1600``, ``blender_1600``, 1600 x 1200) are not in
 the default list: ``--seed-scale`` (or their names) makes them, each at its own radius (``R = 0.1``:
 R_px 43-95 px, median 67 px on ``bunny_1600``) and direction count (64), stored as half floats::
 
@@ -86,7 +86,7 @@ CONVERGED_DIRECTIONS = 256
 CHECK_DIRECTIONS = 1024
 CHECK_PIXELS = 1000
 
-#: Seed-scale scenes (issue 15; 1600 x 1200), not in the default list: each has its own radius,
+#: Seed-scale scenes (1600 x 1200), not in the default list: each has its own radius,
 #: chosen so that R_px = R fy / d is like the seed's (tens to a hundred pixels, median ~60 px), and
 #: its own direction count, the smallest of DIRECTION_CHECK whose RMSE against CHECK_DIRECTIONS
 #: directions at CHECK_PIXELS random pixels is <= 1e-3 (``--check-directions`` prints the table;
@@ -265,7 +265,7 @@ def make_raytraced(name: str, out: Path, *, radius: float, argv, half: bool = Fa
         "command": _command(argv), "versions": _versions(),
         "machine": {**_machine(), "loadavg_before": round(load0, 2)},
     }
-    if half or name in SEED_SCALE:  # the seed-scale truths record more (issue 15); older JSONs stay as they are
+    if half or name in SEED_SCALE:  # the seed-scale truths record more; older JSONs stay as they are
         meta.update({"dtype": "float64 (stored half)" if half else "float64 (stored float32)",
                      "cpu_seconds": round(cpu, 2), "peak_rss_mb": _peak_rss_mb(),
                      "radius_px_foreground": radius_px_stats(depth, cam, fg, radius),
