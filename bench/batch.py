@@ -40,7 +40,6 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
 
-import numpy as np  # noqa: E402
 
 from hbao_ref import BlurParams, HBAOParams  # noqa: E402
 from hbao_ref._batch_frames import frame_task  # noqa: E402
@@ -156,7 +155,9 @@ def main(argv=None):
 
     # data per frame: what goes through the scheduler (pickled task and result) and the file system
     out = fresh()
-    job = frame_job(1, DEPTH, CAMERA, out).to_json()
+    job1 = frame_job(1, DEPTH, CAMERA, out)
+    exr, png = job1.output, job1.png
+    job = job1.to_json()
     task = pickle.dumps((frame_task, 1, job, 1), protocol=pickle.HIGHEST_PROTOCOL)
     result = pickle.dumps(frame_task(1, job, 1), protocol=pickle.HIGHEST_PROTOCOL)
     ins = [os.path.getsize(frame_path(p, f)) for f in FRAMES for p in (DEPTH, CAMERA)]
