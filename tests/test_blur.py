@@ -764,3 +764,27 @@ def test_radius_and_sigma_bounds_are_rejected_naming_them():
     nearest = bilateral_upsample_blur(ao_h, depth_h, depth_f, BlurParams(radius_px=0, sigma_range=math.inf),
                                       dtype=np.float32)
     np.testing.assert_allclose(got, nearest, rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("work", [np.float32, np.float64])
+@pytest.mark.parametrize("sigma_range", [0.02, 0.5, 3.0, 1e30])
+def test_relative_range_coefficients_in_bands_equal_the_formula(work, sigma_range, monkeypatch):
+    # Range's k, computed in place in bands of rows in threads, against the formula in one
+    # expression: k = 1 / (sqrt(2) clip(z sigma_r, tiny, max / 1000)) at foreground centres, 0 elsewhere.
+    from hbao_ref import _blur_kernel as bk
+    from hbao_ref._blur_inputs import depth_image
+    from hbao_ref.synthetic import sphere_scene
+
+    monkeypatch.setattr(bk, "_BLOCK", 1 << 10)  # many bands
+    d, _, _ = sphere_scene(96, 64, sky_fraction=0.3)
+    z, v = depth_image("depth", d, np.dtype(work), np.inf)
+    k = bk.Range(z, v, sigma_range, "relative", np.dtype(work), float(z.max())).k
+    fi = np.finfo(work)
+    lo, hi = float(fi.tiny), float(fi.max) / 1e3
+    z64 = z.astype(np.float64)
+    if sigma_range > 1:
+        z64 = np.minimum(z64, hi / sigma_range)
+    with np.errstate(divide="ignore"):
+        want = np.where(v, 1.0 / (math.sqrt(2.0) * np.clip(z64 * sigma_range, lo, hi)), 0.0).astype(work)
+    assert k.dtype == work and np.any(k > 0) and np.any(~v)
+    np.testing.assert_array_equal(k, want)

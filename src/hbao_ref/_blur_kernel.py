@@ -50,12 +50,23 @@ class Range:
             box = (0, h, 0, w) if needed(valid) is None else need_box(valid, 0, h)
             k = np.zeros((h, w), dtype=work)
             if box is not None:
-                sl = (slice(box[0], box[1]), slice(box[2], box[3]))
-                z64 = zc[sl].astype(np.float64)
-                if sigma_range > 1.0:
-                    z64 = np.minimum(z64, hi / sigma_range)
-                sr = np.clip(z64 * sigma_range, lo, hi)
-                k[sl] = np.where(valid[sl], 1.0 / (math.sqrt(2.0) * sr), 0.0).astype(work)
+                r0, r1, c0, c1 = box
+
+                def band(a):
+                    # k = 1 / (sqrt(2) clip(z sigma_r, lo, hi)) on rows a..a+step of the box, in place
+                    # (the operations of the plain form, in its order: the same bits); bands in threads
+                    sl = (slice(a, min(a + step, r1)), slice(c0, c1))
+                    z64 = zc[sl].astype(np.float64)
+                    if sigma_range > 1.0:
+                        np.minimum(z64, hi / sigma_range, out=z64)
+                    np.multiply(z64, sigma_range, out=z64)
+                    np.clip(z64, lo, hi, out=z64)
+                    np.multiply(z64, math.sqrt(2.0), out=z64)
+                    np.divide(1.0, z64, out=z64)
+                    np.copyto(k[sl], z64, casting="unsafe", where=valid[sl])
+
+                step = max(1, _BLOCK // max(1, c1 - c0))
+                run_parallel(band, range(r0, r1, step), resolve_workers(None))
             kmax = float(k.max())
         if profile is not None:  # the sharpness profile scales k per centre (profile_factor)
             k = np.where(valid, np.asarray(k, np.float64) * profile_factor(zc, *profile), 0.0).astype(work)
