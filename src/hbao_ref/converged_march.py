@@ -43,7 +43,7 @@ import math
 
 import numpy as np
 
-from .march import TileConstants
+from .march import TileConstants, rise
 from .params import HBAOParams
 
 __all__ = ["march_tile", "supported"]
@@ -375,25 +375,58 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
             stp = np.concatenate(cand_step)
             if stats is not None:
                 stats[2] += pix.size
-            # Each pixel's candidates in step order, in rounds: round i takes every pixel's i-th candidate.
-            order = np.lexsort((stp, pix))
-            pix, stp = pix[order], stp[order]
-            starts = np.flatnonzero(np.r_[True, pix[1:] != pix[:-1]])
-            rank = np.arange(pix.size) - np.repeat(starts, np.diff(np.r_[starts, pix.size]))
-            by_rank = np.argsort(rank, kind="stable")
-            bounds = np.searchsorted(rank[by_rank], np.arange(rank.max() + 2))
-            for i in range(int(rank.max()) + 1):
-                sel_ = by_rank[bounds[i]:bounds[i + 1]]
-                p_, m_ = pix[sel_], stp[sel_]
-                t = _subset(tc, p_)
-                am, wa = a_max[p_], wao[p_]
-                d = (m_ * unit).astype(dt)
-                hz = None if horizon is None else (horizon[0][p_], horizon[1][p_])
-                t.sample(p_.size, d * dt(c), d * dt(s), am, wa, horizon=hz)
-                a_max[p_] = am
-                wao[p_] = wa
+            _rounds(tc, pix, stp, unit, dt(c), dt(s), a_max, wao, horizon)
         total += wao
     return total
+
+
+def _rounds(tc: TileConstants, pix, stp, unit, c, s, a_max, wao, horizon):
+    """The plain update of the candidates ``(pix, stp)`` (pixel, step) of one direction, each pixel's in step order.
+
+    The state-free terms of every candidate come from one :meth:`TileConstants.terms` call on the
+    candidates' gathered constants (elementwise IEEE arithmetic does not depend on which other
+    pixels share an array); then round ``i`` applies :func:`hbao_ref.march.rise` to every pixel's
+    ``i``-th candidate, on arrays of the candidates alone. A candidate that does not count
+    (``valid`` false) or whose ``a <= 0`` cannot rise (``a_max >= 0``) and is left out.
+    """
+    dt = tc.dtype
+    order = np.lexsort((stp, pix))
+    pix, stp = pix[order], stp[order]
+    t = _subset(tc, pix)
+    d = (stp * unit).astype(dt)
+    hz = None if horizon is None else (horizon[0][pix], horizon[1][pix])
+    sin_phi, sin_tb, valid, r2 = t.terms(pix.size, d * c, d * s, horizon=hz)
+    a = sin_phi - sin_tb
+    keep = valid & (a > 0)
+    pix, a = pix[keep], a[keep]
+    if pix.size == 0:
+        return
+    w = np.subtract(1, r2[keep]) if tc.quadratic else None
+    # Slots: the pixels with candidates, by their number of candidates (descending), so that the
+    # pixels still taking a candidate in round i are a prefix of the slots.
+    starts = np.flatnonzero(np.r_[True, pix[1:] != pix[:-1]])
+    count = np.diff(np.r_[starts, pix.size])
+    by_count = np.argsort(-count, kind="stable")
+    upix = pix[starts[by_count]]
+    slot = np.empty(count.size, np.int64)
+    slot[by_count] = np.arange(count.size)
+    rank = np.arange(pix.size) - np.repeat(starts, count)
+    # Candidates in (round, slot) order: round i is a contiguous run over slots 0 .. n_i - 1.
+    seq = np.lexsort((np.repeat(slot, count), rank))
+    a = a[seq]
+    if w is not None:
+        w = w[seq]
+    n_round = np.bincount(rank, minlength=int(count.max()))
+    am, wa = a_max[upix], wao[upix]
+    rises = np.empty(upix.size, bool)
+    lo = 0
+    for n in n_round.tolist():
+        hi = lo + n
+        delta = a[lo:hi].copy()
+        rise(am[:n], wa[:n], delta, True, None if w is None else w[lo:hi], rises[:n])
+        lo = hi
+    a_max[upix] = am
+    wao[upix] = wa
 
 
 def _phi_bound(dz, dp, dp2, qxy, w2min, w2max, ortho):

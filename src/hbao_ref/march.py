@@ -37,7 +37,7 @@ if TYPE_CHECKING:
     from .prepare import Prepared
 
 #: What hbao and converged_hbao call (the names are those of docs/algorithm.md); not in hbao_ref's namespace.
-__all__ = ["TileConstants", "accessibility", "round_half_away"]
+__all__ = ["TileConstants", "accessibility", "rise", "round_half_away"]
 
 
 def round_half_away(x):
@@ -182,11 +182,26 @@ class TileConstants:
         Updates ``a_max`` and ``wao`` (length ``n`` views) in place. ``active``
         (optional mask) excludes pixels that do not take this sample.
         ``horizon``: with ``tangent="direction"``, the direction's ``(sin h0, defined)``
-        from :meth:`horizon`; the update is then the SDK's (step 6).
+        from :meth:`horizon`; the update is then the SDK's (step 6). The state-free part
+        is :meth:`terms`, the update :func:`rise`.
+        """
+        sin_phi, sin_tb, valid, r2 = self.terms(n, ox, oy, active=active, horizon=horizon)
+        f, b, _ = self.scratch(n)
+        t, delta, rises = f[2], f[11], b[1]
+        np.subtract(sin_phi, sin_tb, out=delta)  # a
+        rise(a_max, wao, delta, valid, np.subtract(1, r2, out=t) if self.quadratic else None, rises)
+        if record is not None:
+            record(n, rises, sin_phi, sin_tb)
+
+    def terms(self, n: int, ox: np.ndarray, oy: np.ndarray, *, active=None, horizon=None):
+        """The state-free part of :meth:`sample`: ``(sin_phi, sin_tb, valid, r2)`` of the first ``n`` pixels' sample.
+
+        ``a(S) = sin_phi - sin_tb`` where ``valid`` (the sample counts), ``r2 = |D'|^2``; views of
+        the work arrays (:meth:`scratch`), valid until the next call.
         """
         W, H = self.width, self.height
         f, b, s = self.scratch(n)
-        colf, rowf, t, dcol, drow, g, Dz, Dx, Dy, r2, sin_phi, delta = f[:12]
+        colf, rowf, t, dcol, drow, g, Dz, Dx, Dy, r2, sin_phi, _ = f[:12]
         valid, bt = b
         col, row = self.col[:n], self.row[:n]
         # Snap to the texel containing (j + 0.5 + ox, i + 0.5 + oy): floor(j + 0.5 + ox) = j + floor(0.5 + ox)
@@ -282,15 +297,22 @@ class TileConstants:
             valid &= ok
         if active is not None:
             valid &= active
-        # if a > a_max: WAO += W(r) (a - a_max); a_max = a
-        np.subtract(sin_phi, sin_tb, out=delta)  # a
-        delta -= a_max
-        rises = np.greater(delta, 0, out=bt)
-        rises &= valid
-        delta *= rises
-        if record is not None:
-            record(n, rises, sin_phi, sin_tb)
-        a_max += delta
-        if self.quadratic:
-            delta *= np.subtract(1, r2, out=t)
-        wao += delta
+        return sin_phi, sin_tb, valid, r2
+
+
+def rise(a_max, wao, delta, valid, weight, rises):
+    """The sample's update of the state (step 6): if ``a > a_max``: ``WAO += W(r) (a - a_max); a_max = a``.
+
+    ``delta`` holds ``a = sin_phi - sin_tb`` on entry and is overwritten; ``valid`` from
+    :meth:`TileConstants.terms`; ``weight`` is ``1 - r2`` (``falloff="quadratic"``) or None;
+    ``rises`` (a bool array like ``valid``) receives which samples rose. ``a_max`` and ``wao``
+    change in place. A sample that does not rise adds an exact zero to both.
+    """
+    delta -= a_max
+    np.greater(delta, 0, out=rises)
+    rises &= valid
+    delta *= rises
+    a_max += delta
+    if weight is not None:
+        delta *= weight
+    wao += delta
