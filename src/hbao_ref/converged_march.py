@@ -286,6 +286,7 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
         dist = (ms * unit).astype(dt)
         ocol = np.floor(dist * dt(c) + dt(0.5)).astype(np.int64)
         orow = np.floor(dist * dt(s) + dt(0.5)).astype(np.int64)
+        ocol_t, orow_t, ooff = ocol.astype(dt), orow.astype(dt), orow * W + ocol
         w2 = (bd.ex * ocol) ** 2 + (bd.ey * orow) ** 2  # |w|^2 of each step (see _phi_bound)
         # How far each offset's angle (x right, y up) turns from the direction's (plus rounding room).
         dev = np.abs(np.angle(np.exp(1j * (np.arctan2(-orow, ocol) - theta)))) + 1e-9
@@ -333,43 +334,54 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
                 stats[1] += sub.size * (m1 - m0)
             if sub.size == 0:
                 continue
-            # The block's samples of these pixels, up to sin(phi), by the sample's own arithmetic.
+            # The block's samples of these pixels, up to sin(phi), by the sample's own arithmetic: for the
+            # pixels whose texels all lie in the image, at the block's offsets themselves (nothing to clamp:
+            # 13 fewer passes over the samples); for the others at the clamped texels.
+            inner = last[sub] >= m1 - 1
             steps = np.arange(m0, m1)[:, None]
-            rs, ls = r[sub][None, :], last[sub][None, :]
-            cs, rws = col[sub][None, :], row[sub][None, :]
-            cc = np.clip(cs + ocol[j, None], 0, W - 1)
-            rr = np.clip(rws + orow[j, None], 0, H - 1)
-            g = prep.depth_r[rr * W + cc]
-            dcol = (cc - cs).astype(dt)
-            drow = (rr - rws).astype(dt)
-            Dz = tc.dp[sub][None, :] - g
-            if cam.ortho:
-                Dx = dcol * tc.bx
-                Dy = drow * -tc.by
-            else:
-                Dx = dcol * (g * tc.ax)
-                Dx -= tc.kx[sub][None, :] * Dz
-                Dy = drow * (g * -tc.ay)
-                Dy += tc.ky[sub][None, :] * Dz
-            r2 = Dx * Dx
-            r2 += Dy * Dy
-            r2 += Dz * Dz
-            # A sample may rise only where it counts (r2 < 1) and sin(phi) - low > a_max; outside the
-            # image (clamped texels, where the tangent bound does not hold) every sample is a candidate.
-            sin_phi = Dz / np.sqrt(r2 + tc.tiny)
-            ok = sin_phi - (low0[sub][None, :] - turn[sub][None, :] * dev[j, None]) > floor_a[sub][None, :]
-            out_ = ls < steps
-            if out_.any():
-                # Clamped texels turn the slice arbitrarily: there, sin(t + bias) of the texel's own slice.
-                oi = np.nonzero(out_)
-                low_o = bd.slice_floor(sub[oi[1]], dcol[oi].astype(np.float64), drow[oi].astype(np.float64),
-                                       low0[sub[oi[1]]] if tc.direction else None)
-                ok[oi] = sin_phi[oi] - low_o > floor_a[sub[oi[1]]]
-            ok &= r2 < 1
-            ok &= steps * unit <= rs
-            si, pi = np.nonzero(ok)
-            cand_pix.append(sub[pi])
-            cand_step.append(si + m0)
+            for grp, edge in ((sub[inner], False), (sub[~inner], True)):
+                if grp.size == 0:
+                    continue
+                if edge:
+                    ls = last[grp][None, :]
+                    cs, rws = col[grp][None, :], row[grp][None, :]
+                    cc = np.clip(cs + ocol[j, None], 0, W - 1)
+                    rr = np.clip(rws + orow[j, None], 0, H - 1)
+                    g = prep.depth_r[rr * W + cc]
+                    dcol = (cc - cs).astype(dt)
+                    drow = (rr - rws).astype(dt)
+                else:
+                    g = prep.depth_r[tc.idx[grp][None, :] + ooff[j, None]]
+                    dcol, drow = ocol_t[j, None], orow_t[j, None]
+                Dz = tc.dp[grp][None, :] - g
+                if cam.ortho:
+                    Dx = np.broadcast_to(dcol * tc.bx, Dz.shape)
+                    Dy = np.broadcast_to(drow * -tc.by, Dz.shape)
+                else:
+                    Dx = dcol * (g * tc.ax)
+                    Dx -= tc.kx[grp][None, :] * Dz
+                    Dy = drow * (g * -tc.ay)
+                    Dy += tc.ky[grp][None, :] * Dz
+                r2 = Dx * Dx
+                r2 += Dy * Dy
+                r2 += Dz * Dz
+                # A sample may rise only where it counts (r2 < 1) and sin(phi) - low > a_max; outside the
+                # image (clamped texels, where the tangent bound does not hold) every sample is a candidate.
+                sin_phi = Dz / np.sqrt(r2 + tc.tiny)
+                ok = sin_phi - (low0[grp][None, :] - turn[grp][None, :] * dev[j, None]) > floor_a[grp][None, :]
+                out_ = ls < steps if edge else None
+                if edge and out_.any():
+                    # Clamped texels turn the slice arbitrarily: there, sin(t + bias) of the texel's own slice.
+                    oi = np.nonzero(out_)
+                    low_o = bd.slice_floor(grp[oi[1]], dcol[oi].astype(np.float64), drow[oi].astype(np.float64),
+                                           low0[grp[oi[1]]] if tc.direction else None)
+                    ok[oi] = sin_phi[oi] - low_o > floor_a[grp[oi[1]]]
+                ok &= r2 < 1
+                if grp[-1] >= counts[m1 - 2]:  # some of these pixels' radii end inside the block
+                    ok &= steps * unit <= r[grp][None, :]
+                si, pi = np.nonzero(ok)
+                cand_pix.append(grp[pi])
+                cand_step.append(si + m0)
         pix = np.concatenate(cand_pix) if cand_pix else np.zeros(0, np.int64)
         if pix.size:
             stp = np.concatenate(cand_step)
