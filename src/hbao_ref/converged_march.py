@@ -189,11 +189,19 @@ def _window_mins(base, ocol, orow, longest):
     L = 1
     while L < longest:
         deltas = sorted(set(zip((orow[L:] - orow[:-L]).tolist(), (ocol[L:] - ocol[:-L]).tolist())))
-        N2 = M.copy()
-        for dr, dc in deltas:
+        N2 = np.empty_like(M)
+        for i, (dr, dc) in enumerate(deltas):
             ys, ye = max(0, -dr), min(h, h - dr)
             xs, xe = max(0, -dc), min(w, w - dc)
-            np.minimum(N2[ys:ye, xs:xe], M[ys + dr:ye + dr, xs + dc:xe + dc], out=N2[ys:ye, xs:xe])
+            if i == 0:
+                # N2 = min(M, M shifted) where both exist, M itself on the strips around (no full copy)
+                np.minimum(M[ys:ye, xs:xe], M[ys + dr:ye + dr, xs + dc:xe + dc], out=N2[ys:ye, xs:xe])
+                N2[:ys] = M[:ys]
+                N2[ye:] = M[ye:]
+                N2[ys:ye, :xs] = M[ys:ye, :xs]
+                N2[ys:ye, xe:] = M[ys:ye, xe:]
+            else:
+                np.minimum(N2[ys:ye, xs:xe], M[ys + dr:ye + dr, xs + dc:xe + dc], out=N2[ys:ye, xs:xe])
         L *= 2
         M = N2
         out[L] = M
