@@ -170,8 +170,12 @@ def test_phi_bound_holds_for_random_geometry():
             continue
         sin_phi = (D[:, 2] / r)[valid].max()
         w2 = (ax * ocol) ** 2 + (ay * orow) ** 2
-        up = cm._phi_bound(np.array([dp - g.min()]), np.array([dp]), np.array([dp * dp]),
-                           np.array([math.hypot(kx, ky)]), float(w2.min()), float(w2.max()), False)[0]
+        dz, q = np.array([dp - g.min()]), np.array([math.hypot(kx, ky)])
+        up = cm._phi_bound(dz, np.array([dp]), q, float(w2.min()), float(w2.max()), False)[0]
+        # the block test's form, dz > T den, says "may rise" wherever the bound exceeds T
+        den = cm._phi_den(dz, np.array([dp]), q, q + 1, float(w2.min()), float(w2.max()), False)[0]
+        T = sin_phi - 1e-12
+        assert dz[0] > T * den
         assert sin_phi <= up + 1e-12
         worst = max(worst, sin_phi - up)
     assert worst > -0.5  # the bound is not vacuous
