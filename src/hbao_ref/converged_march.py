@@ -152,13 +152,17 @@ class _Bounds:
         return np.where(good, low, -1.0)
 
     def tangent_floor(self, c: float, s: float):
-        """``tau(theta) = t + bias`` of the slice along the direction ``(c, s)`` (y down), radians."""
+        """``sin(tau(theta))``, ``tau = t + bias`` of the slice along the direction ``(c, s)`` (y down); -1 where undefined.
+
+        ``sin(t + b) = sin t cos b + cos t sin b`` with ``cos t = sqrt(1 - sin^2 t) >= 0`` (no arcsin, sin).
+        """
         cth, sth = c, -s
         T = [cth * a + sth * b for a, b in zip(self.A, self.B)]
         with np.errstate(divide="ignore", invalid="ignore"):
-            sin_t = T[2] / np.sqrt(T[0] * T[0] + T[1] * T[1] + T[2] * T[2])
-        tau = np.arcsin(np.clip(sin_t, -1, 1)) + self.b
-        return np.where(np.isfinite(tau), tau, -math.pi / 2)
+            sin_t = np.clip(T[2] / np.sqrt(T[0] * T[0] + T[1] * T[1] + T[2] * T[2]), -1, 1)
+        low = sin_t * math.cos(self.b)
+        low += np.sqrt(1 - sin_t * sin_t) * math.sin(self.b)
+        return np.where(np.isfinite(low), low, -1.0)
 
 
 def _blocks(first, m_max):
@@ -251,7 +255,7 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
             low0 = np.where(horizon[1], horizon[0].astype(np.float64), 1.0)
             turn = np.zeros(size)
         else:
-            low0 = np.sin(bd.tangent_floor(c, s))
+            low0 = bd.tangent_floor(c, s)
             turn = bd.turn
         a_max = np.zeros(size, dt)
         wao = np.zeros(size, dt)
@@ -414,7 +418,8 @@ def _rounds(tc: TileConstants, pix, stp, unit, c, s, a_max, wao, horizon):
     (``valid`` false) or whose ``a <= 0`` cannot rise (``a_max >= 0``) and is left out.
     """
     dt = tc.dtype
-    order = np.lexsort((stp, pix))
+    # The candidates come in step order per pixel (blocks in order, each step-major): a stable sort by pixel.
+    order = np.argsort(pix, kind="stable")
     pix, stp = pix[order], stp[order]
     t = _subset(tc, pix)
     d = (stp * unit).astype(dt)
@@ -435,12 +440,16 @@ def _rounds(tc: TileConstants, pix, stp, unit, c, s, a_max, wao, horizon):
     slot = np.empty(count.size, np.int64)
     slot[by_count] = np.arange(count.size)
     rank = np.arange(pix.size) - np.repeat(starts, count)
-    # Candidates in (round, slot) order: round i is a contiguous run over slots 0 .. n_i - 1.
-    seq = np.lexsort((np.repeat(slot, count), rank))
-    a = a[seq]
-    if w is not None:
-        w = w[seq]
+    # Candidates in (round, slot) order: round i is the run over slots 0 .. n_i - 1 (no sort needed).
     n_round = np.bincount(rank, minlength=int(count.max()))
+    dest = np.r_[0, np.cumsum(n_round)[:-1]][rank] + np.repeat(slot, count)
+    a_r = np.empty_like(a)
+    a_r[dest] = a
+    a = a_r
+    if w is not None:
+        w_r = np.empty_like(w)
+        w_r[dest] = w
+        w = w_r
     am, wa = a_max[upix], wao[upix]
     rises = np.empty(upix.size, bool)
     lo = 0
