@@ -48,9 +48,10 @@ from .params import HBAOParams
 
 __all__ = ["march_tile", "supported"]
 
-#: Blocks per doubling of the step (geometric blocks) and the longest block.
+#: Blocks per doubling of the step (geometric blocks) and the longest block (8: 6 % less time than 16 on
+#: bunny_1600 at bias 30 deg, one window doubling fewer and fewer samples to check; 4 and 32: 20 % more).
 PER_OCTAVE = 2
-LONGEST = 16
+LONGEST = 8
 #: Steps below this run plainly (the snapped texels of the first step turn the slice most).
 FIRST = 2
 #: Bounds within this much of ``a_max`` (float64; float32: MARGIN32) are treated as reaching it: the
