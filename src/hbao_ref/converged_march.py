@@ -389,13 +389,12 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
                 # image (clamped texels, where the tangent bound does not hold) every sample is a candidate.
                 sin_phi = Dz / np.sqrt(r2 + tc.tiny)
                 ok = sin_phi - (low0[grp][None, :] - turn[grp][None, :] * dev[j, None]) > floor_a[grp][None, :]
-                out_ = ls < steps if edge else None
-                if edge and out_.any():
-                    # Clamped texels turn the slice arbitrarily: there, sin(t + bias) of the texel's own slice.
-                    oi = np.nonzero(out_)
-                    low_o = bd.slice_floor(grp[oi[1]], dcol[oi].astype(np.float64), drow[oi].astype(np.float64),
-                                           low0[grp[oi[1]]] if tc.direction else None)
-                    ok[oi] = sin_phi[oi] - low_o > floor_a[grp[oi[1]]]
+                if edge:
+                    # Clamped texels turn the slice arbitrarily: there, sin(t + bias) of the texel's own slice,
+                    # computed for the whole block (on bunny_1600 92 % of these samples are clamped).
+                    low_o = bd.slice_floor(grp[None, :], dcol.astype(np.float64), drow.astype(np.float64),
+                                           low0[grp][None, :] if tc.direction else None)
+                    ok = np.where(ls < steps, sin_phi - low_o > floor_a[grp][None, :], ok)
                 ok &= r2 < 1
                 if grp[-1] >= counts[m1 - 2]:  # some of these pixels' radii end inside the block
                     ok &= steps * unit <= r[grp][None, :]
