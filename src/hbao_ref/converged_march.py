@@ -318,7 +318,7 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
         y1 = int(max(0, orow.max())) + reach_y1
         x0 = int(min(0, ocol.min())) + reach_x0
         x1 = int(max(0, ocol.max())) + reach_x1
-        wins = _window_mins(base[y0:y1, x0:x1], ocol, orow, longest)
+        wins = _window_mins(np.ascontiguousarray(base[y0:y1, x0:x1]), ocol, orow, longest)
         dbw = x1 - x0
         # Each pixel's texel at the nearest offset of the direction (>= 0): a block's window is read through a
         # view starting at its own offset (np.take of a view: 25 % less time than indexing with a sum).
