@@ -7,22 +7,26 @@ A sample that does not rise changes neither ``a_max`` nor ``WAO`` (both gain an
 exact zero), so leaving it out changes no bit. Per direction:
 
 1. step 1 (:data:`FIRST` - 1 steps) runs plainly for every pixel;
-2. the remaining steps are cut into blocks of 1, 2, 4, ... steps
+2. the remaining steps are cut into blocks of 1, 2, 4, 8 steps
    (:data:`PER_OCTAVE` blocks per doubling of the step, at most :data:`LONGEST`);
    a block's nearest depth, read from window minima of the depth along the
    direction (:func:`_window_mins`), bounds ``sin(phi)`` over its texels
-   (:func:`_phi_bound`), and the slice tangent's elevation along the direction,
-   widened by how far the snapped texels turn the slice (a Lipschitz bound in
-   the angle, :class:`_Bounds`), bounds ``sin(t + bias)`` from below: a pixel
-   whose ``sin(phi)`` bound minus that floor stays below its horizon skips the
-   block;
+   by ``dz / den`` (:func:`_phi_den`), and the slice tangent's elevation along
+   the direction, widened by how far the snapped texels turn the slice (a
+   Lipschitz bound in the angle, :class:`_Bounds`), bounds ``sin(t + bias)``
+   from below: a pixel with ``dz <= (a_max + floor) den`` skips the block
+   (the comparison without a division);
 3. in the blocks that remain, each sample's ``sin(phi)`` is computed with the
-   sample's own arithmetic and compared with the same floor (at clamped
-   texels, with the exact floor of the texel's own slice);
-4. the samples left (1-3 % of all on bunny_1600 at bias 30 deg) take the plain
-   sample update (:meth:`TileConstants.sample`), each pixel's in step order,
-   on compacted copies of the pixels' constants: elementwise IEEE arithmetic
-   does not depend on which other pixels share an array.
+   sample's own arithmetic and compared with the same floor: for a pixel whose
+   block lies in the image at the block's offsets themselves, for the others at
+   the clamped texels, with the exact floor of each clamped texel's own slice;
+4. the samples left (1 % of all on bunny_1600 at bias 30 deg) are evaluated
+   in one :meth:`TileConstants.terms` call per direction on gathered copies of
+   their pixels' constants (elementwise IEEE arithmetic does not depend on which
+   other pixels share an array), and then take the sample's update
+   (:func:`hbao_ref.march.rise`, the very code of :meth:`TileConstants.sample`)
+   each pixel's in step order, in rounds on arrays of the candidates alone
+   (:func:`_rounds`): round ``i`` updates every pixel's ``i``-th candidate.
 
 A tile whose blocks mostly have to be marched (after two directions, more than
 :data:`NEED_LIMIT` of the samples judged; at a small bias every plane sits at its
