@@ -392,7 +392,10 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
                 # A sample may rise only where it counts (r2 < 1) and sin(phi) - low > a_max; outside the
                 # image (clamped texels, where the tangent bound does not hold) every sample is a candidate.
                 sin_phi = Dz / np.sqrt(r2 + tc.tiny)
-                ok = sin_phi - (low0[grp][None, :] - turn[grp][None, :] * dev[j, None]) > floor_a[grp][None, :]
+                if tc.direction:
+                    ok = sin_phi > lift[grp][None, :]
+                else:
+                    ok = sin_phi > lift[grp][None, :] - turn[grp][None, :] * dev[j, None]
                 if edge:
                     # Clamped texels turn the slice arbitrarily: there, sin(t + bias) of the texel's own slice,
                     # computed for the whole block (on bunny_1600 92 % of these samples are clamped).
@@ -402,7 +405,7 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
                 ok &= r2 < 1
                 if grp[-1] >= counts[m1 - 2]:  # some of these pixels' radii end inside the block
                     ok &= steps * unit <= r[grp][None, :]
-                si, pi = np.nonzero(ok)
+                si, pi = np.divmod(np.flatnonzero(ok), grp.size)  # np.nonzero's, 4x faster on these arrays
                 cand_pix.append(grp[pi])
                 cand_step.append(si + m0)
         pix = np.concatenate(cand_pix) if cand_pix else np.zeros(0, np.int64)
