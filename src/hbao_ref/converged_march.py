@@ -138,6 +138,9 @@ class _Bounds:
             turn = np.sqrt(hi / lo)  # |dT^/dpsi| <= sigma_max / sigma_min of [A B]
         self.turn = np.where((lo > 0) & (c >= MIN_FACING) & (turn <= MAX_TURN), turn, np.inf)
         self.b = math.radians(params.angle_bias_deg)
+        # slice_floor's terms, NaN where the tangent is ill-conditioned (its floor is then -1)
+        bad = np.where(np.isfinite(self.turn), 0.0, np.nan)
+        self.AB = [(a + bad, b + bad) for a, b in zip(A, B)]
 
     def slice_floor(self, pix, dcol, drow, fixed=None):
         """sin(t + bias) of the slices of texel offsets ``(dcol, drow)`` (y down) at pixels ``pix``,
@@ -145,16 +148,26 @@ class _Bounds:
         direction tangent's value (``tangent="direction"``), returned as is."""
         if fixed is not None:
             return fixed
-        T = [dcol * a[pix] - drow * b[pix] for a, b in zip(self.A, self.B)]
+        T = []
+        for a, b in self.AB:
+            t = dcol * a[pix]
+            t -= drow * b[pix]
+            T.append(t)
         with np.errstate(divide="ignore", invalid="ignore"):
-            Txy = np.sqrt(T[0] * T[0] + T[1] * T[1])
-            inv = 1 / np.sqrt(Txy * Txy + T[2] * T[2])
-            sin_t = T[2] * inv
-            low = sin_t * math.cos(self.b) + Txy * inv * math.sin(self.b)
-        # sin t > cos b: t + bias >= 90 deg, where the sample does not count (1 is above any sin(phi))
-        low = np.where(sin_t > math.cos(self.b), 1.0, low)
-        good = np.isfinite(low) & np.isfinite(self.turn[pix])
-        return np.where(good, low, -1.0)
+            Txy2 = T[0] * T[0]
+            Txy2 += T[1] * T[1]
+            inv = T[2] * T[2]
+            inv += Txy2
+            np.sqrt(inv, out=inv)
+            np.divide(1, inv, out=inv)
+            low = T[2] * math.cos(self.b)
+            low += np.sqrt(Txy2, out=Txy2) * math.sin(self.b)
+            low *= inv  # sin(t + b) = (T.z cos b + |T.xy| sin b) / |T|
+            # sin t > cos b: t + bias >= 90 deg, where the sample does not count (1 is above any sin(phi))
+            T[2] *= inv
+            low[T[2] > math.cos(self.b)] = 1.0
+        low[~np.isfinite(low)] = -1.0
+        return low
 
     def tangent_floor(self, c: float, s: float):
         """``sin(tau(theta))``, ``tau = t + bias`` of the slice along the direction ``(c, s)`` (y down); -1 where undefined.
