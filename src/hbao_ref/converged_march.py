@@ -67,9 +67,10 @@ MARGIN32 = 1e-3
 MAX_TURN = 1e4
 MIN_FACING = 1e-3
 #: After two directions, a tile whose blocks had to be marched for more than this fraction of the
-#: samples judged marches its other directions plainly (break-even measured near bias 10 deg on
-#: bunny_1600: 33 % of the samples in blocks to march; bias 0: 54 %, bias 30: 14 %).
-NEED_LIMIT = 0.3
+#: samples judged marches its other directions plainly. On bunny_1600 (one worker) 0.6 against 0.3:
+#: rows 900-939 at bias 30 deg 4.8 s against 6.3-6.8 s; rows 590-599 at bias 10 deg 1.27 s against
+#: 1.97 s CPU, at bias 0 2.2 s against 2.3 s (0.5 and 0.7 within 5 % of 0.6; never plain: 8.7 s).
+NEED_LIMIT = 0.6
 
 _PER_PIXEL = ("idx", "col", "row", "dp", "kx", "ky", "nx", "ny", "nz", "vx", "vy", "vz", "c")
 
