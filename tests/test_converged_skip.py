@@ -74,6 +74,22 @@ def test_settings_bit_identical(name, kw):
     assert np.array_equal(fast, slow)
 
 
+@pytest.mark.parametrize("limit", [0.0, 1.0])
+@pytest.mark.parametrize("bias", [0.0, 30.0])
+def test_need_limit_either_way(limit, bias):
+    # NEED_LIMIT 0: every tile marches plainly after two directions; 1: never (every block judged,
+    # at bias 0 nearly all of them passing: the candidates' rounds at their largest).
+    d, cam, nrm = _crop("bunny", 48, 64)
+    p = HBAOParams(radius=0.15, angle_bias_deg=bias)
+    old = cm.NEED_LIMIT
+    try:
+        cm.NEED_LIMIT = limit
+        fast, slow = _both(d, cam, p, directions=6, normals=nrm, workers=1)
+    finally:
+        cm.NEED_LIMIT = old
+    assert np.array_equal(fast, slow)
+
+
 def test_float32_and_reconstructed_normals():
     d, cam, _ = _crop("dragon")
     p = HBAOParams(radius=0.15, angle_bias_deg=30.0)
