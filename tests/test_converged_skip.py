@@ -74,6 +74,22 @@ def test_settings_bit_identical(name, kw):
     assert np.array_equal(fast, slow)
 
 
+@pytest.mark.parametrize("limit", [0.0, 1.0])
+@pytest.mark.parametrize("bias", [0.0, 30.0])
+def test_need_limit_either_way(limit, bias):
+    # NEED_LIMIT 0: every tile marches plainly after two directions; 1: never (every block judged,
+    # at bias 0 nearly all of them passing: the candidates' rounds at their largest).
+    d, cam, nrm = _crop("bunny", 48, 64)
+    p = HBAOParams(radius=0.15, angle_bias_deg=bias)
+    old = cm.NEED_LIMIT
+    try:
+        cm.NEED_LIMIT = limit
+        fast, slow = _both(d, cam, p, directions=6, normals=nrm, workers=1)
+    finally:
+        cm.NEED_LIMIT = old
+    assert np.array_equal(fast, slow)
+
+
 def test_float32_and_reconstructed_normals():
     d, cam, _ = _crop("dragon")
     p = HBAOParams(radius=0.15, angle_bias_deg=30.0)
@@ -170,8 +186,12 @@ def test_phi_bound_holds_for_random_geometry():
             continue
         sin_phi = (D[:, 2] / r)[valid].max()
         w2 = (ax * ocol) ** 2 + (ay * orow) ** 2
-        up = cm._phi_bound(np.array([dp - g.min()]), np.array([dp]), np.array([dp * dp]),
-                           np.array([math.hypot(kx, ky)]), float(w2.min()), float(w2.max()), False)[0]
+        dz, q = np.array([dp - g.min()]), np.array([math.hypot(kx, ky)])
+        up = cm._phi_bound(dz, np.array([dp]), q, float(w2.min()), float(w2.max()), False)[0]
+        # the block test's form, dz > T den, says "may rise" wherever the bound exceeds T
+        den = cm._phi_den(dz, np.array([dp]), q, q + 1, float(w2.min()), float(w2.max()), False)[0]
+        T = sin_phi - 1e-12
+        assert dz[0] > T * den
         assert sin_phi <= up + 1e-12
         worst = max(worst, sin_phi - up)
     assert worst > -0.5  # the bound is not vacuous

@@ -7,22 +7,26 @@ A sample that does not rise changes neither ``a_max`` nor ``WAO`` (both gain an
 exact zero), so leaving it out changes no bit. Per direction:
 
 1. step 1 (:data:`FIRST` - 1 steps) runs plainly for every pixel;
-2. the remaining steps are cut into blocks of 1, 2, 4, ... steps
+2. the remaining steps are cut into blocks of 1, 2, 4, 8 steps
    (:data:`PER_OCTAVE` blocks per doubling of the step, at most :data:`LONGEST`);
    a block's nearest depth, read from window minima of the depth along the
    direction (:func:`_window_mins`), bounds ``sin(phi)`` over its texels
-   (:func:`_phi_bound`), and the slice tangent's elevation along the direction,
-   widened by how far the snapped texels turn the slice (a Lipschitz bound in
-   the angle, :class:`_Bounds`), bounds ``sin(t + bias)`` from below: a pixel
-   whose ``sin(phi)`` bound minus that floor stays below its horizon skips the
-   block;
+   by ``dz / den`` (:func:`_phi_den`), and the slice tangent's elevation along
+   the direction, widened by how far the snapped texels turn the slice (a
+   Lipschitz bound in the angle, :class:`_Bounds`), bounds ``sin(t + bias)``
+   from below: a pixel with ``dz <= (a_max + floor) den`` skips the block
+   (the comparison without a division);
 3. in the blocks that remain, each sample's ``sin(phi)`` is computed with the
-   sample's own arithmetic and compared with the same floor (at clamped
-   texels, with the exact floor of the texel's own slice);
-4. the samples left (1-3 % of all on bunny_1600 at bias 30 deg) take the plain
-   sample update (:meth:`TileConstants.sample`), each pixel's in step order,
-   on compacted copies of the pixels' constants: elementwise IEEE arithmetic
-   does not depend on which other pixels share an array.
+   sample's own arithmetic and compared with the same floor: for a pixel whose
+   block lies in the image at the block's offsets themselves, for the others at
+   the clamped texels, with the exact floor of each clamped texel's own slice;
+4. the samples left (1 % of all on bunny_1600 at bias 30 deg) are evaluated
+   in one :meth:`TileConstants.terms` call per direction on gathered copies of
+   their pixels' constants (elementwise IEEE arithmetic does not depend on which
+   other pixels share an array), and then take the sample's update
+   (:func:`hbao_ref.march.rise`, the very code of :meth:`TileConstants.sample`)
+   each pixel's in step order, in rounds on arrays of the candidates alone
+   (:func:`_rounds`): round ``i`` updates every pixel's ``i``-th candidate.
 
 A tile whose blocks mostly have to be marched (after two directions, more than
 :data:`NEED_LIMIT` of the samples judged; at a small bias every plane sits at its
@@ -43,14 +47,15 @@ import math
 
 import numpy as np
 
-from .march import TileConstants
+from .march import TileConstants, rise
 from .params import HBAOParams
 
 __all__ = ["march_tile", "supported"]
 
-#: Blocks per doubling of the step (geometric blocks) and the longest block.
+#: Blocks per doubling of the step (geometric blocks) and the longest block (8: 6 % less time than 16 on
+#: bunny_1600 at bias 30 deg, one window doubling fewer and fewer samples to check; 4 and 32: 20 % more).
 PER_OCTAVE = 2
-LONGEST = 16
+LONGEST = 8
 #: Steps below this run plainly (the snapped texels of the first step turn the slice most).
 FIRST = 2
 #: Bounds within this much of ``a_max`` (float64; float32: MARGIN32) are treated as reaching it: the
@@ -62,9 +67,10 @@ MARGIN32 = 1e-3
 MAX_TURN = 1e4
 MIN_FACING = 1e-3
 #: After two directions, a tile whose blocks had to be marched for more than this fraction of the
-#: samples judged marches its other directions plainly (break-even measured near bias 10 deg on
-#: bunny_1600: 33 % of the samples in blocks to march; bias 0: 54 %, bias 30: 14 %).
-NEED_LIMIT = 0.3
+#: samples judged marches its other directions plainly. On bunny_1600 (one worker) 0.6 against 0.3:
+#: rows 900-939 at bias 30 deg 4.8 s against 6.3-6.8 s; rows 590-599 at bias 10 deg 1.27 s against
+#: 1.97 s CPU, at bias 0 2.2 s against 2.3 s (0.5 and 0.7 within 5 % of 0.6; never plain: 8.7 s).
+NEED_LIMIT = 0.6
 
 _PER_PIXEL = ("idx", "col", "row", "dp", "kx", "ky", "nx", "ny", "nz", "vx", "vy", "vz", "c")
 
@@ -133,6 +139,9 @@ class _Bounds:
             turn = np.sqrt(hi / lo)  # |dT^/dpsi| <= sigma_max / sigma_min of [A B]
         self.turn = np.where((lo > 0) & (c >= MIN_FACING) & (turn <= MAX_TURN), turn, np.inf)
         self.b = math.radians(params.angle_bias_deg)
+        # slice_floor's terms, NaN where the tangent is ill-conditioned (its floor is then -1)
+        bad = np.where(np.isfinite(self.turn), 0.0, np.nan)
+        self.AB = [(a + bad, b + bad) for a, b in zip(A, B)]
 
     def slice_floor(self, pix, dcol, drow, fixed=None):
         """sin(t + bias) of the slices of texel offsets ``(dcol, drow)`` (y down) at pixels ``pix``,
@@ -140,25 +149,39 @@ class _Bounds:
         direction tangent's value (``tangent="direction"``), returned as is."""
         if fixed is not None:
             return fixed
-        T = [dcol * a[pix] - drow * b[pix] for a, b in zip(self.A, self.B)]
+        T = []
+        for a, b in self.AB:
+            t = dcol * a[pix]
+            t -= drow * b[pix]
+            T.append(t)
         with np.errstate(divide="ignore", invalid="ignore"):
-            Txy = np.sqrt(T[0] * T[0] + T[1] * T[1])
-            inv = 1 / np.sqrt(Txy * Txy + T[2] * T[2])
-            sin_t = T[2] * inv
-            low = sin_t * math.cos(self.b) + Txy * inv * math.sin(self.b)
-        # sin t > cos b: t + bias >= 90 deg, where the sample does not count (1 is above any sin(phi))
-        low = np.where(sin_t > math.cos(self.b), 1.0, low)
-        good = np.isfinite(low) & np.isfinite(self.turn[pix])
-        return np.where(good, low, -1.0)
+            Txy2 = T[0] * T[0]
+            Txy2 += T[1] * T[1]
+            inv = T[2] * T[2]
+            inv += Txy2
+            np.sqrt(inv, out=inv)
+            np.divide(1, inv, out=inv)
+            low = T[2] * math.cos(self.b)
+            low += np.sqrt(Txy2, out=Txy2) * math.sin(self.b)
+            low *= inv  # sin(t + b) = (T.z cos b + |T.xy| sin b) / |T|
+            # sin t > cos b: t + bias >= 90 deg, where the sample does not count (1 is above any sin(phi))
+            T[2] *= inv
+            low[T[2] > math.cos(self.b)] = 1.0
+        low[~np.isfinite(low)] = -1.0
+        return low
 
     def tangent_floor(self, c: float, s: float):
-        """``tau(theta) = t + bias`` of the slice along the direction ``(c, s)`` (y down), radians."""
+        """``sin(tau(theta))``, ``tau = t + bias`` of the slice along the direction ``(c, s)`` (y down); -1 where undefined.
+
+        ``sin(t + b) = sin t cos b + cos t sin b`` with ``cos t = sqrt(1 - sin^2 t) >= 0`` (no arcsin, sin).
+        """
         cth, sth = c, -s
         T = [cth * a + sth * b for a, b in zip(self.A, self.B)]
         with np.errstate(divide="ignore", invalid="ignore"):
-            sin_t = T[2] / np.sqrt(T[0] * T[0] + T[1] * T[1] + T[2] * T[2])
-        tau = np.arcsin(np.clip(sin_t, -1, 1)) + self.b
-        return np.where(np.isfinite(tau), tau, -math.pi / 2)
+            sin_t = np.clip(T[2] / np.sqrt(T[0] * T[0] + T[1] * T[1] + T[2] * T[2]), -1, 1)
+        low = sin_t * math.cos(self.b)
+        low += np.sqrt(1 - sin_t * sin_t) * math.sin(self.b)
+        return np.where(np.isfinite(low), low, -1.0)
 
 
 def _blocks(first, m_max):
@@ -189,11 +212,19 @@ def _window_mins(base, ocol, orow, longest):
     L = 1
     while L < longest:
         deltas = sorted(set(zip((orow[L:] - orow[:-L]).tolist(), (ocol[L:] - ocol[:-L]).tolist())))
-        N2 = M.copy()
-        for dr, dc in deltas:
+        N2 = np.empty_like(M)
+        for i, (dr, dc) in enumerate(deltas):
             ys, ye = max(0, -dr), min(h, h - dr)
             xs, xe = max(0, -dc), min(w, w - dc)
-            np.minimum(N2[ys:ye, xs:xe], M[ys + dr:ye + dr, xs + dc:xe + dc], out=N2[ys:ye, xs:xe])
+            if i == 0:
+                # N2 = min(M, M shifted) where both exist, M itself on the strips around (no full copy)
+                np.minimum(M[ys:ye, xs:xe], M[ys + dr:ye + dr, xs + dc:xe + dc], out=N2[ys:ye, xs:xe])
+                N2[:ys] = M[:ys]
+                N2[ye:] = M[ye:]
+                N2[ys:ye, :xs] = M[ys:ye, :xs]
+                N2[ys:ye, xe:] = M[ys:ye, xe:]
+            else:
+                np.minimum(N2[ys:ye, xs:xe], M[ys + dr:ye + dr, xs + dc:xe + dc], out=N2[ys:ye, xs:xe])
         L *= 2
         M = N2
         out[L] = M
@@ -215,8 +246,8 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
     col = tc.idx % W
     dp = tc.dp.astype(np.float64)
     # Per-pixel terms of the sin(phi) bound (see _phi_bound).
-    dp2 = dp * dp
     qxy = np.hypot(bd.kx, bd.ky)
+    qxy1 = qxy + 1
     # The tile's depths, padded by the reach of its longest march (clamped to the image), once for all directions.
     reach = int(math.floor(r[0])) + 2 if r.size else 2
     pad = 2 * LONGEST + 2
@@ -243,7 +274,7 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
             low0 = np.where(horizon[1], horizon[0].astype(np.float64), 1.0)
             turn = np.zeros(size)
         else:
-            low0 = np.sin(bd.tangent_floor(c, s))
+            low0 = bd.tangent_floor(c, s)
             turn = bd.turn
         a_max = np.zeros(size, dt)
         wao = np.zeros(size, dt)
@@ -286,6 +317,7 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
         dist = (ms * unit).astype(dt)
         ocol = np.floor(dist * dt(c) + dt(0.5)).astype(np.int64)
         orow = np.floor(dist * dt(s) + dt(0.5)).astype(np.int64)
+        ocol_t, orow_t, ooff = ocol.astype(dt), orow.astype(dt), orow * W + ocol
         w2 = (bd.ex * ocol) ** 2 + (bd.ey * orow) ** 2  # |w|^2 of each step (see _phi_bound)
         # How far each offset's angle (x right, y up) turns from the direction's (plus rounding room).
         dev = np.abs(np.angle(np.exp(1j * (np.arctan2(-orow, ocol) - theta)))) + 1e-9
@@ -304,13 +336,17 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
         y1 = int(max(0, orow.max())) + reach_y1
         x0 = int(min(0, ocol.min())) + reach_x0
         x1 = int(max(0, ocol.max())) + reach_x1
-        wins = _window_mins(base[y0:y1, x0:x1], ocol, orow, longest)
+        wins = _window_mins(np.ascontiguousarray(base[y0:y1, x0:x1]), ocol, orow, longest)
         dbw = x1 - x0
-        dorigin = (row - ya - y0) * dbw + (col - xa - x0)
+        # Each pixel's texel at the nearest offset of the direction (>= 0): a block's window is read through a
+        # view starting at its own offset (np.take of a view: 25 % less time than indexing with a sum).
+        omin = int((orow * dbw + ocol).min())
+        dorigin = (row - ya - y0) * dbw + (col - xa - x0) + omin
         # Candidates: the samples that may rise, judged against the horizon after the first steps (it only
         # grows, so a later horizon would leave fewer). Each block is judged first by a bound from its
         # nearest depth, then the samples of the blocks that pass by their own sin(phi).
         floor_a = a_max.astype(np.float64) - margin
+        lift = floor_a + low0
         cand_pix, cand_step = [], []
         for m0, m1, L in blocks:
             n = int(counts[m0 - 1])
@@ -318,12 +354,15 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
                 break
             j = slice(m0 - 1, m1 - 1)
             gflat = wins[L].reshape(-1)
-            dz = dp[:n] - gflat[dorigin[:n] + (int(orow[m0 - 1]) * dbw + int(ocol[m0 - 1]))]
-            up = _phi_bound(dz, dp[:n], dp2[:n], qxy[:n], float(w2[j].min()), float(w2[j].max()), bd.ortho)
-            # sin(t + bias) >= sin(tau) - turn * angle (sin is 1-Lipschitz; tau within turn * angle)
-            up -= low0[:n]
-            up += turn[:n] * float(dev[j].max())
-            need = up > floor_a[:n]
+            dz = dp[:n] - np.take(gflat[int(orow[m0 - 1]) * dbw + int(ocol[m0 - 1]) - omin:], dorigin[:n])
+            den = _phi_den(dz, dp[:n], qxy[:n], qxy1[:n], float(w2[j].min()), float(w2[j].max()), bd.ortho)
+            # sin(t + bias) >= sin(tau) - turn * angle (sin is 1-Lipschitz; tau within turn * angle), so a
+            # sample may rise only if sin(phi) > a_max + sin(tau) - turn * angle; sin(phi) <= dz / den.
+            if tc.direction:
+                den *= lift[:n]
+            else:
+                den *= lift[:n] - turn[:n] * float(dev[j].max())
+            need = dz > den
             need |= last[:n] < m1 - 1
             sub = np.flatnonzero(need)
             judged[0] += n * (m1 - m0)
@@ -333,71 +372,123 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
                 stats[1] += sub.size * (m1 - m0)
             if sub.size == 0:
                 continue
-            # The block's samples of these pixels, up to sin(phi), by the sample's own arithmetic.
+            # The block's samples of these pixels, up to sin(phi), by the sample's own arithmetic: for the
+            # pixels whose texels all lie in the image, at the block's offsets themselves (nothing to clamp:
+            # 13 fewer passes over the samples); for the others at the clamped texels.
+            inner = last[sub] >= m1 - 1
             steps = np.arange(m0, m1)[:, None]
-            rs, ls = r[sub][None, :], last[sub][None, :]
-            cs, rws = col[sub][None, :], row[sub][None, :]
-            cc = np.clip(cs + ocol[j, None], 0, W - 1)
-            rr = np.clip(rws + orow[j, None], 0, H - 1)
-            g = prep.depth_r[rr * W + cc]
-            dcol = (cc - cs).astype(dt)
-            drow = (rr - rws).astype(dt)
-            Dz = tc.dp[sub][None, :] - g
-            if cam.ortho:
-                Dx = dcol * tc.bx
-                Dy = drow * -tc.by
-            else:
-                Dx = dcol * (g * tc.ax)
-                Dx -= tc.kx[sub][None, :] * Dz
-                Dy = drow * (g * -tc.ay)
-                Dy += tc.ky[sub][None, :] * Dz
-            r2 = Dx * Dx
-            r2 += Dy * Dy
-            r2 += Dz * Dz
-            # A sample may rise only where it counts (r2 < 1) and sin(phi) - low > a_max; outside the
-            # image (clamped texels, where the tangent bound does not hold) every sample is a candidate.
-            sin_phi = Dz / np.sqrt(r2 + tc.tiny)
-            ok = sin_phi - (low0[sub][None, :] - turn[sub][None, :] * dev[j, None]) > floor_a[sub][None, :]
-            out_ = ls < steps
-            if out_.any():
-                # Clamped texels turn the slice arbitrarily: there, sin(t + bias) of the texel's own slice.
-                oi = np.nonzero(out_)
-                low_o = bd.slice_floor(sub[oi[1]], dcol[oi].astype(np.float64), drow[oi].astype(np.float64),
-                                       low0[sub[oi[1]]] if tc.direction else None)
-                ok[oi] = sin_phi[oi] - low_o > floor_a[sub[oi[1]]]
-            ok &= r2 < 1
-            ok &= steps * unit <= rs
-            si, pi = np.nonzero(ok)
-            cand_pix.append(sub[pi])
-            cand_step.append(si + m0)
+            for grp, edge in ((sub[inner], False), (sub[~inner], True)):
+                if grp.size == 0:
+                    continue
+                if edge:
+                    ls = last[grp][None, :]
+                    cs, rws = col[grp][None, :], row[grp][None, :]
+                    cc = np.clip(cs + ocol[j, None], 0, W - 1)
+                    rr = np.clip(rws + orow[j, None], 0, H - 1)
+                    g = prep.depth_r[rr * W + cc]
+                    dcol = (cc - cs).astype(dt)
+                    drow = (rr - rws).astype(dt)
+                else:
+                    g = prep.depth_r[tc.idx[grp][None, :] + ooff[j, None]]
+                    dcol, drow = ocol_t[j, None], orow_t[j, None]
+                Dz = tc.dp[grp][None, :] - g
+                if cam.ortho:
+                    Dx = np.broadcast_to(dcol * tc.bx, Dz.shape)
+                    Dy = np.broadcast_to(drow * -tc.by, Dz.shape)
+                else:
+                    Dx = dcol * (g * tc.ax)
+                    Dx -= tc.kx[grp][None, :] * Dz
+                    Dy = drow * (g * -tc.ay)
+                    Dy += tc.ky[grp][None, :] * Dz
+                r2 = Dx * Dx
+                r2 += Dy * Dy
+                r2 += Dz * Dz
+                # A sample may rise only where it counts (r2 < 1) and sin(phi) - low > a_max; outside the
+                # image (clamped texels, where the tangent bound does not hold) every sample is a candidate.
+                sin_phi = Dz / np.sqrt(r2 + tc.tiny)
+                if tc.direction:
+                    ok = sin_phi > lift[grp][None, :]
+                else:
+                    ok = sin_phi > lift[grp][None, :] - turn[grp][None, :] * dev[j, None]
+                if edge:
+                    # Clamped texels turn the slice arbitrarily: there, sin(t + bias) of the texel's own slice,
+                    # computed for the whole block (on bunny_1600 92 % of these samples are clamped).
+                    low_o = bd.slice_floor(grp[None, :], dcol.astype(np.float64), drow.astype(np.float64),
+                                           low0[grp][None, :] if tc.direction else None)
+                    ok = np.where(ls < steps, sin_phi - low_o > floor_a[grp][None, :], ok)
+                ok &= r2 < 1
+                if grp[-1] >= counts[m1 - 2]:  # some of these pixels' radii end inside the block
+                    ok &= steps * unit <= r[grp][None, :]
+                si, pi = np.divmod(np.flatnonzero(ok), grp.size)  # np.nonzero's, 4x faster on these arrays
+                cand_pix.append(grp[pi])
+                cand_step.append(si + m0)
         pix = np.concatenate(cand_pix) if cand_pix else np.zeros(0, np.int64)
         if pix.size:
             stp = np.concatenate(cand_step)
             if stats is not None:
                 stats[2] += pix.size
-            # Each pixel's candidates in step order, in rounds: round i takes every pixel's i-th candidate.
-            order = np.lexsort((stp, pix))
-            pix, stp = pix[order], stp[order]
-            starts = np.flatnonzero(np.r_[True, pix[1:] != pix[:-1]])
-            rank = np.arange(pix.size) - np.repeat(starts, np.diff(np.r_[starts, pix.size]))
-            by_rank = np.argsort(rank, kind="stable")
-            bounds = np.searchsorted(rank[by_rank], np.arange(rank.max() + 2))
-            for i in range(int(rank.max()) + 1):
-                sel_ = by_rank[bounds[i]:bounds[i + 1]]
-                p_, m_ = pix[sel_], stp[sel_]
-                t = _subset(tc, p_)
-                am, wa = a_max[p_], wao[p_]
-                d = (m_ * unit).astype(dt)
-                hz = None if horizon is None else (horizon[0][p_], horizon[1][p_])
-                t.sample(p_.size, d * dt(c), d * dt(s), am, wa, horizon=hz)
-                a_max[p_] = am
-                wao[p_] = wa
+            _rounds(tc, pix, stp, unit, dt(c), dt(s), a_max, wao, horizon)
         total += wao
     return total
 
 
-def _phi_bound(dz, dp, dp2, qxy, w2min, w2max, ortho):
-    """An upper bound of ``sin(phi)`` over the valid samples (``|D'| < 1``) of a block whose largest ``D'z`` is ``dz``.
+def _rounds(tc: TileConstants, pix, stp, unit, c, s, a_max, wao, horizon):
+    """The plain update of the candidates ``(pix, stp)`` (pixel, step) of one direction, each pixel's in step order.
+
+    The state-free terms of every candidate come from one :meth:`TileConstants.terms` call on the
+    candidates' gathered constants (elementwise IEEE arithmetic does not depend on which other
+    pixels share an array); then round ``i`` applies :func:`hbao_ref.march.rise` to every pixel's
+    ``i``-th candidate, on arrays of the candidates alone. A candidate that does not count
+    (``valid`` false) or whose ``a <= 0`` cannot rise (``a_max >= 0``) and is left out.
+    """
+    dt = tc.dtype
+    # The candidates come in step order per pixel (blocks in order, each step-major): a stable sort by pixel.
+    # (As 16-bit keys where the tile allows: NumPy's stable sort is then a radix sort, 45 % faster here.)
+    order = np.argsort(pix.astype(np.uint16) if tc.idx.size <= 1 << 16 else pix, kind="stable")
+    pix, stp = pix[order], stp[order]
+    t = _subset(tc, pix)
+    d = (stp * unit).astype(dt)
+    hz = None if horizon is None else (horizon[0][pix], horizon[1][pix])
+    sin_phi, sin_tb, valid, r2 = t.terms(pix.size, d * c, d * s, horizon=hz)
+    a = sin_phi - sin_tb
+    keep = valid & (a > 0)
+    pix, a = pix[keep], a[keep]
+    if pix.size == 0:
+        return
+    w = np.subtract(1, r2[keep]) if tc.quadratic else None
+    # Slots: the pixels with candidates, by their number of candidates (descending), so that the
+    # pixels still taking a candidate in round i are a prefix of the slots.
+    starts = np.flatnonzero(np.r_[True, pix[1:] != pix[:-1]])
+    count = np.diff(np.r_[starts, pix.size])
+    by_count = np.argsort(-count, kind="stable")
+    upix = pix[starts[by_count]]
+    slot = np.empty(count.size, np.int64)
+    slot[by_count] = np.arange(count.size)
+    rank = np.arange(pix.size) - np.repeat(starts, count)
+    # Candidates in (round, slot) order: round i is the run over slots 0 .. n_i - 1 (no sort needed).
+    n_round = np.bincount(rank, minlength=int(count.max()))
+    dest = np.r_[0, np.cumsum(n_round)[:-1]][rank] + np.repeat(slot, count)
+    a_r = np.empty_like(a)
+    a_r[dest] = a
+    a = a_r
+    if w is not None:
+        w_r = np.empty_like(w)
+        w_r[dest] = w
+        w = w_r
+    am, wa = a_max[upix], wao[upix]
+    rises = np.empty(upix.size, bool)
+    lo = 0
+    for n in n_round.tolist():
+        hi = lo + n
+        delta = a[lo:hi].copy()
+        rise(am[:n], wa[:n], delta, True, None if w is None else w[lo:hi], rises[:n])
+        lo = hi
+    a_max[upix] = am
+    wao[upix] = wa
+
+
+def _phi_den(dz, dp, qxy, qxy1, w2min, w2max, ortho):
+    """``den > 0`` with ``sin(phi) <= dz / den`` for the valid samples (``|D'| < 1``) of a block whose largest ``D'z`` is ``dz``.
 
     Perspective: a texel at offset ``w = (ax dcol, -ay drow, 0)`` lies on the ray ``q_S = q_P + w``
     and ``D' = g' w - D'z q_P`` exactly (``g' = d'_P - D'z`` its depth), so ``D'.z = D'z`` and
@@ -406,20 +497,31 @@ def _phi_bound(dz, dp, dp2, qxy, w2min, w2max, ortho):
     block's largest ``D'z`` and smallest ``|w|``. For ``D'z < 0``, ``sin(phi) = D'z / |D'|`` with
     ``|D'| <= min(1, g' |w| + |D'z| |q_P.xy| + |D'z|)`` (a sample counts only inside the radius),
     increasing in ``D'z``: at the largest ``D'z`` and ``|w|``. Orthographic: ``D'.xy = w'`` exactly.
+    ``qxy1 = qxy + 1``. The caller compares ``dz > T den`` (no division: 25 % less time in the
+    block test than the bound ``dz / den`` itself).
     """
+    wmin, wmax = math.sqrt(w2min), math.sqrt(w2max)
+    adz = np.abs(dz)
+    if ortho:
+        den = dz * dz
+        den += w2min
+        far = adz + wmax
+    else:
+        g = dp - dz
+        lat = g * wmin
+        lat -= adz * qxy
+        np.maximum(lat, 0, out=lat)
+        lat *= lat
+        den = np.multiply(dz, dz)
+        den += lat
+        far = np.multiply(g, wmax, out=g)
+        far += np.multiply(adz, qxy1, out=adz)
+    np.sqrt(den, out=den)
+    np.minimum(far, 1.0, out=far)
+    return np.where(dz > 0, den, far)
+
+
+def _phi_bound(dz, dp, qxy, w2min, w2max, ortho):
+    """The bound ``dz / den`` of :func:`_phi_den` itself (where ``dz != 0``; 0 at ``dz == 0``)."""
     with np.errstate(invalid="ignore", divide="ignore"):
-        wmin, wmax = math.sqrt(w2min), math.sqrt(w2max)
-        adz = np.abs(dz)
-        if ortho:
-            lat = np.full(dz.shape, wmin)
-            far = wmax + adz
-        else:
-            g = dp - dz
-            lat = g * wmin
-            lat -= adz * qxy
-            np.maximum(lat, 0, out=lat)
-            far = g * wmax
-            far += adz * (qxy + 1)
-        pos = dz / np.sqrt(dz * dz + lat * lat)
-        neg = dz / np.minimum(far, 1.0)
-        return np.where(dz > 0, pos, np.where(dz < 0, neg, 0.0))
+        return dz / _phi_den(dz, dp, qxy, qxy + 1, w2min, w2max, ortho)
