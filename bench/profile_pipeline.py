@@ -118,7 +118,7 @@ def profile(form, res, renders, rate, spy) -> dict:
 def table(res) -> str:
     info = res["machine"]
     head = (f"Commit {info.get('commit', '?')[:12]}, {info.get('date', '')}; {info.get('cpu', '')}, "
-            f"{info.get('cpu_count', '')} cores; {res['renders']} renders per case at {res['rate']} Hz; "
+            f"{info.get('cores', '')} cores; {res['renders']} renders per case at {res['rate']} Hz; "
             "shares of the samples inside `render` (CPU: every process and thread; serial: the main "
             "thread's own work, which no other core shares).")
     cols = [f"{f} {r}" for f, r in CASES]
