@@ -20,7 +20,6 @@ the medians reported; the outputs of every run are checked equal to the loop's, 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
@@ -34,7 +33,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "bench"))
 sys.path.insert(0, str(ROOT / "src"))
 
-from common import machine, replace_generated  # noqa: E402
+from common import machine, write_results  # noqa: E402
 
 BEGIN = "<!-- generated: python bench/batch_cli.py --update-docs -->"
 END = "<!-- /generated -->"
@@ -118,13 +117,7 @@ def main(argv=None):
                 equal[name] &= frames_equal(tmp / f"loop_{r}", tmp / f"{name}_{r}")
     res = {"machine": machine(), "repeats": args.repeats, "commands": cmds, "wall": wall, "equal": equal,
            "load_after": os.getloadavg()[0]}
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(res, indent=1))
-    md = table(res)
-    print(md)
-    if args.update_docs:
-        replace_generated(ROOT / "docs" / "performance.md", BEGIN, END, md)
-        print("updated docs/performance.md")
+    write_results(res, args.out, table(res), BEGIN, END, update_docs=args.update_docs)
 
 
 if __name__ == "__main__":

@@ -317,6 +317,18 @@ def replace_generated(doc: Path, begin: str, end: str, md: str) -> None:
     doc.write_text(a + begin + "\n\n" + md + "\n" + end + b, encoding="utf-8")
 
 
+def write_results(res: dict, out, md: str, begin: str, end: str, *, update_docs: bool,
+                  doc: Path = ROOT / "docs" / "performance.md") -> None:
+    """A benchmark's ending: ``res`` as JSON to ``out``, its Markdown ``md`` printed and, with
+    ``update_docs``, written into ``doc`` between the markers ``begin`` and ``end``."""
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    Path(out).write_text(json.dumps(res, indent=1, default=str) + "\n")
+    print(md)
+    if update_docs:
+        replace_generated(doc, begin, end, md)
+        print(f"updated {doc.relative_to(ROOT)}")
+
+
 def machine() -> dict:
     """The CPU, core count, versions, commit and date that benchmark results are recorded with."""
     cpu = "unknown"

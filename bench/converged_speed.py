@@ -33,7 +33,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "bench"))
 
-from common import machine, replace_generated  # noqa: E402
+from common import machine, write_results  # noqa: E402
 
 BEGIN = "<!-- generated: python bench/converged_speed.py --update-docs -->"
 END = "<!-- /generated -->"
@@ -125,13 +125,7 @@ def main(argv=None):
             results.append(rec)
     res = {"machine": machine(), "old_commit": args.old, "params": meta | {"directions": 64}, "cases": results,
            "load_after": os.getloadavg()[0]}
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(res, indent=1))
-    md = table(res)
-    print(md)
-    if args.update_docs:
-        replace_generated(ROOT / "docs" / "performance.md", BEGIN, END, md)
-        print("updated docs/performance.md")
+    write_results(res, args.out, table(res), BEGIN, END, update_docs=args.update_docs)
 
 
 if __name__ == "__main__":

@@ -38,7 +38,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "bench"))
 
-from common import machine, replace_generated  # noqa: E402
+from common import machine, write_results  # noqa: E402
 
 BEGIN = "<!-- generated: python bench/profile_pipeline.py --update-docs -->"
 END = "<!-- /generated -->"
@@ -147,13 +147,7 @@ def main(argv=None):
     for form, r in CASES:
         res["cases"][f"{form} {r}"] = profile(form, r, args.renders, args.rate, spy)
         print(form, r, res["cases"][f"{form} {r}"]["samples"], "samples", flush=True)
-    import json
-
-    Path(args.out).write_text(json.dumps(res, indent=2) + "\n")
-    md = table(res)
-    print(md)
-    if args.update_docs:
-        replace_generated(ROOT / "docs" / "performance.md", BEGIN, END, md)
+    write_results(res, args.out, table(res), BEGIN, END, update_docs=args.update_docs)
 
 
 if __name__ == "__main__":

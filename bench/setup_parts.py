@@ -38,7 +38,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "bench"))
 
-from common import RADIUS, machine, replace_generated  # noqa: E402
+from common import RADIUS, machine, write_results  # noqa: E402
 
 BEGIN = "<!-- generated: python bench/setup_parts.py --update-docs -->"
 END = "<!-- /generated -->"
@@ -200,11 +200,7 @@ def main(argv=None):
         print(name, json.dumps(r), flush=True)
     res["ao"] = ao_against(args.old, args.ao_rounds)
     res["load"] = os.getloadavg()[0]
-    Path(args.out).write_text(json.dumps(res, indent=1) + "\n")
-    md = table(res)
-    print(md)
-    if args.update_docs:
-        replace_generated(ROOT / "docs" / "performance.md", BEGIN, END, md)
+    write_results(res, args.out, table(res), BEGIN, END, update_docs=args.update_docs)
 
 
 if __name__ == "__main__":
