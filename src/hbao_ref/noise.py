@@ -77,8 +77,8 @@ def noise_texture(*, size: int = 4, seed: int = 0) -> np.ndarray:
 def tile_noise(noise: np.ndarray, rows: np.ndarray, cols: np.ndarray):
     """Rotation fraction and jitter read by pixels ``(rows, cols)`` from a tiled texture."""
     th, tw = noise.shape[:2]
-    # One gather of whole texels by flat index (30x faster than indexing with a row and a column
-    # array: 0.12 ms against 3.5 ms for 65536 pixels); & for a power-of-two size is % exactly.
+    # One gather of whole texels by flat index (10x faster than indexing with a row and a column
+    # array for 65536 pixels, bench/setup_parts.py); & for a power-of-two size is % exactly.
     r = rows & (th - 1) if th & (th - 1) == 0 else rows % th
     c = cols & (tw - 1) if tw & (tw - 1) == 0 else cols % tw
     texel = np.take(noise.reshape(th * tw, 2), r * tw + c, axis=0)

@@ -319,16 +319,14 @@ def normals_at(depth, background, camera: Camera, idx, *, normals=None, P=None, 
     if not finite.all():
         a = tuple(np.where(finite, c, 0.0) for c in a)
     m = _absmax(a)
-    q = a
+    q, e = a, None
     if _needs_scaling(m):
         e = _exponent(m)
         q = tuple(np.ldexp(c, -e) for c in a)
-        qlen = np.sqrt(_dot(q, q))
-        # |n| = 2**e |q| >= MIN_NORMAL_LENGTH, tested without overflow
-        good = finite & (m > 0) & (np.ldexp(qlen, np.minimum(e, 0)) >= MIN_NORMAL_LENGTH)
-    else:  # e = 0: |n| = |q|
-        qlen = np.sqrt(_dot(q, q))
-        good = finite & (m > 0) & (qlen >= MIN_NORMAL_LENGTH)
+    qlen = np.sqrt(_dot(q, q))
+    # |n| = 2**e |q| >= MIN_NORMAL_LENGTH, tested without overflow (unscaled: e = 0, |n| = |q|)
+    length = qlen if e is None else np.ldexp(qlen, np.minimum(e, 0))
+    good = finite & (m > 0) & (length >= MIN_NORMAL_LENGTH)
     safe = np.where(good, qlen, 1.0)
     n = tuple(c / safe for c in q)
     if not good.all():
@@ -347,8 +345,8 @@ def _neg(v):
 
 #: With given normals and a perspective camera, :func:`direction_tangents_at` first tries
 #: :func:`_facing_plane_tangents`, the same arithmetic with the terms the four neighbours share formed
-#: once (every value equal to the general path's, tests/test_estimator.py; 1600x1200 seed formulation,
-#: one tile of 65536 pixels: 3.6 ms against 8.7 ms). False: the general path only (the twin).
+#: once (every value equal to the general path's, tests/test_estimator.py; 2.0x faster on a tile of
+#: 65536 pixels, bench/setup_parts.py). False: the general path only (the twin).
 FAST_TANGENTS = True
 
 

@@ -88,7 +88,7 @@ def downsample_depth(depth, *, normals=None, background_depth: float = np.inf):
 
 #: The first-minimum picks by comparisons of the four strided views of the blocks (the default), or
 #: by ``argmin`` over a copy of the blocks (:func:`downsample_blocks`, the slow twin). The same result,
-#: bit for bit (tests/test_pipeline.py); 1600x1200 with normals: 17 ms against 56-57 ms (medians of 5).
+#: bit for bit (tests/test_pipeline.py); 3.6x faster at 1600x1200 with normals (bench/setup_parts.py).
 FAST = True
 
 
@@ -120,8 +120,8 @@ def downsample_depth_unchecked(d: np.ndarray, *, normals, background_depth: floa
     n = np.asarray(normals)
     if n.shape != (H, W, 3):
         raise ValueError(f"normals must have shape {(H, W, 3)} to match depth, got {n.shape}")
-    # The flat index of each picked texel, gathered as rows of the (H*W, 3) normals (2.6x faster
-    # than indexing with a row and a column array).
+    # The flat index of each picked texel, gathered as rows of the (H*W, 3) normals (one gather,
+    # part of the 3.6x above, instead of indexing with a row and a column array).
     flat = 2 * W * np.arange(h)[:, None] + 2 * np.arange(w)[None, :]
     flat += (pick >> 1) * W
     flat += pick & 1
