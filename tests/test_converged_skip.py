@@ -157,13 +157,22 @@ def test_unsupported_settings_run_plainly():
     assert cm.supported(HBAOParams(radius=0.1), Camera.orthographic(2.0, 8, 8))
 
 
-def test_phi_bound_holds_for_random_geometry():
-    # sin(phi) computed from the unprojected points themselves never exceeds the bound of its block.
-    rng = np.random.default_rng(3)
-    cam = Camera.perspective(70, 320, 240)
-    ax, _, ay, _ = cam.unproject_coefficients()
-    worst = -np.inf
-    for _ in range(200):
+@pytest.mark.parametrize("ortho", [False, True])
+def test_block_test_holds_for_random_geometry(ortho):
+    # Whenever a sample of a block counts (|D'| < 1) and has sin(phi) > T, computed from the unprojected
+    # points themselves, the block test says the block may rise; and it rejects most blocks above their
+    # largest sin(phi) (it is not vacuous).
+    rng = np.random.default_rng(3 + ortho)
+    cam = Camera.orthographic(3.0, 320, 240) if ortho else Camera.perspective(70, 320, 240)
+    ax, bx, ay, by = cam.unproject_coefficients()
+    R = 1.0
+    ex, ey = (bx / R, by / R) if ortho else (ax, ay)
+
+    class B:  # the bound's per-pixel constants, as converged_march._Bounds holds them
+        pass
+
+    held, rejected, tried = 0, 0, 0
+    for _ in range(400):
         x, y = rng.uniform(0, 320), rng.uniform(0, 240)
         theta = rng.uniform(0, 2 * math.pi)
         m0 = int(rng.integers(2, 40))
@@ -173,25 +182,42 @@ def test_phi_bound_holds_for_random_geometry():
         ms = np.arange(m0, m0 + L)
         ocol = np.floor(ms * unit * c + 0.5)
         orow = np.floor(ms * unit * s + 0.5)
-        dp = rng.uniform(2, 40)
+        dp = rng.uniform(2, 40) if not ortho else rng.uniform(-5, 5)
         g = dp - rng.uniform(-1.5, 1.5, size=L) * rng.uniform(0, 1)
-        g = np.maximum(g, 0.05)
-        kx, ky = (math.floor(x) + 0.5 - cam.cx) * ax, (math.floor(y) + 0.5 - cam.cy) * ay
-        P = dp * np.array([kx, -ky, -1.0])
-        S = g[:, None] * np.stack([kx + ax * ocol, -(ky + ay * orow), -np.ones(L)], axis=1)
+        if not ortho:
+            g = np.maximum(g, 0.05)
+        col, row = math.floor(x), math.floor(y)
+        kx, ky = (col + 0.5 - cam.cx) * ax, (row + 0.5 - cam.cy) * ay
+        if ortho:
+            P = np.array([(col + 0.5 - cam.cx) * bx, -(row + 0.5 - cam.cy) * by, -dp]) / R
+            S = np.stack([(col + ocol + 0.5 - cam.cx) * bx, -(row + orow + 0.5 - cam.cy) * by, -g * R], 1) / R
+        else:
+            P = dp * np.array([kx, -ky, -1.0])
+            S = g[:, None] * np.stack([kx + ax * ocol, -(ky + ay * orow), -np.ones(L)], axis=1)
         D = S - P
         r = np.linalg.norm(D, axis=1)
         valid = r < 1
         if not valid.any():
             continue
         sin_phi = (D[:, 2] / r)[valid].max()
-        w2 = (ax * ocol) ** 2 + (ay * orow) ** 2
-        dz, q = np.array([dp - g.min()]), np.array([math.hypot(kx, ky)])
-        up = cm._phi_bound(dz, np.array([dp]), q, float(w2.min()), float(w2.max()), False)[0]
-        # the block test's form, dz > T den, says "may rise" wherever the bound exceeds T
-        den = cm._phi_den(dz, np.array([dp]), q, q + 1, float(w2.min()), float(w2.max()), False)[0]
-        T = sin_phi - 1e-12
-        assert dz[0] > T * den
-        assert sin_phi <= up + 1e-12
-        worst = max(worst, sin_phi - up)
-    assert worst > -0.5  # the bound is not vacuous
+        w = np.stack([ex * ocol, -ey * orow], 1)
+        wmin = float(np.linalg.norm(w, axis=1).min())
+        qpar = None
+        if not ortho:
+            b = B()
+            b.kx, b.ky, b.ex, b.ey = np.array([kx]), np.array([ky]), ex, ey
+            qpar = cm._qpar(b, np.array([math.hypot(kx, ky)]), ocol, orow)
+            # the bound of q_P . w / |w| holds for every offset
+            q_dot = (w @ np.array([kx, -ky])) / np.linalg.norm(w, axis=1)
+            assert qpar[0] >= q_dot.max() - 1e-15
+        dz = np.array([dp - g.min()])
+        for T in (sin_phi - 1e-12, rng.uniform(-1, 1)):
+            need = cm._may_rise(dz, np.array([dp]), np.array([T]), qpar, wmin, ortho)[0]
+            tried += T > sin_phi
+            if T < sin_phi:
+                assert need, (T, sin_phi)
+                held += 1
+            elif not need:
+                rejected += 1
+    assert held > 100
+    assert rejected > 0.3 * tried

@@ -10,12 +10,12 @@ exact zero), so leaving it out changes no bit. Per direction:
 2. the remaining steps are cut into blocks of 1, 2, 4, 8 steps
    (:data:`PER_OCTAVE` blocks per doubling of the step, at most :data:`LONGEST`);
    a block's nearest depth, read from window minima of the depth along the
-   direction (:func:`_window_mins`), bounds ``sin(phi)`` over its texels
-   by ``dz / den`` (:func:`_phi_den`), and the slice tangent's elevation along
-   the direction, widened by how far the snapped texels turn the slice (a
-   Lipschitz bound in the angle, :class:`_Bounds`), bounds ``sin(t + bias)``
-   from below: a pixel with ``dz <= (a_max + floor) den`` skips the block
-   (the comparison without a division);
+   direction (:func:`_window_mins`), and its smallest ``|w|`` decide whether
+   ``sin(phi) > T`` is possible for any of its samples (:func:`_may_rise`), where
+   ``T = a_max + floor`` and the floor bounds ``sin(t + bias)`` from below: the
+   slice tangent's elevation along the direction, widened by how far the snapped
+   texels turn the slice (a Lipschitz bound in the angle, :class:`_Bounds`);
+   a pixel for which it is not skips the block;
 3. in the blocks that remain, each sample's ``sin(phi)`` is computed with the
    sample's own arithmetic and compared with the same floor: for a pixel whose
    block lies in the image at the block's offsets themselves, for the others at
@@ -245,9 +245,7 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
     row = tc.idx // W
     col = tc.idx % W
     dp = tc.dp.astype(np.float64)
-    # Per-pixel terms of the sin(phi) bound (see _phi_bound).
-    qxy = np.hypot(bd.kx, bd.ky)
-    qxy1 = qxy + 1
+    qxy = np.hypot(bd.kx, bd.ky)  # |q_P.xy| (see _may_rise)
     # The tile's depths, padded by the reach of its longest march (clamped to the image), once for all directions.
     reach = int(math.floor(r[0])) + 2 if r.size else 2
     pad = 2 * LONGEST + 2
@@ -318,7 +316,8 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
         ocol = np.floor(dist * dt(c) + dt(0.5)).astype(np.int64)
         orow = np.floor(dist * dt(s) + dt(0.5)).astype(np.int64)
         ocol_t, orow_t, ooff = ocol.astype(dt), orow.astype(dt), orow * W + ocol
-        w2 = (bd.ex * ocol) ** 2 + (bd.ey * orow) ** 2  # |w|^2 of each step (see _phi_bound)
+        wlen = np.hypot(bd.ex * ocol, bd.ey * orow)  # |w| of each step (see _may_rise)
+        qpar = None if bd.ortho else _qpar(bd, qxy, ocol[first - 1:], orow[first - 1:])
         # How far each offset's angle (x right, y up) turns from the direction's (plus rounding room).
         dev = np.abs(np.angle(np.exp(1j * (np.arctan2(-orow, ocol) - theta)))) + 1e-9
         # The last step at which a pixel's texels are still in the image (offsets are monotone per axis);
@@ -355,14 +354,10 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
             j = slice(m0 - 1, m1 - 1)
             gflat = wins[L].reshape(-1)
             dz = dp[:n] - np.take(gflat[int(orow[m0 - 1]) * dbw + int(ocol[m0 - 1]) - omin:], dorigin[:n])
-            den = _phi_den(dz, dp[:n], qxy[:n], qxy1[:n], float(w2[j].min()), float(w2[j].max()), bd.ortho)
             # sin(t + bias) >= sin(tau) - turn * angle (sin is 1-Lipschitz; tau within turn * angle), so a
-            # sample may rise only if sin(phi) > a_max + sin(tau) - turn * angle; sin(phi) <= dz / den.
-            if tc.direction:
-                den *= lift[:n]
-            else:
-                den *= lift[:n] - turn[:n] * float(dev[j].max())
-            need = dz > den
+            # sample may rise only if sin(phi) > a_max + sin(tau) - turn * angle =: T.
+            T = lift[:n] if tc.direction else lift[:n] - turn[:n] * float(dev[j].max())
+            need = _may_rise(dz, dp[:n], T, None if qpar is None else qpar[:n], float(wlen[j].min()), bd.ortho)
             need |= last[:n] < m1 - 1
             sub = np.flatnonzero(need)
             judged[0] += n * (m1 - m0)
@@ -487,41 +482,51 @@ def _rounds(tc: TileConstants, pix, stp, unit, c, s, a_max, wao, horizon):
     wao[upix] = wa
 
 
-def _phi_den(dz, dp, qxy, qxy1, w2min, w2max, ortho):
-    """``den > 0`` with ``sin(phi) <= dz / den`` for the valid samples (``|D'| < 1``) of a block whose largest ``D'z`` is ``dz``.
+def _qpar(bd: _Bounds, qxy, ocol, orow):
+    """An upper bound of ``q_P . w / |w|`` over the offsets ``(ocol, orow)`` (none zero), per pixel.
 
-    Perspective: a texel at offset ``w = (ax dcol, -ay drow, 0)`` lies on the ray ``q_S = q_P + w``
-    and ``D' = g' w - D'z q_P`` exactly (``g' = d'_P - D'z`` its depth), so ``D'.z = D'z`` and
-    ``|D'.xy| >= lat = g' |w| - |D'z| |q_P.xy|``. For ``D'z > 0``, ``sin(phi) = D'z / |D'| <=
-    D'z / sqrt(D'z^2 + lat^2)``, increasing in ``D'z`` (``lat`` falls as ``D'z`` grows): at the
-    block's largest ``D'z`` and smallest ``|w|``. For ``D'z < 0``, ``sin(phi) = D'z / |D'|`` with
-    ``|D'| <= min(1, g' |w| + |D'z| |q_P.xy| + |D'z|)`` (a sample counts only inside the radius),
-    increasing in ``D'z``: at the largest ``D'z`` and ``|w|``. Orthographic: ``D'.xy = w'`` exactly.
-    ``qxy1 = qxy + 1``. The caller compares ``dz > T den`` (no division: 25 % less time in the
-    block test than the bound ``dz / den`` itself).
+    ``q_P = (kx, -ky)`` and ``w = (ex ocol, -ey orow)``, so ``q_P . w / |w| = kx ux + ky uy`` with
+    ``(ux, uy) = (ex ocol, ey orow) / |w|``: each term at its extreme over the offsets, and at most
+    ``|q_P|``.
     """
-    wmin, wmax = math.sqrt(w2min), math.sqrt(w2max)
-    adz = np.abs(dz)
+    wlen = np.hypot(bd.ex * ocol, bd.ey * orow)
+    ux = bd.ex * ocol / wlen
+    uy = bd.ey * orow / wlen
+    q = np.maximum(bd.kx * ux.min(), bd.kx * ux.max())
+    q += np.maximum(bd.ky * uy.min(), bd.ky * uy.max())
+    return np.minimum(q, qxy, out=q)
+
+
+def _may_rise(dz, dp, T, qpar, wmin, ortho):
+    """False only where no valid sample (``|D'| < 1``) of a block with ``sin(phi) > T`` exists, its largest ``D'z`` being ``dz``.
+
+    A sample at texel offset ``w = (ax dcol, -ay drow, 0)`` (perspective) lies on the ray
+    ``q_S = q_P + w``, so ``D' = g' w - D'z q_P`` exactly (``g' = d'_P - D'z`` its depth) and
+    ``|D'.xy| >= D'.xy . w / |w| = g' |w| - D'z q_P . w / |w|``. ``T > 0``: ``sin(phi) > T`` needs
+    ``D'z > 0`` and ``D'z sqrt(1 - T^2) > T |D'.xy|``, hence ``D'z (sqrt(1 - T^2) + T qpar) > T g' |w|``
+    with ``qpar >= q_P . w / |w|``; over the block the left side is largest at the largest ``D'z``
+    and the right side smallest at the nearest depth (``dp - dz``) and smallest ``|w|``.
+    Orthographic: ``D'.xy = w'`` exactly, so ``D'z sqrt(1 - T^2) > T |w'|`` (``qpar`` None).
+    ``T <= 0``: ``sin(phi) > T`` with ``|D'| < 1`` needs ``D'z > T |D'| > T``. No division, no
+    square root per sample of the block (one per pixel). This test leaves 24 % fewer samples to
+    check than the bound ``D'z / sqrt(D'z^2 + (g' |w| - |D'z| |q_P.xy|)^2)`` (rows 900-919 of
+    bunny_1600 at bias 30 deg: 38.4 M against 50.5 M of 127 M samples judged).
+    """
+    f = np.multiply(T, T)
+    np.subtract(1, f, out=f)
+    np.maximum(f, 0, out=f)
+    np.sqrt(f, out=f)
+    if qpar is not None:
+        f += T * qpar
+    f *= dz
     if ortho:
-        den = dz * dz
-        den += w2min
-        far = adz + wmax
+        rhs = T * wmin
     else:
-        g = dp - dz
-        lat = g * wmin
-        lat -= adz * qxy
-        np.maximum(lat, 0, out=lat)
-        lat *= lat
-        den = np.multiply(dz, dz)
-        den += lat
-        far = np.multiply(g, wmax, out=g)
-        far += np.multiply(adz, qxy1, out=adz)
-    np.sqrt(den, out=den)
-    np.minimum(far, 1.0, out=far)
-    return np.where(dz > 0, den, far)
-
-
-def _phi_bound(dz, dp, qxy, w2min, w2max, ortho):
-    """The bound ``dz / den`` of :func:`_phi_den` itself (where ``dz != 0``; 0 at ``dz == 0``)."""
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return dz / _phi_den(dz, dp, qxy, qxy + 1, w2min, w2max, ortho)
+        rhs = np.subtract(dp, dz)
+        rhs *= wmin
+        rhs *= T
+    pos = T > 0
+    need = np.greater(f, rhs)
+    need &= pos
+    need |= np.greater(dz, T) & ~pos
+    return need
