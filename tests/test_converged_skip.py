@@ -221,3 +221,13 @@ def test_block_test_holds_for_random_geometry(ortho):
                 rejected += 1
     assert held > 100
     assert rejected > 0.3 * tried
+
+
+@pytest.mark.parametrize("radius", [1e-101, 1e99, 1e101])
+def test_extreme_scales_bit_identical(radius):
+    # d' = d / R beyond the block test's TAME scales (1e101: every d' below 1e-100) marches plainly;
+    # just inside them (1e99) the skipping runs on d' near 1e-99. Either way the plain march's bits.
+    d, cam, nrm = _crop("bunny", 32, 48)
+    p = HBAOParams(radius=radius, angle_bias_deg=30.0, max_radius_px=12.0)
+    fast, slow = _both(d, cam, p, directions=8, normals=nrm, workers=1)
+    assert np.array_equal(fast, slow)

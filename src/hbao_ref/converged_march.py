@@ -71,6 +71,10 @@ MIN_FACING = 1e-3
 #: rows 900-939 at bias 30 deg 4.8 s against 6.3-6.8 s; rows 590-599 at bias 10 deg 1.27 s against
 #: 1.97 s CPU, at bias 0 2.2 s against 2.3 s (0.5 and 0.7 within 5 % of 0.6; never plain: 8.7 s).
 NEED_LIMIT = 0.6
+#: The scales (``d'_P``, ``|q_P.xy|``, ``|w|``) within which the block test's products can neither
+#: overflow nor underflow where its answer matters (:func:`_may_rise`); a tile or direction outside
+#: them marches plainly.
+TAME = (1e-100, 1e100)
 
 _PER_PIXEL = ("idx", "col", "row", "dp", "kx", "ky", "nx", "ny", "nz", "vx", "vy", "vz", "c")
 
@@ -246,6 +250,8 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
     col = tc.idx % W
     dp = tc.dp.astype(np.float64)
     qxy = np.hypot(bd.kx, bd.ky)  # |q_P.xy| (see _may_rise)
+    # The block test's products stay finite and normal for these scales (see _may_rise); otherwise plainly.
+    tame = size > 0 and TAME[0] <= float(dp.min()) and float(dp.max()) <= TAME[1] and float(qxy.max()) <= TAME[1]
     # The tile's depths, padded by the reach of its longest march (clamped to the image), once for all directions.
     reach = int(math.floor(r[0])) + 2 if r.size else 2
     pad = 2 * LONGEST + 2
@@ -299,7 +305,7 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
                 a_max[sub] = am
                 wao[sub] = wa
 
-        if judged[1] > NEED_LIMIT * judged[0] and k >= 2:
+        if not tame or judged[1] > NEED_LIMIT * judged[0] and k >= 2:
             # Most blocks had to be marched (a small bias: every plane is at its horizon): the plain
             # march is cheaper than judging them, and gives the same bits.
             plain(1, m_max + 1)
@@ -317,6 +323,10 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
         orow = np.floor(dist * dt(s) + dt(0.5)).astype(np.int64)
         ocol_t, orow_t, ooff = ocol.astype(dt), orow.astype(dt), orow * W + ocol
         wlen = np.hypot(bd.ex * ocol, bd.ey * orow)  # |w| of each step (see _may_rise)
+        if not TAME[0] <= float(wlen[first - 1:].min()) <= float(wlen.max()) <= TAME[1]:
+            plain(first, m_max + 1)
+            total += wao
+            continue
         qpar = None if bd.ortho else _qpar(bd, qxy, ocol[first - 1:], orow[first - 1:])
         # How far each offset's angle (x right, y up) turns from the direction's (plus rounding room).
         dev = np.abs(np.angle(np.exp(1j * (np.arctan2(-orow, ocol) - theta)))) + 1e-9
@@ -512,21 +522,26 @@ def _may_rise(dz, dp, T, qpar, wmin, ortho):
     check than the bound ``D'z / sqrt(D'z^2 + (g' |w| - |D'z| |q_P.xy|)^2)`` (rows 900-919 of
     bunny_1600 at bias 30 deg: 38.4 M against 50.5 M of 127 M samples judged).
     """
-    f = np.multiply(T, T)
-    np.subtract(1, f, out=f)
-    np.maximum(f, 0, out=f)
-    np.sqrt(f, out=f)
-    if qpar is not None:
-        f += T * qpar
-    f *= dz
-    if ortho:
-        rhs = T * wmin
-    else:
-        rhs = np.subtract(dp, dz)
-        rhs *= wmin
-        rhs *= T
-    pos = T > 0
-    need = np.greater(f, rhs)
-    need &= pos
-    need |= np.greater(dz, T) & ~pos
+    with np.errstate(invalid="ignore", over="ignore"):
+        # T = -inf (a pixel without a floor) and dz = -inf (a block of background) give NaN here,
+        # and only where pos is False (T = -inf: the second test, true unless dz = -inf) or no
+        # sample counts (dz = -inf). Where T > 0, dz > 0 and f > 0 (else nothing can rise), both
+        # products lie within the TAME scales' squares: finite and normal.
+        f = np.multiply(T, T)
+        np.subtract(1, f, out=f)
+        np.maximum(f, 0, out=f)
+        np.sqrt(f, out=f)
+        if qpar is not None:
+            f += T * qpar
+        f *= dz
+        if ortho:
+            rhs = T * wmin
+        else:
+            rhs = np.subtract(dp, dz)
+            rhs *= wmin
+            rhs *= T
+        pos = T > 0
+        need = np.greater(f, rhs)
+        need &= pos
+        need |= np.greater(dz, T) & ~pos
     return need
