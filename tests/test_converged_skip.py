@@ -212,7 +212,7 @@ def test_block_test_holds_for_random_geometry(ortho):
             assert qpar[0] >= q_dot.max() - 1e-15
         dz = np.array([dp - g.min()])
         for T in (sin_phi - 1e-12, rng.uniform(-1, 1)):
-            need = cm._may_rise(dz, np.array([dp]), np.array([T]), qpar, wmin, ortho)[0]
+            need = cm._BlockTest(np.array([T]), np.array([dp]), qpar, ortho).need(dz, wmin)[0]
             tried += T > sin_phi
             if T < sin_phi:
                 assert need, (T, sin_phi)
@@ -231,3 +231,49 @@ def test_extreme_scales_bit_identical(radius):
     p = HBAOParams(radius=radius, angle_bias_deg=30.0, max_radius_px=12.0)
     fast, slow = _both(d, cam, p, directions=8, normals=nrm, workers=1)
     assert np.array_equal(fast, slow)
+
+
+def test_arc_floor_holds_for_random_normals():
+    # arc_floor(lo, hi) never exceeds sin(t + bias) of the slice of any offset angle in [lo, hi], computed
+    # from the slice tangent T = (n.V) D - (n.D) V of an offset D at that angle (1 where t + bias >= 90 deg,
+    # where a sample does not count); and it is close to that minimum (within the room the arc leaves).
+    from hbao_ref.march import TileConstants
+    from hbao_ref.prepare import prepare_params
+
+    rng = np.random.default_rng(5)
+    h, w = 24, 32
+    cam = Camera.perspective(75, w, h)
+    depth = rng.uniform(2, 6, (h, w))
+    nrm = rng.normal(size=(h, w, 3))
+    nrm[..., 2] = np.abs(nrm[..., 2]) + 0.2  # facing the camera (+z towards the eye)
+    nrm /= np.linalg.norm(nrm, axis=-1, keepdims=True)
+    p = HBAOParams(radius=0.5, angle_bias_deg=30.0, steps=1, directions=8, noise="none")
+    prep = prepare_params(depth, cam, p, nrm, np.float64)
+    idx = np.arange(h * w)
+    tc = TileConstants(prep, idx, np.float64, p)
+    bd = cm._Bounds(prep, tc, p)
+    ax, _, ay, _ = cam.unproject_coefficients()
+    n = np.stack([tc.nx, tc.ny, tc.nz], 1)
+    V = np.stack([tc.vx, tc.vy, tc.vz], 1)
+    q = np.stack([tc.kx, -tc.ky, -np.ones(idx.size)], 1)
+    b = math.radians(30.0)
+    held = gap = 0
+    for _ in range(60):
+        lo = rng.uniform(-math.pi, math.pi)
+        hi = lo + rng.uniform(0, 0.6)
+        f = bd.arc_floor(lo, hi)
+        truth = np.full(idx.size, np.inf)
+        for psi in np.linspace(lo, hi, 41):
+            # the texel at a small offset along psi (x right, y up), on its own ray at the pixel's depth
+            D = np.stack([ax * math.cos(psi) * np.ones(idx.size), ay * math.sin(psi) * np.ones(idx.size),
+                          np.zeros(idx.size)], 1)
+            D = D + 1e-6 * q  # any depth change lies in the same slice (it holds the eye and P)
+            T = (n * V).sum(1)[:, None] * D - (n * D).sum(1)[:, None] * V
+            t = np.arcsin(np.clip(T[:, 2] / np.linalg.norm(T, axis=1), -1, 1))
+            truth = np.minimum(truth, np.where(t + b >= math.pi / 2, 1.0, np.sin(t + b)))
+        ok = np.isfinite(f)
+        assert np.all(f[ok] <= truth[ok] + 1e-9)
+        held += int(ok.sum())
+        gap = max(gap, float(np.max(truth[ok] - f[ok], initial=0)))
+    assert held > 0.5 * 60 * idx.size  # most pixels get a floor
+    assert gap < 0.2  # tight: apart only where an end passes t + bias = 90 deg (there the truth is 1)

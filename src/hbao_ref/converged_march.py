@@ -11,7 +11,7 @@ exact zero), so leaving it out changes no bit. Per direction:
    (:data:`PER_OCTAVE` blocks per doubling of the step, at most :data:`LONGEST`);
    a block's nearest depth, read from window minima of the depth along the
    direction (:func:`_window_mins`), and its smallest ``|w|`` decide whether
-   ``sin(phi) > T`` is possible for any of its samples (:func:`_may_rise`), where
+   ``sin(phi) > T`` is possible for any of its samples (:class:`_BlockTest`), where
    ``T = a_max + floor`` and the floor bounds ``sin(t + bias)`` from below: the
    slice tangent's elevation along the direction, widened by how far the snapped
    texels turn the slice (a Lipschitz bound in the angle, :class:`_Bounds`);
@@ -72,7 +72,7 @@ MIN_FACING = 1e-3
 #: 1.97 s CPU, at bias 0 2.2 s against 2.3 s (0.5 and 0.7 within 5 % of 0.6; never plain: 8.7 s).
 NEED_LIMIT = 0.6
 #: The scales (``d'_P``, ``|q_P.xy|``, ``|w|``) within which the block test's products can neither
-#: overflow nor underflow where its answer matters (:func:`_may_rise`); a tile or direction outside
+#: overflow nor underflow where its answer matters (:class:`_BlockTest`); a tile or direction outside
 #: them marches plainly.
 TAME = (1e-100, 1e100)
 
@@ -143,6 +143,12 @@ class _Bounds:
             turn = np.sqrt(hi / lo)  # |dT^/dpsi| <= sigma_max / sigma_min of [A B]
         self.turn = np.where((lo > 0) & (c >= MIN_FACING) & (turn <= MAX_TURN), turn, np.inf)
         self.b = math.radians(params.angle_bias_deg)
+        # The lowest point of the great circle that T(psi) / |T| runs along (sin t is its elevation):
+        # T(psi*) is along -(z - (z.N) N), N = A x B, i.e. G [alpha, beta] = [-A.z, -B.z] (G = [A B]'[A B]).
+        with np.errstate(divide="ignore", invalid="ignore"):
+            alpha = (B[2] * ab - A[2] * bb) / det
+            beta = (A[2] * ab - B[2] * aa) / det
+        self.psi_low = np.arctan2(beta, alpha)
         # slice_floor's terms, NaN where the tangent is ill-conditioned (its floor is then -1)
         bad = np.where(np.isfinite(self.turn), 0.0, np.nan)
         self.AB = [(a + bad, b + bad) for a, b in zip(A, B)]
@@ -173,6 +179,19 @@ class _Bounds:
             low[T[2] > math.cos(self.b)] = 1.0
         low[~np.isfinite(low)] = -1.0
         return low
+
+    def arc_floor(self, lo: float, hi: float):
+        """A floor of ``sin(t + bias)`` over the slices of every offset angle in ``[lo, hi]`` (x right, y up).
+
+        As ``psi`` runs over ``[lo, hi]``, ``T(psi) / |T|`` runs monotonically along an arc of one great
+        circle, on which ``sin t`` is a sinusoid: unless the arc holds its lowest point, ``t`` is
+        smallest at an end, and ``sin(t + bias)`` (1 where ``t + bias >= 90 deg``) grows with ``t``.
+        ``-inf`` (no floor) where the arc holds it or the tangent is ill-conditioned.
+        """
+        f = np.minimum(self.tangent_floor(math.cos(lo), -math.sin(lo)), self.tangent_floor(math.cos(hi), -math.sin(hi)))
+        inside = np.mod(self.psi_low - lo, 2 * math.pi) <= hi - lo
+        f[inside | ~np.isfinite(self.turn) | ~np.isfinite(self.psi_low)] = -np.inf
+        return f
 
     def tangent_floor(self, c: float, s: float):
         """``sin(tau(theta))``, ``tau = t + bias`` of the slice along the direction ``(c, s)`` (y down); -1 where undefined.
@@ -249,8 +268,8 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
     row = tc.idx // W
     col = tc.idx % W
     dp = tc.dp.astype(np.float64)
-    qxy = np.hypot(bd.kx, bd.ky)  # |q_P.xy| (see _may_rise)
-    # The block test's products stay finite and normal for these scales (see _may_rise); otherwise plainly.
+    qxy = np.hypot(bd.kx, bd.ky)  # |q_P.xy| (see _BlockTest)
+    # The block test's products stay finite and normal for these scales (see _BlockTest); otherwise plainly.
     tame = size > 0 and TAME[0] <= float(dp.min()) and float(dp.max()) <= TAME[1] and float(qxy.max()) <= TAME[1]
     # The tile's depths, padded by the reach of its longest march (clamped to the image), once for all directions.
     reach = int(math.floor(r[0])) + 2 if r.size else 2
@@ -259,7 +278,12 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
     xa, xb = int(col.min()) - reach - pad, int(col.max()) + reach + pad + 1
     depth2d = prep.depth_r.reshape(H, W)
     base = depth2d[np.clip(np.arange(ya, yb), 0, H - 1)[:, None], np.clip(np.arange(xa, xb), 0, W - 1)[None, :]]
-    base = base.astype(np.float64)
+    # In float32 rounded down (a lower bound of every depth; inf stays inf): the window minima move half
+    # the bytes of float64.
+    base32 = base.astype(np.float32)
+    fix = base32 > base
+    base32[fix] = np.nextafter(base32[fix], np.float32(-np.inf))
+    base = base32
     # Per direction, the rows/columns of base around the tile swept by its offsets (see below).
     reach_y0, reach_y1 = int(row.min()) - ya - pad, int(row.max()) - ya + pad + 1
     reach_x0, reach_x1 = int(col.min()) - xa - pad, int(col.max()) - xa + pad + 1
@@ -322,7 +346,7 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
         ocol = np.floor(dist * dt(c) + dt(0.5)).astype(np.int64)
         orow = np.floor(dist * dt(s) + dt(0.5)).astype(np.int64)
         ocol_t, orow_t, ooff = ocol.astype(dt), orow.astype(dt), orow * W + ocol
-        wlen = np.hypot(bd.ex * ocol, bd.ey * orow)  # |w| of each step (see _may_rise)
+        wlen = np.hypot(bd.ex * ocol, bd.ey * orow)  # |w| of each step (see _BlockTest)
         if not TAME[0] <= float(wlen[first - 1:].min()) <= float(wlen.max()) <= TAME[1]:
             plain(first, m_max + 1)
             total += wao
@@ -356,6 +380,19 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
         # nearest depth, then the samples of the blocks that pass by their own sin(phi).
         floor_a = a_max.astype(np.float64) - margin
         lift = floor_a + low0
+        if not tc.direction:
+            # The floor over the arc of every offset's angle (steps from `first` on), where it beats the
+            # Lipschitz one: a pixel then judges a block against the larger of the two.
+            sdev = np.angle(np.exp(1j * (np.arctan2(-orow[first - 1:], ocol[first - 1:]) - theta)))
+            lift_arc = floor_a + bd.arc_floor(theta + float(sdev.min()) - 1e-9, theta + float(sdev.max()) + 1e-9)
+        # One T per pixel for the block test of every block (the smallest: at the largest turn of the
+        # offsets; with the arc's floor where it is larger); the samples of a block that passes are
+        # judged against the block's own T.
+        if tc.direction:
+            T_dir = lift
+        else:
+            T_dir = np.maximum(lift - turn * float(dev[first - 1:].max()), lift_arc)
+        test = _BlockTest(T_dir, dp, qpar, bd.ortho)
         cand_pix, cand_step = [], []
         for m0, m1, L in blocks:
             n = int(counts[m0 - 1])
@@ -364,10 +401,8 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
             j = slice(m0 - 1, m1 - 1)
             gflat = wins[L].reshape(-1)
             dz = dp[:n] - np.take(gflat[int(orow[m0 - 1]) * dbw + int(ocol[m0 - 1]) - omin:], dorigin[:n])
-            # sin(t + bias) >= sin(tau) - turn * angle (sin is 1-Lipschitz; tau within turn * angle), so a
-            # sample may rise only if sin(phi) > a_max + sin(tau) - turn * angle =: T.
-            T = lift[:n] if tc.direction else lift[:n] - turn[:n] * float(dev[j].max())
-            need = _may_rise(dz, dp[:n], T, None if qpar is None else qpar[:n], float(wlen[j].min()), bd.ortho)
+            with np.errstate(invalid="ignore", over="ignore"):  # see _BlockTest.need
+                need = test.need(dz, float(wlen[j].min()))
             need |= last[:n] < m1 - 1
             sub = np.flatnonzero(need)
             judged[0] += n * (m1 - m0)
@@ -377,6 +412,13 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
                 stats[1] += sub.size * (m1 - m0)
             if sub.size == 0:
                 continue
+            # sin(t + bias) >= sin(tau) - turn * angle (sin is 1-Lipschitz; tau within turn * angle), so a
+            # sample may rise only if sin(phi) > a_max + sin(tau) - turn * angle =: T (or the arc's floor).
+            if tc.direction:
+                T = lift
+            else:
+                T = np.zeros(size)
+                T[sub] = np.maximum(lift[sub] - turn[sub] * float(dev[j].max()), lift_arc[sub])
             # The block's samples of these pixels, up to sin(phi), by the sample's own arithmetic: for the
             # pixels whose texels all lie in the image, at the block's offsets themselves (nothing to clamp:
             # 13 fewer passes over the samples); for the others at the clamped texels.
@@ -411,10 +453,7 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
                 # A sample may rise only where it counts (r2 < 1) and sin(phi) - low > a_max; outside the
                 # image (clamped texels, where the tangent bound does not hold) every sample is a candidate.
                 sin_phi = Dz / np.sqrt(r2 + tc.tiny)
-                if tc.direction:
-                    ok = sin_phi > lift[grp][None, :]
-                else:
-                    ok = sin_phi > lift[grp][None, :] - turn[grp][None, :] * dev[j, None]
+                ok = sin_phi > T[grp][None, :]  # the block's own T
                 if edge:
                     # Clamped texels turn the slice arbitrarily: there, sin(t + bias) of the texel's own slice,
                     # computed for the whole block (on bunny_1600 92 % of these samples are clamped).
@@ -507,41 +546,50 @@ def _qpar(bd: _Bounds, qxy, ocol, orow):
     return np.minimum(q, qxy, out=q)
 
 
-def _may_rise(dz, dp, T, qpar, wmin, ortho):
-    """False only where no valid sample (``|D'| < 1``) of a block with ``sin(phi) > T`` exists, its largest ``D'z`` being ``dz``.
+class _BlockTest:
+    """Whether a block may hold a valid sample (``|D'| < 1``) with ``sin(phi) > T``, from its largest ``D'z``.
 
     A sample at texel offset ``w = (ax dcol, -ay drow, 0)`` (perspective) lies on the ray
     ``q_S = q_P + w``, so ``D' = g' w - D'z q_P`` exactly (``g' = d'_P - D'z`` its depth) and
     ``|D'.xy| >= D'.xy . w / |w| = g' |w| - D'z q_P . w / |w|``. ``T > 0``: ``sin(phi) > T`` needs
     ``D'z > 0`` and ``D'z sqrt(1 - T^2) > T |D'.xy|``, hence ``D'z (sqrt(1 - T^2) + T qpar) > T g' |w|``
-    with ``qpar >= q_P . w / |w|``; over the block the left side is largest at the largest ``D'z``
-    and the right side smallest at the nearest depth (``dp - dz``) and smallest ``|w|``.
-    Orthographic: ``D'.xy = w'`` exactly, so ``D'z sqrt(1 - T^2) > T |w'|`` (``qpar`` None).
-    ``T <= 0``: ``sin(phi) > T`` with ``|D'| < 1`` needs ``D'z > T |D'| > T``. No division, no
-    square root per sample of the block (one per pixel). This test leaves 24 % fewer samples to
-    check than the bound ``D'z / sqrt(D'z^2 + (g' |w| - |D'z| |q_P.xy|)^2)`` (rows 900-919 of
-    bunny_1600 at bias 30 deg: 38.4 M against 50.5 M of 127 M samples judged).
+    with ``qpar >= q_P . w / |w|`` (:func:`_qpar`); over a block the left side is largest at the largest
+    ``D'z`` and the right side smallest at the nearest depth (``d'_P - dz``) and smallest ``|w|``.
+    Orthographic: ``D'.xy = w'`` exactly, so ``D'z sqrt(1 - T^2) > T |w'|``. ``T <= 0``: ``sin(phi) > T``
+    with ``|D'| < 1`` needs ``D'z > T |D'| > T``.
+
+    Written as ``dz (F + T+ |w|) > T+ d'_P |w| + T-`` (``T+ = max(T, 0)``, ``T- = min(T, 0)``, ``F =
+    sqrt(1 - T^2) + T qpar`` where ``T > 0``, else 1), whose per-pixel terms are formed once per
+    direction: a block costs one window read and six operations. Against the bound ``D'z / sqrt(D'z^2 +
+    (g' |w| - |D'z| |q_P.xy|)^2)`` with one ``T`` per block this leaves fewer samples to check and
+    takes less time (docs/performance.md, "Skipping samples that cannot rise").
     """
-    with np.errstate(invalid="ignore", over="ignore"):
-        # T = -inf (a pixel without a floor) and dz = -inf (a block of background) give NaN here,
-        # and only where pos is False (T = -inf: the second test, true unless dz = -inf) or no
-        # sample counts (dz = -inf). Where T > 0, dz > 0 and f > 0 (else nothing can rise), both
-        # products lie within the TAME scales' squares: finite and normal.
-        f = np.multiply(T, T)
-        np.subtract(1, f, out=f)
-        np.maximum(f, 0, out=f)
-        np.sqrt(f, out=f)
-        if qpar is not None:
-            f += T * qpar
-        f *= dz
-        if ortho:
-            rhs = T * wmin
-        else:
-            rhs = np.subtract(dp, dz)
-            rhs *= wmin
-            rhs *= T
-        pos = T > 0
-        need = np.greater(f, rhs)
-        need &= pos
-        need |= np.greater(dz, T) & ~pos
-    return need
+
+    def __init__(self, T, dp, qpar, ortho):
+        with np.errstate(invalid="ignore", over="ignore"):
+            pos = T > 0
+            S = np.multiply(T, T)
+            np.subtract(1, S, out=S)
+            np.maximum(S, 0, out=S)
+            np.sqrt(S, out=S)
+            if qpar is not None:
+                S += T * qpar
+            self.F = np.where(pos, S, 1.0)
+            self.Tp = np.where(pos, T, 0.0)
+            self.Tdp = self.Tp if ortho else self.Tp * dp
+            self.Tn = np.where(pos, 0.0, T)
+            self.ortho = ortho
+
+    def need(self, dz, wmin):
+        """For the first ``dz.size`` pixels, whose blocks' largest ``D'z`` is ``dz`` and smallest ``|w|`` ``wmin``.
+
+        NaN (a block of background, ``dz = -inf``, at ``F + T+ |w| = 0``) says no, rightly: no sample
+        counts there. The caller ignores the invalid-value warning of that case.
+        """
+        n = dz.size
+        x = np.multiply(self.Tp[:n], wmin)
+        x += self.F[:n]
+        x *= dz
+        y = np.multiply(self.Tdp[:n], wmin)
+        y += self.Tn[:n]
+        return x > y
