@@ -10,16 +10,19 @@ exact zero), so leaving it out changes no bit. Per direction:
 2. the remaining steps are cut into blocks of 1, 2, 4, 8 steps
    (:data:`PER_OCTAVE` blocks per doubling of the step, at most :data:`LONGEST`);
    a block's nearest depth, read from window minima of the depth along the
-   direction (:func:`_window_mins`), and its smallest ``|w|`` decide whether
-   ``sin(phi) > T`` is possible for any of its samples (:class:`_BlockTest`), where
-   ``T = a_max + floor`` and the floor bounds ``sin(t + bias)`` from below: the
-   slice tangent's elevation along the direction, widened by how far the snapped
-   texels turn the slice (a Lipschitz bound in the angle, :class:`_Bounds`);
+   direction (:func:`_window_mins`, float32 rounded down), and its smallest
+   ``|w|`` decide whether ``sin(phi) > T`` is possible for any of its samples
+   (:class:`_BlockTest`), where ``T = a_max + floor`` and the floor bounds
+   ``sin(t + bias)`` from below (:class:`_Bounds`): the larger of the slice
+   tangent's elevation along the direction less how far the snapped texels
+   turn the slice (a Lipschitz bound in the angle), and the smaller of its
+   values at the ends of the arc of the offsets' angles (:meth:`_Bounds.arc_floor`);
    a pixel for which it is not skips the block;
 3. in the blocks that remain, each sample's ``sin(phi)`` is computed with the
-   sample's own arithmetic and compared with the same floor: for a pixel whose
-   block lies in the image at the block's offsets themselves, for the others at
-   the clamped texels, with the exact floor of each clamped texel's own slice;
+   sample's own arithmetic and compared with the block's own ``T``: for a pixel
+   whose block lies in the image at the block's offsets themselves, for the
+   others at the clamped texels, with the exact floor of each clamped texel's
+   own slice;
 4. the samples left (1 % of all on bunny_1600 at bias 30 deg) are evaluated
    in one :meth:`TileConstants.terms` call per direction on gathered copies of
    their pixels' constants (elementwise IEEE arithmetic does not depend on which
