@@ -417,17 +417,16 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
                 continue
             # sin(t + bias) >= sin(tau) - turn * angle (sin is 1-Lipschitz; tau within turn * angle), so a
             # sample may rise only if sin(phi) > a_max + sin(tau) - turn * angle =: T (or the arc's floor).
-            if tc.direction:
-                T = lift
-            else:
-                T = np.zeros(size)
-                T[sub] = np.maximum(lift[sub] - turn[sub] * float(dev[j].max()), lift_arc[sub])
+            T = lift[sub]
+            if not tc.direction:
+                T -= turn[sub] * float(dev[j].max())
+                np.maximum(T, lift_arc[sub], out=T)
             # The block's samples of these pixels, up to sin(phi), by the sample's own arithmetic: for the
             # pixels whose texels all lie in the image, at the block's offsets themselves (nothing to clamp:
             # 13 fewer passes over the samples); for the others at the clamped texels.
             inner = last[sub] >= m1 - 1
             steps = np.arange(m0, m1)[:, None]
-            for grp, edge in ((sub[inner], False), (sub[~inner], True)):
+            for grp, Tg, edge in ((sub[inner], T[inner], False), (sub[~inner], T[~inner], True)):
                 if grp.size == 0:
                     continue
                 if edge:
@@ -456,7 +455,7 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
                 # A sample may rise only where it counts (r2 < 1) and sin(phi) - low > a_max; outside the
                 # image (clamped texels, where the tangent bound does not hold) every sample is a candidate.
                 sin_phi = Dz / np.sqrt(r2 + tc.tiny)
-                ok = sin_phi > T[grp][None, :]  # the block's own T
+                ok = sin_phi > Tg[None, :]  # the block's own T
                 if edge:
                     # Clamped texels turn the slice arbitrarily: there, sin(t + bias) of the texel's own slice,
                     # computed for the whole block (on bunny_1600 92 % of these samples are clamped).
