@@ -154,7 +154,8 @@ class TileConstants:
         Txy2 = Tx * Tx
         Txy2 += Ty * Ty
         T2 = Txy2 + Tz * Tz
-        inv_T = 1 / np.sqrt(T2 + self.tiny)
+        # 1 / |T| only where the bias mode reads it (the tangent form of the bias does not)
+        inv_T = None if self.tangent_bias else 1 / np.sqrt(T2 + self.tiny)
         h0 = self._biased_sine(Tz, Txy2, inv_T)
         if not self.tangent_bias:
             h0 = np.where(Tz * inv_T >= self.cos_b, self.dtype(1), h0)
