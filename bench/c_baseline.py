@@ -143,16 +143,26 @@ def c32_pipeline(lib, depth, camera, normals, p: HBAOParams, blur: BlurParams, f
                              normals if resolution == "full" else nh, p)
     ao = np.empty((h, w), np.float32)
 
-    def run():
-        if resolution != "full":
-            lib.downsample_c32(H, W, fptr(d32), fptr(n32), fptr(dd), fptr(nn))
+    def downsample():
+        lib.downsample_c32(H, W, fptr(d32), fptr(n32), fptr(dd), fptr(nn))
+
+    def estimate():
         lib.hbao_c32(h, w, fptr(dd), fptr(nn), fptr(tu), fptr(tv), fptr(rot), fptr(jit), cam.fx, cam.fy, cam.cx,
                      cam.cy, p.radius, p.directions, p.steps, p.angle_bias_deg, code, fptr(ao))
+
+    def filt():
         if resolution == "full":
             lib.blur_c32(H, W, fptr(ao), fptr(d32), blur.radius_px, blur.sigma_range, fptr(out))
         else:
             lib.upsample_c32(H, W, fptr(ao), fptr(dd), fptr(d32), blur.radius_px, blur.sigma_range, fptr(out))
 
+    parts = ([("downsampling", downsample)] if resolution != "full" else []) + [("AO", estimate), ("blur", filt)]
+
+    def run():
+        for _, f in parts:
+            f()
+
+    run.parts = parts  # (name, call) in order: what bench/omp_parts.py times one by one
     return run, ao, out
 
 
