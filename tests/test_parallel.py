@@ -108,3 +108,67 @@ def test_auto_uses_processes_only_where_safe_and_worth_it(monkeypatch):
         assert parallel.use_processes(2, 10**7)
     monkeypatch.setattr(parallel, "PROCESSES", "threads")
     assert not parallel.use_processes(2, 10**7)
+
+
+def _record_pid(out):
+    def fn(i):
+        import time
+
+        time.sleep(0.01)
+        out[i] = os.getpid()
+    return fn
+
+
+def test_the_caller_takes_items_beside_its_workers():
+    out = parallel.shared_ones(24, np.float64)
+    done = []
+    parallel.run_processes(_record_pid(out), range(24), 3, on_done=lambda: done.append(1))
+    pids = set(out.astype(int).tolist())
+    assert os.getpid() in pids and len(pids) == 3  # the caller and two forked workers
+    assert len(done) == 24  # on_done once per item, whoever ran it
+
+
+def _caller_fails(parent, seen):
+    def fn(i):
+        import time
+
+        if os.getpid() == parent:
+            time.sleep(0.02)  # the workers take their items meanwhile
+            raise KeyError(f"item {i} in the caller")
+        seen[i] = os.getpid()
+        time.sleep(0.05)
+    return fn
+
+
+def test_an_error_in_the_caller_waits_for_the_workers():
+    seen = parallel.shared_ones(8, np.float64)
+    with pytest.raises(KeyError, match="in the caller"):
+        parallel.run_processes(_caller_fails(os.getpid(), seen), range(8), 3)
+    workers = {int(p) for p in seen.tolist() if p != 1}
+    assert workers  # the workers took items
+    for pid in workers:
+        with pytest.raises(ChildProcessError):
+            os.waitpid(pid, os.WNOHANG)  # each was waited for: it is no longer a child of this process
+
+
+class _Unpicklable(Exception):
+    def __reduce__(self):
+        raise TypeError("cannot pickle")
+
+
+def _worker_only(parent, how):
+    def fn(i):
+        if os.getpid() != parent:
+            if how == "exit":
+                os._exit(3)
+            raise _Unpicklable("nope")
+        import time
+
+        time.sleep(0.01)
+    return fn
+
+
+@pytest.mark.parametrize("how,match", [("exit", "ended with status"), ("unpicklable", "in a worker process")])
+def test_a_worker_that_dies_or_cannot_report_is_an_error(how, match):
+    with pytest.raises(RuntimeError, match=match):
+        parallel.run_processes(_worker_only(os.getpid(), how), range(8), 2)

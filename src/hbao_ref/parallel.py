@@ -4,9 +4,9 @@ NumPy releases the GIL inside its array kernels, so threads overlap the
 kernels; but the Python between the many short calls of the march holds the
 GIL and serialises them (two threads gave only 1.06-1.34x over one on this
 project's 2-core machine). :func:`run_processes` runs the items in forked
-worker processes instead: they inherit the inputs (copy on write, nothing is
-copied or pickled) and write into an output in shared memory
-(:func:`shared_ones`). Measured in docs/performance.md ("Cores").
+worker processes instead, and in the caller beside them: they inherit the
+inputs (copy on write, nothing is copied or pickled) and write into an output
+in shared memory (:func:`shared_ones`). Measured in docs/performance.md ("Cores").
 Items write disjoint parts of the output and do not depend on each other, so
 the result is the same, bit for bit, for any number of workers, threads or
 processes.
@@ -17,6 +17,7 @@ from __future__ import annotations
 import mmap
 import multiprocessing
 import os
+import pickle
 import threading
 
 import numpy as np
@@ -91,28 +92,90 @@ def shared_ones(n: int, dtype) -> np.ndarray:
     return out
 
 
-_JOB = None  # (fn, items) of the running run_processes, inherited by its forked workers
-
-
-def _run_item(i):
-    fn, items = _JOB
-    fn(items[i])
-
-
 def run_processes(fn, items, workers: int, *, on_done=None) -> None:
-    """Call ``fn(item)`` for every item in ``workers`` forked processes (``on_done()`` after each).
+    """Call ``fn(item)`` for every item in this process and ``workers - 1`` forked ones (``on_done()`` after each).
 
-    ``fn`` runs in a child that inherits this process's memory as it was at the call (copy on
-    write): its results must go to memory shared with the parent (:func:`shared_ones`). Items are
-    handed out one at a time, as workers become free; an exception in a worker is raised here.
+    ``fn`` runs either here or in a child that inherits this process's memory as it was at the
+    call (copy on write): its results must go to memory shared with the parent
+    (:func:`shared_ones`). Items are handed out one at a time, as workers become free, from a
+    counter in shared memory; the caller takes items too, since its heap is warm: a forked worker
+    pays page faults on its first tiles (docs/performance.md, "Part by part": 1.03-1.06x on the
+    AO against a pool of ``workers`` children). An exception here or in a worker stops the
+    handing out, and is raised here once every worker has finished its item.
     """
-    global _JOB
     items = list(items)
-    _JOB = (fn, items)
+    n = len(items)
+    if n == 0:
+        return
+    state = np.frombuffer(mmap.mmap(-1, 16), dtype=np.int64, count=2)  # next item, items done
+    state[:] = 0
+    lock = multiprocessing.get_context("fork").Lock()
+
+    def take() -> int:
+        with lock:
+            i = int(state[0])
+            state[0] = i + 1
+        return i
+
+    def work(report=None) -> None:
+        while (i := take()) < n:
+            fn(items[i])
+            with lock:
+                state[1] += 1
+            if report is not None:
+                report()
+
+    children = []
+    for _ in range(min(workers, n) - 1):
+        r, w = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # the worker: its items, then its exception (pickled) down the pipe, and out
+            os.close(r)
+            code = 0
+            try:
+                work()
+            except BaseException as e:  # noqa: BLE001 (everything is reported to the caller)
+                code = 1
+                with lock:
+                    state[0] = n  # no more items for anyone
+                try:
+                    data = pickle.dumps(e)
+                except Exception:  # noqa: BLE001
+                    data = pickle.dumps(RuntimeError(f"in a worker process: {e!r}"))
+                try:
+                    with os.fdopen(w, "wb") as f:
+                        f.write(data)
+                except OSError:
+                    pass
+            finally:
+                os._exit(code)
+        os.close(w)
+        children.append((pid, r))
+
+    reported = 0
+
+    def report():
+        nonlocal reported
+        if on_done is not None:
+            done = int(state[1])
+            for _ in range(done - reported):
+                on_done()
+            reported = done
+
+    error = None
     try:
-        with multiprocessing.get_context("fork").Pool(min(workers, len(items))) as pool:
-            for _ in pool.imap_unordered(_run_item, range(len(items))):
-                if on_done is not None:
-                    on_done()
-    finally:
-        _JOB = None
+        work(report)
+    except BaseException as e:  # noqa: BLE001 (raised below, after the workers)
+        error = e
+        with lock:
+            state[0] = n  # no more items for anyone
+    for pid, r in children:
+        with os.fdopen(r, "rb") as f:
+            data = f.read()
+        _, status = os.waitpid(pid, 0)
+        if error is None and (data or status != 0):
+            error = pickle.loads(data) if data else RuntimeError(
+                f"a worker process (pid {pid}) ended with status {status} before finishing its items")
+    if error is not None:
+        raise error
+    report()
