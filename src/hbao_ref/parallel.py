@@ -98,10 +98,10 @@ def run_processes(fn, items, workers: int, *, on_done=None) -> None:
     ``fn`` runs either here or in a child that inherits this process's memory as it was at the
     call (copy on write): its results must go to memory shared with the parent
     (:func:`shared_ones`). Items are handed out one at a time, as workers become free, from a
-    counter in shared memory; the caller takes items too, since its heap is warm: a forked worker
-    pays page faults on its first tiles (docs/performance.md, "Part by part": 1.03-1.06x on the
-    AO against a pool of ``workers`` children). An exception here or in a worker stops the
-    handing out, and is raised here once every worker has finished its item.
+    counter in shared memory; the caller takes items too, which saves one fork and a pool's start
+    (docs/performance.md, "Part by part": 1.02-1.12x on the AO against a pool of ``workers``
+    children). An exception here or in a worker stops the handing out, and is raised here once
+    every worker has finished its item.
     """
     items = list(items)
     n = len(items)
