@@ -498,7 +498,6 @@ def fmt(x, nd=4):
 
 def summary_markdown(res) -> str:
     prov, rows, scenes = res["provenance"], res["rows"], res["settings"]["scenes"]
-    bias = res["settings"]["hbao_params"]["angle_bias_deg"]
     L = []
     m = prov["machine"]
     g = prov["git"]

@@ -38,7 +38,6 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 import common  # noqa: E402
 
-import hbao_ref  # noqa: E402
 from hbao_ref import BlurParams, HBAOParams, cross_bilateral_blur, hbao, render  # noqa: E402
 from hbao_ref import _blur_kernel  # noqa: E402
 from hbao_ref.synthetic import sphere_scene  # noqa: E402

@@ -30,7 +30,6 @@ import argparse
 import sys
 import tempfile
 import tomllib
-from collections import Counter
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
