@@ -303,7 +303,6 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
             horizon = tc.horizon(np.full(size, dt(c), dtype=dt), np.full(size, dt(s), dtype=dt))
             # The SDK's rule compares with sin h0 itself; undefined tangents never count (treated as 1).
             low0 = np.where(horizon[1], horizon[0].astype(np.float64), 1.0)
-            turn = np.zeros(size)
         else:
             low0 = bd.tangent_floor(c, s)
             turn = bd.turn
@@ -355,8 +354,11 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
             total += wao
             continue
         qpar = None if bd.ortho else _qpar(bd, qxy, ocol[first - 1:], orow[first - 1:])
-        # How far each offset's angle (x right, y up) turns from the direction's (plus rounding room).
-        dev = np.abs(np.angle(np.exp(1j * (np.arctan2(-orow, ocol) - theta)))) + 1e-9
+        if not tc.direction:
+            # How far each offset's angle (x right, y up) turns from the direction's, signed, and its size
+            # (plus rounding room): what the slice tangent's floors allow for.
+            sdev = np.angle(np.exp(1j * (np.arctan2(-orow, ocol) - theta)))
+            dev = np.abs(sdev) + 1e-9
         # The last step at which a pixel's texels are still in the image (offsets are monotone per axis);
         # a block beyond it is marched plainly (clamped or skipped texels have no bound here).
         last = np.full(size, m_max)
@@ -383,17 +385,15 @@ def march_tile(prep, tc: TileConstants, r: np.ndarray, N: int, dt, params: HBAOP
         # nearest depth, then the samples of the blocks that pass by their own sin(phi).
         floor_a = a_max.astype(np.float64) - margin
         lift = floor_a + low0
-        if not tc.direction:
-            # The floor over the arc of every offset's angle (steps from `first` on), where it beats the
-            # Lipschitz one: a pixel then judges a block against the larger of the two.
-            sdev = np.angle(np.exp(1j * (np.arctan2(-orow[first - 1:], ocol[first - 1:]) - theta)))
-            lift_arc = floor_a + bd.arc_floor(theta + float(sdev.min()) - 1e-9, theta + float(sdev.max()) + 1e-9)
         # One T per pixel for the block test of every block (the smallest: at the largest turn of the
         # offsets; with the arc's floor where it is larger); the samples of a block that passes are
         # judged against the block's own T.
-        if tc.direction:
-            T_dir = lift
-        else:
+        T_dir = lift
+        if not tc.direction:
+            # The floor over the arc of every offset's angle (steps from `first` on), where it beats the
+            # Lipschitz one: a pixel then judges a block against the larger of the two.
+            arc = sdev[first - 1:]
+            lift_arc = floor_a + bd.arc_floor(theta + float(arc.min()) - 1e-9, theta + float(arc.max()) + 1e-9)
             T_dir = np.maximum(lift - turn * float(dev[first - 1:].max()), lift_arc)
         test = _BlockTest(T_dir, dp, qpar, bd.ortho)
         cand_pix, cand_step = [], []
