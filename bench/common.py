@@ -356,7 +356,7 @@ def machine() -> dict:
 
 def cpu_seconds() -> float:
     """CPU seconds of this process (all threads) and of its children that have ended: hbao_ref's forked
-    worker processes (``hbao_ref.parallel``), reaped when a call's pool closes. ``time.process_time``
+    worker processes (``hbao_ref.parallel``), reaped when ``run_processes`` waits for them. ``time.process_time``
     alone misses the workers."""
     t = os.times()
     return t.user + t.system + t.children_user + t.children_system

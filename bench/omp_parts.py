@@ -18,7 +18,6 @@ docs/performance.md between its generated markers. About 1 minute.
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import sys
 import tempfile
@@ -31,7 +30,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "bench"))
 
 import c_baseline as cb  # noqa: E402
-from common import RADIUS, machine, write_results  # noqa: E402
+from common import RADIUS, cpu_seconds, machine, write_results  # noqa: E402
 
 BEGIN = "<!-- generated: python bench/omp_parts.py --update-docs -->"
 END = "<!-- /generated -->"
@@ -41,16 +40,11 @@ HBAO_PARTS = {"hbao_unchecked": "AO", "downsample_depth_unchecked": "downsamplin
               "bilateral_upsample_blur": "blur"}
 
 
-def _cpu() -> float:
-    t = os.times()
-    return t.user + t.system + t.children_user + t.children_system
-
-
 def timed(f, *args, **kw):
-    """``(result, wall, cpu)`` of one call."""
-    t0, c0 = time.perf_counter(), _cpu()
+    """``(result, wall, cpu)`` of one call (CPU with the worker processes': common.cpu_seconds)."""
+    t0, c0 = time.perf_counter(), cpu_seconds()
     out = f(*args, **kw)
-    return out, time.perf_counter() - t0, _cpu() - c0
+    return out, time.perf_counter() - t0, cpu_seconds() - c0
 
 
 def main(argv=None):
