@@ -172,3 +172,23 @@ def _worker_only(parent, how):
 def test_a_worker_that_dies_or_cannot_report_is_an_error(how, match):
     with pytest.raises(RuntimeError, match=match):
         parallel.run_processes(_worker_only(os.getpid(), how), range(8), 2)
+
+
+def test_a_failed_fork_waits_for_the_workers_already_forked(monkeypatch):
+    out = parallel.shared_ones(8, np.float64)
+    real_fork, forked = os.fork, []
+
+    def fork():
+        if forked:
+            raise OSError(11, "Resource temporarily unavailable")
+        pid = real_fork()
+        if pid:
+            forked.append(pid)
+        return pid
+
+    monkeypatch.setattr(os, "fork", fork)
+    with pytest.raises(OSError, match="temporarily unavailable"):
+        parallel.run_processes(_record_pid(out), range(8), 3)
+    assert len(forked) == 1
+    with pytest.raises(ChildProcessError):
+        os.waitpid(forked[0], os.WNOHANG)  # the worker that was forked has been waited for

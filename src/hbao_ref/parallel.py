@@ -125,33 +125,6 @@ def run_processes(fn, items, workers: int, *, on_done=None) -> None:
             if report is not None:
                 report()
 
-    children = []
-    for _ in range(min(workers, n) - 1):
-        r, w = os.pipe()
-        pid = os.fork()
-        if pid == 0:  # the worker: its items, then its exception (pickled) down the pipe, and out
-            os.close(r)
-            code = 0
-            try:
-                work()
-            except BaseException as e:  # noqa: BLE001 (everything is reported to the caller)
-                code = 1
-                with lock:
-                    state[0] = n  # no more items for anyone
-                try:
-                    data = pickle.dumps(e)
-                except Exception:  # noqa: BLE001
-                    data = pickle.dumps(RuntimeError(f"in a worker process: {e!r}"))
-                try:
-                    with os.fdopen(w, "wb") as f:
-                        f.write(data)
-                except OSError:
-                    pass
-            finally:
-                os._exit(code)
-        os.close(w)
-        children.append((pid, r))
-
     reported = 0
 
     def report():
@@ -162,8 +135,39 @@ def run_processes(fn, items, workers: int, *, on_done=None) -> None:
                 on_done()
             reported = done
 
+    children = []
     error = None
-    try:
+    try:  # a failed fork, like an error in the caller's own items, still waits for the workers forked
+        for _ in range(min(workers, n) - 1):
+            r, w = os.pipe()
+            try:
+                pid = os.fork()
+            except OSError:
+                os.close(r)
+                os.close(w)
+                raise
+            if pid == 0:  # the worker: its items, then its exception (pickled) down the pipe, and out
+                os.close(r)
+                code = 0
+                try:
+                    work()
+                except BaseException as e:  # noqa: BLE001 (everything is reported to the caller)
+                    code = 1
+                    with lock:
+                        state[0] = n  # no more items for anyone
+                    try:
+                        data = pickle.dumps(e)
+                    except Exception:  # noqa: BLE001
+                        data = pickle.dumps(RuntimeError(f"in a worker process: {e!r}"))
+                    try:
+                        with os.fdopen(w, "wb") as f:
+                            f.write(data)
+                    except OSError:
+                        pass
+                finally:
+                    os._exit(code)
+            os.close(w)
+            children.append((pid, r))
         work(report)
     except BaseException as e:  # noqa: BLE001 (raised below, after the workers)
         error = e
